@@ -1,0 +1,5 @@
+import sys
+
+from flightsw.cli import main
+
+sys.exit(main())

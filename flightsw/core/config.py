@@ -1,0 +1,178 @@
+"""Typed, frozen scenario configuration.
+
+One struct per TOML section. Field constraints (``Meta``) and the cross-field checks in
+``__post_init__`` are the single place where a scenario is validated; the loader in
+:mod:`flightsw.scenario_file` turns their errors into messages naming file and key.
+Nothing downstream re-checks or calls ``.get``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta
+
+PositiveFloat = Annotated[float, Meta(gt=0.0)]
+NonNegativeFloat = Annotated[float, Meta(ge=0.0)]
+Probability = Annotated[float, Meta(ge=0.0, le=1.0)]
+Pair = Annotated[list[float], Meta(min_length=2, max_length=2)]
+
+FormationName = Literal["v", "v2", "line", "column", "grid"]
+MethodName = Literal["cpsr", "unique"]
+ArrivalAction = Literal["land", "hold", "return"]
+
+
+class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+def _check_finite(section: str, **values: float | list[float]) -> None:
+    for key, value in values.items():
+        items = value if isinstance(value, list) else [value]
+        if not all(math.isfinite(v) for v in items):
+            raise ValueError(f"`{section}.{key}` must be finite")
+
+
+class SwarmConfig(_Section):
+    """The vehicles and their formation. Slots are (forward, right) offsets in metres."""
+
+    size: Annotated[int, Meta(ge=1, le=256)]
+    formation: FormationName = "v"
+    slots_fr_m: list[Pair] | None = None
+    spacing_m: PositiveFloat = 8.0
+    min_separation_m: PositiveFloat = 2.0
+    cruise_speed_m_s: PositiveFloat = 2.0
+    max_speed_m_s: PositiveFloat = 4.0
+    max_accel_m_s2: PositiveFloat = 2.0
+
+    def __post_init__(self) -> None:
+        _check_finite(
+            "swarm",
+            spacing_m=self.spacing_m,
+            min_separation_m=self.min_separation_m,
+            cruise_speed_m_s=self.cruise_speed_m_s,
+            max_speed_m_s=self.max_speed_m_s,
+            max_accel_m_s2=self.max_accel_m_s2,
+        )
+        if self.max_speed_m_s < self.cruise_speed_m_s:
+            raise ValueError("`swarm.max_speed_m_s` must be >= swarm.cruise_speed_m_s")
+        if self.slots_fr_m is not None:
+            for slot in self.slots_fr_m:
+                _check_finite("swarm", slots_fr_m=slot)
+            if len(self.slots_fr_m) < self.size:
+                raise ValueError(
+                    f"`swarm.slots_fr_m` has {len(self.slots_fr_m)} slots for "
+                    f"{self.size} drones: needs at least swarm.size"
+                )
+        elif self.spacing_m < self.min_separation_m:
+            raise ValueError("`swarm.spacing_m` must be >= swarm.min_separation_m")
+
+
+class MissionConfig(_Section):
+    """The route, in the swarm frame (local NED at ``origin_lla``), at a fixed altitude."""
+
+    origin_lla: Annotated[list[float], Meta(min_length=3, max_length=3)]
+    start_ne_m: Pair
+    goal_ne_m: Pair
+    altitude_m: Annotated[float, Meta(gt=0.0, le=500.0)] = 10.0
+    arrival_tolerance_m: PositiveFloat = 2.0
+    time_limit_s: PositiveFloat = 600.0
+    on_arrival: ArrivalAction = "land"
+
+    def __post_init__(self) -> None:
+        _check_finite(
+            "mission",
+            origin_lla=self.origin_lla,
+            start_ne_m=self.start_ne_m,
+            goal_ne_m=self.goal_ne_m,
+            altitude_m=self.altitude_m,
+        )
+        lat, lon, _ = self.origin_lla
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise ValueError("`mission.origin_lla` must be [lat -90..90, lon -180..180, alt_m]")
+        if math.dist(self.start_ne_m, self.goal_ne_m) < 1.0:
+            raise ValueError("`mission.goal_ne_m` must be at least 1 m from mission.start_ne_m")
+
+
+class SensorConfig(_Section):
+    """The onboard obstacle sensor: range, noise (1 sigma) and rate."""
+
+    range_m: PositiveFloat = 25.0
+    range_noise_m: NonNegativeFloat = 0.2
+    bearing_noise_rad: NonNegativeFloat = 0.01
+    rate_hz: Annotated[float, Meta(gt=0.0, le=100.0)] = 10.0
+
+
+class ObstacleConfig(_Section):
+    """A disc obstacle moving at constant velocity in the swarm frame."""
+
+    start_ne_m: Pair
+    velocity_ne_m_s: Pair = msgspec.field(default_factory=lambda: [0.0, 0.0])
+    radius_m: PositiveFloat = 3.0
+
+    def __post_init__(self) -> None:
+        _check_finite(
+            "obstacles", start_ne_m=self.start_ne_m, velocity_ne_m_s=self.velocity_ne_m_s
+        )
+
+
+class MethodConfig(_Section):
+    """Which formation method flies, and its parameters."""
+
+    name: MethodName = "cpsr"
+    # `lambda` is a Python keyword: the field is lambda_ in code, `lambda` in the file.
+    lambda_: Annotated[float, Meta(ge=0.0)] = msgspec.field(default=0.0, name="lambda")
+    seed: Annotated[int, Meta(ge=0)] = 1
+
+
+class BusConfig(_Section):
+    """The in-memory peer bus of the fast simulator."""
+
+    latency_s: NonNegativeFloat = 0.0
+    loss: Probability = 0.0
+    state_rate_hz: Annotated[float, Meta(gt=0.0, le=100.0)] = 10.0
+
+
+class SimConfig(_Section):
+    """The fast simulator: its tick and the vehicles' spawn scatter."""
+
+    control_rate_hz: Annotated[float, Meta(ge=5.0, le=200.0)] = 20.0
+    physics_substeps: Annotated[int, Meta(ge=1, le=50)] = 4
+    spawn_jitter_m: NonNegativeFloat = 1.0
+    position_noise_m: NonNegativeFloat = 0.0
+    bus: BusConfig = msgspec.field(default_factory=BusConfig)
+
+
+class Scenario(_Section):
+    """A whole scenario file."""
+
+    swarm: SwarmConfig
+    mission: MissionConfig
+    sensor: SensorConfig = msgspec.field(default_factory=SensorConfig)
+    obstacles: list[ObstacleConfig] = msgspec.field(default_factory=list)
+    method: MethodConfig = msgspec.field(default_factory=MethodConfig)
+    sim: SimConfig = msgspec.field(default_factory=SimConfig)
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        # Imported here: formation depends on this module's types only through duck typing.
+        from flightsw.core.formation import formation_slots_fr_m, min_pairwise_distance_m
+
+        slots = formation_slots_fr_m(self.swarm)
+        if min_pairwise_distance_m(slots[: self.swarm.size]) < self.swarm.min_separation_m:
+            raise ValueError(
+                "`swarm.slots_fr_m` has slots closer than swarm.min_separation_m"
+            )
+
+    def without_obstacles(self) -> Scenario:
+        return msgspec.structs.replace(self, obstacles=[])
+
+    def with_method(self, name: MethodName | None = None, seed: int | None = None) -> Scenario:
+        method = self.method
+        if name is not None:
+            method = msgspec.structs.replace(method, name=name)
+        if seed is not None:
+            method = msgspec.structs.replace(method, seed=seed)
+        return msgspec.structs.replace(self, method=method)

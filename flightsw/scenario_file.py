@@ -1,0 +1,142 @@
+"""Load a scenario TOML file into a validated :class:`~flightsw.core.config.Scenario`.
+
+Every mistake becomes one :class:`~flightsw.errors.ConfigError` line of the form
+``FILE: KEY: what is wrong (what is allowed)``.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+import typing
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from flightsw.core.config import Scenario
+from flightsw.errors import ConfigError
+
+_PATH_RE = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
+_KEY_IN_MSG_RE = re.compile(r"^`(?P<key>[\w.\[\]]+)` (?P<msg>.*)$", re.S)
+_FIELD_RE = re.compile(r"(?:unknown|missing required) field `(?P<field>[^`]+)`")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate ``path``; raise :class:`ConfigError` naming file and key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read scenario file: {exc.strerror}") from None
+    return parse_scenario(text, source=str(path), default_name=path.stem)
+
+
+def parse_scenario(text: str, source: str = "<string>", default_name: str = "") -> Scenario:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    raw.setdefault("name", default_name)
+    try:
+        return msgspec.convert(raw, Scenario)
+    except msgspec.ValidationError as exc:
+        raise ConfigError(f"{source}: {_describe(str(exc), raw)}") from None
+
+
+def _describe(message: str, raw: dict[str, Any]) -> str:
+    """Rewrite a msgspec validation message as ``KEY: problem (allowed ...)``."""
+    m = _PATH_RE.match(message)
+    assert m is not None
+    msg, path = m["msg"], (m["path"] or "").lstrip(".")
+    key = path
+    own = _KEY_IN_MSG_RE.match(msg)
+    if own:  # a cross-field check raised in __post_init__ names its key itself
+        leaf = own["key"].split(".")[-1]
+        key = f"{path}.{leaf}" if path else own["key"]
+        msg = own["msg"]
+    field = _FIELD_RE.search(msg)
+    if field:
+        key = f"{path}.{field['field']}" if path else field["field"]
+        if msg.startswith("Object contains unknown field"):
+            allowed = ", ".join(_allowed_keys(path))
+            return f"{key}: unknown key (allowed here: {allowed})"
+        return f"{key}: missing required key"
+    got = _lookup(raw, path)
+    if msg.startswith("Expected") and "got" not in msg and got is not _MISSING:
+        msg = f"{msg}, got {got!r}"
+    if msg.startswith("Invalid enum value"):
+        allowed = _allowed_literals(path)
+        msg = f"{msg}" + (f" (allowed: {', '.join(map(repr, allowed))})" if allowed else "")
+    return f"{key or '(top level)'}: {_plain(msg)}"
+
+
+def _plain(msg: str) -> str:
+    return msg.replace("Expected `", "expected `")
+
+
+_MISSING = object()
+
+
+def _split(path: str) -> list[str | int]:
+    parts: list[str | int] = []
+    for token in re.findall(r"[^.\[\]]+|\[\d+\]", path):
+        parts.append(int(token[1:-1]) if token.startswith("[") else token)
+    return parts
+
+
+def _lookup(raw: Any, path: str) -> Any:
+    node = raw
+    for part in _split(path):
+        try:
+            node = node[part]
+        except (KeyError, IndexError, TypeError):
+            return _MISSING
+    return node
+
+
+def _struct_at(path: str) -> Any:
+    """The config type found at ``path`` (struct, or the annotation of a field)."""
+    tp: Any = Scenario
+    for part in _split(path):
+        if isinstance(part, int):
+            args = typing.get_args(tp)
+            tp = args[0] if args else tp
+            continue
+        info = msgspec.inspect.type_info(tp)
+        for f in getattr(info, "fields", ()):
+            if f.encode_name == part:
+                tp = _unwrap(f.type)
+                break
+    return tp
+
+
+def _unwrap(info: Any) -> Any:
+    """From msgspec's type info back to something `_struct_at` can walk."""
+    if isinstance(info, msgspec.inspect.StructType):
+        return info.cls
+    if isinstance(info, msgspec.inspect.ListType):
+        return list[_unwrap(info.item_type)]  # type: ignore[misc]
+    return info
+
+
+def _allowed_keys(path: str) -> list[str]:
+    tp = _struct_at(path)
+    try:
+        info = msgspec.inspect.type_info(tp)
+    except TypeError:
+        return []
+    return [f.encode_name for f in getattr(info, "fields", ())]
+
+
+def _allowed_literals(path: str) -> list[Any]:
+    parent, _, leaf = path.rpartition(".")
+    tp = _struct_at(parent)
+    try:
+        info = msgspec.inspect.type_info(tp)
+    except TypeError:
+        return []
+    for f in getattr(info, "fields", ()):
+        if f.encode_name == leaf and isinstance(f.type, msgspec.inspect.LiteralType):
+            return list(f.type.values)
+    return []

@@ -1,0 +1,158 @@
+"""Multicopter translational dynamics under a PX4-like position controller.
+
+The model stands in for PX4's multicopter position control (``mc_pos_control``) and the
+vehicle under it, for N vehicles at once (arrays of shape ``(n, 3)``, NED, SI units):
+
+1. position loop: ``v_cmd = v_ff + MPC_XY_P * (p_sp - p)`` (``MPC_Z_P`` vertically),
+   horizontal speed clamped to ``MPC_XY_VEL_MAX``, climb to ``MPC_Z_VEL_MAX_UP`` and descent
+   to ``MPC_Z_VEL_MAX_DN``, as PX4 does;
+2. velocity loop: ``a_cmd = a_ff + MPC_XY_VEL_P_ACC * (v_cmd - v)``, horizontal acceleration
+   clamped to ``MPC_ACC_HOR``, vertical to ``MPC_ACC_UP_MAX`` / ``MPC_ACC_DOWN_MAX``;
+3. the attitude loop and thrust response as a first-order lag of ``tau_s`` on acceleration;
+4. optional process noise: a random acceleration (wind gusts), seeded.
+
+Setpoint fields may be NaN, as in MAVLink's SET_POSITION_TARGET: a NaN position component
+means "no position control on that axis" (velocity only), a NaN velocity means no
+feed-forward. The model knows nothing of MAVLink, agents or simulators, so the fast simulator
+and the mock autopilot fly the same vehicle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class MulticopterParams:
+    """Controller limits and gains, named after the PX4 parameters they stand for."""
+
+    MPC_XY_P: float = 0.95
+    MPC_Z_P: float = 1.0
+    MPC_XY_VEL_P_ACC: float = 1.8
+    MPC_Z_VEL_P_ACC: float = 4.0
+    MPC_XY_VEL_MAX: float = 12.0
+    MPC_Z_VEL_MAX_UP: float = 3.0
+    MPC_Z_VEL_MAX_DN: float = 1.5
+    MPC_ACC_HOR: float = 3.0
+    MPC_ACC_UP_MAX: float = 4.0
+    MPC_ACC_DOWN_MAX: float = 3.0
+    tau_s: float = 0.1
+    """Time constant of the attitude/thrust response (first-order lag on acceleration)."""
+    accel_noise_m_s2: float = 0.0
+    """Standard deviation of a white random acceleration (gusts), per axis."""
+
+    def with_values(self, **values: float) -> MulticopterParams:
+        """A copy with some parameters changed (e.g. from a PARAM_SET)."""
+        known = {f.name for f in fields(self)}
+        unknown = set(values) - known
+        if unknown:
+            raise KeyError(f"unknown multicopter parameter(s): {sorted(unknown)}")
+        return replace(self, **values)
+
+
+@dataclass
+class MulticopterState:
+    """Translational state of n vehicles. Arrays ``(n, 3)`` in a local NED frame."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    acc_ned_m_s2: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        self.pos_ned_m = np.asarray(self.pos_ned_m, dtype=float).reshape(-1, 3)
+        self.vel_ned_m_s = np.asarray(self.vel_ned_m_s, dtype=float).reshape(-1, 3)
+        if self.acc_ned_m_s2 is None:
+            self.acc_ned_m_s2 = np.zeros_like(self.pos_ned_m)
+        else:
+            self.acc_ned_m_s2 = np.asarray(self.acc_ned_m_s2, dtype=float).reshape(-1, 3)
+
+    @classmethod
+    def at_rest(cls, pos_ned_m: np.ndarray) -> MulticopterState:
+        pos = np.array(pos_ned_m, dtype=float).reshape(-1, 3)
+        return cls(pos, np.zeros_like(pos))
+
+
+def _clamp_norm_xy(vec: np.ndarray, limit: np.ndarray | float) -> np.ndarray:
+    """Scale the horizontal part of each row so that its norm is at most ``limit``."""
+    norm = np.hypot(vec[:, 0], vec[:, 1])
+    scale = np.minimum(1.0, np.asarray(limit) / np.maximum(norm, 1e-12))
+    out = vec.copy()
+    out[:, 0] *= scale
+    out[:, 1] *= scale
+    return out
+
+
+class Multicopter:
+    """Advances n vehicles tracking position / velocity / acceleration setpoints.
+
+    ``params`` may be one :class:`MulticopterParams` for all vehicles or one per vehicle
+    (a PARAM_SET on one mock vehicle changes only that vehicle).
+    """
+
+    def __init__(
+        self,
+        params: MulticopterParams | list[MulticopterParams],
+        n: int,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        self.n = n
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self.set_params(params)
+
+    def set_params(self, params: MulticopterParams | list[MulticopterParams]) -> None:
+        plist = [params] * self.n if isinstance(params, MulticopterParams) else list(params)
+        if len(plist) != self.n:
+            raise ValueError(f"need {self.n} parameter sets, got {len(plist)}")
+        self.params = plist
+        self._arrays = {
+            f.name: np.array([getattr(p, f.name) for p in plist], dtype=float)
+            for f in fields(MulticopterParams)
+        }
+
+    def step(
+        self,
+        state: MulticopterState,
+        dt_s: float,
+        pos_sp_ned_m: np.ndarray,
+        vel_ff_ned_m_s: np.ndarray | None = None,
+        acc_ff_ned_m_s2: np.ndarray | None = None,
+    ) -> MulticopterState:
+        """Advance ``state`` by ``dt_s`` toward the setpoints (each ``(n, 3)``, NaN allowed).
+
+        Returns a new state; ``state`` is not modified.
+        """
+        a = self._arrays
+        pos_sp = np.asarray(pos_sp_ned_m, dtype=float).reshape(self.n, 3)
+        vel_ff = (
+            np.zeros((self.n, 3))
+            if vel_ff_ned_m_s is None
+            else np.asarray(vel_ff_ned_m_s, dtype=float).reshape(self.n, 3)
+        )
+        acc_ff = (
+            np.zeros((self.n, 3))
+            if acc_ff_ned_m_s2 is None
+            else np.asarray(acc_ff_ned_m_s2, dtype=float).reshape(self.n, 3)
+        )
+        pos_err = np.nan_to_num(pos_sp - state.pos_ned_m)
+        gain = np.stack([a["MPC_XY_P"], a["MPC_XY_P"], a["MPC_Z_P"]], axis=1)
+        vel_cmd = np.nan_to_num(vel_ff) + gain * pos_err
+        vel_cmd = _clamp_norm_xy(vel_cmd, a["MPC_XY_VEL_MAX"])
+        vel_cmd[:, 2] = np.clip(vel_cmd[:, 2], -a["MPC_Z_VEL_MAX_UP"], a["MPC_Z_VEL_MAX_DN"])
+
+        vgain = np.stack([a["MPC_XY_VEL_P_ACC"], a["MPC_XY_VEL_P_ACC"], a["MPC_Z_VEL_P_ACC"]], 1)
+        acc_cmd = np.nan_to_num(acc_ff) + vgain * (vel_cmd - state.vel_ned_m_s)
+        acc_cmd = _clamp_norm_xy(acc_cmd, a["MPC_ACC_HOR"])
+        acc_cmd[:, 2] = np.clip(acc_cmd[:, 2], -a["MPC_ACC_UP_MAX"], a["MPC_ACC_DOWN_MAX"])
+
+        # First-order response of the achieved acceleration (exact discretisation).
+        alpha = (1.0 - np.exp(-dt_s / a["tau_s"]))[:, None]
+        acc = state.acc_ned_m_s2 + alpha * (acc_cmd - state.acc_ned_m_s2)
+        noise = a["accel_noise_m_s2"]
+        acc_total = acc
+        if np.any(noise > 0.0):
+            acc_total = acc + noise[:, None] * self._rng.standard_normal((self.n, 3))
+        vel = state.vel_ned_m_s + acc_total * dt_s
+        pos = state.pos_ned_m + 0.5 * (state.vel_ned_m_s + vel) * dt_s
+        return MulticopterState(pos, vel, acc)
