@@ -74,6 +74,12 @@ class MulticopterState:
         return cls(pos, np.zeros_like(pos))
 
 
+def _zero_nan(x: np.ndarray) -> np.ndarray:
+    """NaN (an uncontrolled setpoint component) counts as zero."""
+    nan = np.isnan(x)
+    return np.where(nan, 0.0, x) if nan.any() else x
+
+
 def _clamp_norm_xy(vec: np.ndarray, limit: np.ndarray | float) -> np.ndarray:
     """Scale the horizontal part of each row so that its norm is at most ``limit``."""
     norm = np.hypot(vec[:, 0], vec[:, 1])
@@ -110,6 +116,12 @@ class Multicopter:
             f.name: np.array([getattr(p, f.name) for p in plist], dtype=float)
             for f in fields(MulticopterParams)
         }
+        a = self._arrays
+        self._pos_gain = np.stack([a["MPC_XY_P"], a["MPC_XY_P"], a["MPC_Z_P"]], axis=1)
+        self._vel_gain = np.stack(
+            [a["MPC_XY_VEL_P_ACC"], a["MPC_XY_VEL_P_ACC"], a["MPC_Z_VEL_P_ACC"]], axis=1
+        )
+        self._noisy = bool(np.any(a["accel_noise_m_s2"] > 0.0))
 
     def step(
         self,
@@ -135,24 +147,22 @@ class Multicopter:
             if acc_ff_ned_m_s2 is None
             else np.asarray(acc_ff_ned_m_s2, dtype=float).reshape(self.n, 3)
         )
-        pos_err = np.nan_to_num(pos_sp - state.pos_ned_m)
-        gain = np.stack([a["MPC_XY_P"], a["MPC_XY_P"], a["MPC_Z_P"]], axis=1)
-        vel_cmd = np.nan_to_num(vel_ff) + gain * pos_err
+        pos_err = _zero_nan(pos_sp - state.pos_ned_m)
+        vel_cmd = _zero_nan(vel_ff) + self._pos_gain * pos_err
         vel_cmd = _clamp_norm_xy(vel_cmd, a["MPC_XY_VEL_MAX"])
         vel_cmd[:, 2] = np.clip(vel_cmd[:, 2], -a["MPC_Z_VEL_MAX_UP"], a["MPC_Z_VEL_MAX_DN"])
 
-        vgain = np.stack([a["MPC_XY_VEL_P_ACC"], a["MPC_XY_VEL_P_ACC"], a["MPC_Z_VEL_P_ACC"]], 1)
-        acc_cmd = np.nan_to_num(acc_ff) + vgain * (vel_cmd - state.vel_ned_m_s)
+        acc_cmd = _zero_nan(acc_ff) + self._vel_gain * (vel_cmd - state.vel_ned_m_s)
         acc_cmd = _clamp_norm_xy(acc_cmd, a["MPC_ACC_HOR"])
         acc_cmd[:, 2] = np.clip(acc_cmd[:, 2], -a["MPC_ACC_UP_MAX"], a["MPC_ACC_DOWN_MAX"])
 
         # First-order response of the achieved acceleration (exact discretisation).
         alpha = (1.0 - np.exp(-dt_s / a["tau_s"]))[:, None]
         acc = state.acc_ned_m_s2 + alpha * (acc_cmd - state.acc_ned_m_s2)
-        noise = a["accel_noise_m_s2"]
         acc_total = acc
-        if np.any(noise > 0.0):
-            acc_total = acc + noise[:, None] * self._rng.standard_normal((self.n, 3))
+        if self._noisy:
+            noise = a["accel_noise_m_s2"][:, None]
+            acc_total = acc + noise * self._rng.standard_normal((self.n, 3))
         vel = state.vel_ned_m_s + acc_total * dt_s
         pos = state.pos_ned_m + 0.5 * (state.vel_ned_m_s + vel) * dt_s
         return MulticopterState(pos, vel, acc)

@@ -113,9 +113,7 @@ class ObstacleConfig(_Section):
     radius_m: PositiveFloat = 3.0
 
     def __post_init__(self) -> None:
-        _check_finite(
-            "obstacles", start_ne_m=self.start_ne_m, velocity_ne_m_s=self.velocity_ne_m_s
-        )
+        _check_finite("obstacles", start_ne_m=self.start_ne_m, velocity_ne_m_s=self.velocity_ne_m_s)
 
 
 class MethodConfig(_Section):
@@ -139,7 +137,7 @@ class SimConfig(_Section):
     """The fast simulator: its tick and the vehicles' spawn scatter."""
 
     control_rate_hz: Annotated[float, Meta(ge=5.0, le=200.0)] = 20.0
-    physics_substeps: Annotated[int, Meta(ge=1, le=50)] = 4
+    physics_substeps: Annotated[int, Meta(ge=1, le=50)] = 2
     spawn_jitter_m: NonNegativeFloat = 1.0
     position_noise_m: NonNegativeFloat = 0.0
     bus: BusConfig = msgspec.field(default_factory=BusConfig)
@@ -162,9 +160,7 @@ class Scenario(_Section):
 
         slots = formation_slots_fr_m(self.swarm)
         if min_pairwise_distance_m(slots[: self.swarm.size]) < self.swarm.min_separation_m:
-            raise ValueError(
-                "`swarm.slots_fr_m` has slots closer than swarm.min_separation_m"
-            )
+            raise ValueError("`swarm.slots_fr_m` has slots closer than swarm.min_separation_m")
 
     def without_obstacles(self) -> Scenario:
         return msgspec.structs.replace(self, obstacles=[])

@@ -52,9 +52,7 @@ class TShape:
 
     def slot_ne_m(self, index: int) -> np.ndarray:
         """One slot's position in the swarm frame, ``(2,)``."""
-        return np.asarray(self.reference_ne_m) + fr_to_ne(
-            self.slots_fr_m[index], self.heading_rad
-        )
+        return np.asarray(self.reference_ne_m) + fr_to_ne(self.slots_fr_m[index], self.heading_rad)
 
 
 def spawn_positions_ne_m(

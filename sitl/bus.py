@@ -1,0 +1,74 @@
+"""In-memory peer bus of the fast simulator: broadcast with latency, jitter and loss.
+
+Stands in for Zenoh: a message a vehicle publishes reaches each other vehicle after the
+configured latency (plus uniform jitter), unless it is lost (independently per recipient).
+Seeded, so a run is deterministic.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from typing import Any
+
+import numpy as np
+
+
+class InMemoryBus:
+    def __init__(
+        self,
+        n: int,
+        latency_s: float = 0.0,
+        loss: float = 0.0,
+        jitter_s: float = 0.0,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        self.n = n
+        self.latency_s = latency_s
+        self.loss = loss
+        self.jitter_s = jitter_s
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._queue: list[tuple[float, int, int, Any, np.ndarray]] = []
+        self._seq = itertools.count()
+        self._inbox: list[list[Any]] = [[] for _ in range(n)]
+        self._down: set[int] = set()
+        self.sent = 0
+        self.delivered = 0
+        self.lost = 0
+
+    def publish(self, t_s: float, sender: int, msg: Any) -> None:
+        """Broadcast ``msg`` from vehicle index ``sender`` (0-based) at time ``t_s``."""
+        if sender in self._down:
+            return
+        self.sent += 1
+        keep = np.ones(self.n, dtype=bool)
+        keep[sender] = False
+        if self.loss > 0.0:
+            dropped = self._rng.random(self.n) < self.loss
+            dropped[sender] = False
+            self.lost += int(dropped.sum())
+            keep &= ~dropped
+        delay = self.latency_s
+        if self.jitter_s > 0.0:
+            delay += float(self._rng.uniform(0.0, self.jitter_s))
+        heapq.heappush(self._queue, (t_s + delay, next(self._seq), sender, msg, keep))
+
+    def deliver(self, t_s: float) -> None:
+        """Move every message due by ``t_s`` into the recipients' inboxes."""
+        q = self._queue
+        while q and q[0][0] <= t_s:
+            _, _, _, msg, keep = heapq.heappop(q)
+            for r in np.flatnonzero(keep):
+                if r not in self._down:
+                    self._inbox[r].append(msg)
+                    self.delivered += 1
+
+    def receive(self, index: int) -> tuple[Any, ...]:
+        """Messages delivered to vehicle ``index`` since its last call."""
+        box = self._inbox[index]
+        self._inbox[index] = []
+        return tuple(box)
+
+    def take_down(self, index: int) -> None:
+        """Vehicle ``index`` leaves: it neither sends nor receives from now on."""
+        self._down.add(index)

@@ -1,0 +1,175 @@
+"""The fast simulator: every vehicle of a scenario in one process, on simulated time.
+
+Each vehicle has its own agent state and calls the same :func:`flightsw.core.agent.step` the
+onboard agent calls; vehicles talk only through the in-memory bus (latency, loss). Vehicles fly
+the shared PX4-like dynamics model. Deterministic for a scenario and seed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsw.core.agent import Mission, Phase, VehicleState, initial_state, step
+from flightsw.core.agent import StepInputs as AgentInputs
+from flightsw.core.config import Scenario
+from sitl.bus import InMemoryBus
+from sitl.dynamics import Multicopter, MulticopterParams, MulticopterState
+from sitl.obstacles import ObstacleWorld
+from sitl.referee import Referee
+from sitl.result import SimMetrics, SimResult, SimSeries
+from sitl.spawn import scenario_spawn_ne_m
+
+
+def vehicle_params(scenario: Scenario) -> MulticopterParams:
+    """The autopilot limits a scenario asks for (PX4 parameter names)."""
+    swarm = scenario.swarm
+    return MulticopterParams(
+        MPC_XY_VEL_MAX=swarm.max_speed_m_s,
+        MPC_ACC_HOR=swarm.max_accel_m_s2,
+        accel_noise_m_s2=0.0,
+    )
+
+
+@dataclass(frozen=True)
+class FastSimOptions:
+    """Run-time choices that are not part of the scenario."""
+
+    linger_s: float = 0.0
+    """Keep simulating this long after the mission is complete (for plots)."""
+
+
+def _consensus_leader(leaders: list[int]) -> int:
+    known = [x for x in leaders if x]
+    if not known:
+        return 0
+    return Counter(known).most_common(1)[0][0]
+
+
+def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimResult:
+    """Fly ``scenario`` to completion (or its time limit) and return the result."""
+    options = options or FastSimOptions()
+    wall0 = time.perf_counter()
+    n = scenario.swarm.size
+    mission = Mission.from_scenario(scenario)
+    seed = scenario.method.seed
+    rng_noise = np.random.default_rng([seed, 1])
+    cfg = scenario.sim
+    dt = 1.0 / cfg.control_rate_hz
+    sub_dt = dt / cfg.physics_substeps
+    publish_every = max(1, round(cfg.control_rate_hz / cfg.bus.state_rate_hz))
+
+    bus = InMemoryBus(n, cfg.bus.latency_s, cfg.bus.loss, rng=np.random.default_rng([seed, 2]))
+    world = ObstacleWorld.from_config(scenario.obstacles)
+    spawn = scenario_spawn_ne_m(scenario)
+    start = np.column_stack([spawn, np.full(n, -mission.altitude_m)])
+    vehicles = Multicopter(vehicle_params(scenario), n, rng=np.random.default_rng([seed, 3]))
+    truth = MulticopterState.at_rest(start)
+    agents = [initial_state(mission, i + 1) for i in range(n)]
+    referee = Referee(mission, scenario.swarm.min_separation_m)
+
+    max_ticks = int(math.ceil(scenario.mission.time_limit_s / dt)) + 1
+    linger_ticks = int(round(options.linger_s / dt))
+    rec_t, rec_pos, rec_vel, rec_obs, rec_phase, rec_leader, rec_drms = ([] for _ in range(7))
+    pos_sp = np.empty((n, 3))
+    vel_sp = np.empty((n, 3))
+    end_tick: int | None = None
+
+    for k in range(max_ticks):
+        t = k * dt
+        bus.deliver(t)
+        measured = truth.pos_ned_m
+        if cfg.position_noise_m > 0.0:
+            measured = measured + rng_noise.normal(0.0, cfg.position_noise_m, measured.shape)
+        phases, leaders, slots = [], [], []
+        for i in range(n):
+            inputs = AgentInputs(
+                t_s=t,
+                own=VehicleState(measured[i], truth.vel_ned_m_s[i]),
+                messages=bus.receive(i),
+            )
+            agents[i], out = step(agents[i], inputs)
+            pos_sp[i] = out.setpoint.pos_ned_m
+            vel_sp[i] = out.setpoint.vel_ned_m_s
+            if k % publish_every == 0:
+                bus.publish(t, i, out.state_msg)
+            phases.append(out.diagnostics.phase.value)
+            leaders.append(out.diagnostics.leader_id)
+            slots.append(out.diagnostics.slot)
+
+        obstacles_now = world.positions_ne_m(t)
+        leader = _consensus_leader(leaders)
+        departed = any(p != Phase.FORM_UP.value for p in phases)
+        d_rms = referee.observe(
+            t,
+            truth.pos_ned_m,
+            truth.vel_ned_m_s,
+            truth.acc_ned_m_s2,
+            obstacles_now,
+            world.radii_m,
+            leader,
+            slots,
+            departed,
+        )
+        rec_t.append(t)
+        rec_pos.append(truth.pos_ned_m.copy())
+        rec_vel.append(truth.vel_ned_m_s.copy())
+        rec_obs.append(obstacles_now)
+        rec_phase.append(phases)
+        rec_leader.append(leader)
+        rec_drms.append(d_rms)
+
+        if end_tick is None and referee.completed_s is not None:
+            end_tick = k + linger_ticks
+        if end_tick is not None and k >= end_tick:
+            break
+        for _ in range(cfg.physics_substeps):
+            truth = vehicles.step(truth, sub_dt, pos_sp, vel_sp)
+
+    wall = time.perf_counter() - wall0
+    sim_time = rec_t[-1]
+    route = mission.route
+    depart = referee.depart_s
+    ideal = (depart if depart is not None else 0.0) + route.duration_s
+    metrics = SimMetrics(
+        scenario=scenario.name,
+        method=scenario.method.name,
+        drones=n,
+        seed=seed,
+        obstacles=len(world),
+        completed=referee.completed_s is not None,
+        mission_time_s=referee.completed_s,
+        ideal_time_s=ideal,
+        depart_time_s=depart,
+        reform_time_s=None,
+        min_separation_m=referee.min_separation_seen_m if n > 1 else None,
+        min_obstacle_clearance_m=referee.min_obstacle_clearance_m if len(world) else None,
+        collisions=referee.collisions,
+        separation_violations=referee.separation_violations,
+        obstacle_violations=referee.obstacle_violations,
+        leader_changes=referee.leader_changes,
+        path_length_m=[float(x) for x in referee.path_length_m],
+        energy_j=[float(x) for x in referee.energy_j],
+        energy_model=referee.power_model.describe(),
+        sim_time_s=sim_time,
+        sim_wall_s=wall,
+        realtime_factor=sim_time / wall if wall > 0 else math.inf,
+        messages_sent=bus.sent,
+        messages_lost=bus.lost,
+    )
+    series = SimSeries(
+        t_s=np.asarray(rec_t),
+        pos_ned_m=np.asarray(rec_pos),
+        vel_ned_m_s=np.asarray(rec_vel),
+        obstacles_ne_m=np.asarray(rec_obs).reshape(len(rec_t), len(world), 2),
+        obstacle_radii_m=world.radii_m,
+        phase=np.asarray(rec_phase),
+        leader_id=np.asarray(rec_leader),
+        d_rms_m=np.asarray(rec_drms),
+        goal_slots_ne_m=mission.tshape(np.asarray(route.goal_ne_m, float)).slots_ne_m()[:n],
+    )
+    return SimResult(metrics, series)

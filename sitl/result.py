@@ -1,0 +1,147 @@
+"""The result of a simulated mission: metrics and time series, with save and plot."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SimMetrics:
+    """Mission metrics, as written by ``--json``. Times in s, distances in m, energy in J."""
+
+    scenario: str
+    method: str
+    drones: int
+    seed: int
+    obstacles: int
+    completed: bool
+    mission_time_s: float | None
+    ideal_time_s: float
+    depart_time_s: float | None
+    reform_time_s: float | None
+    min_separation_m: float | None
+    min_obstacle_clearance_m: float | None
+    collisions: int
+    separation_violations: int
+    obstacle_violations: int
+    leader_changes: int
+    path_length_m: list[float]
+    energy_j: list[float]
+    energy_model: str
+    sim_time_s: float
+    sim_wall_s: float
+    realtime_factor: float
+    messages_sent: int
+    messages_lost: int
+
+    def to_json_dict(self) -> dict:
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return None
+            if isinstance(v, list):
+                return [clean(x) for x in v]
+            return v
+
+        return {k: clean(v) for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True)
+class SimSeries:
+    """Time series sampled at the control rate. ``T`` ticks, ``n`` drones, ``k`` obstacles."""
+
+    t_s: np.ndarray  # (T,)
+    pos_ned_m: np.ndarray  # (T, n, 3) true positions, swarm frame
+    vel_ned_m_s: np.ndarray  # (T, n, 3)
+    obstacles_ne_m: np.ndarray  # (T, k, 2)
+    obstacle_radii_m: np.ndarray  # (k,)
+    phase: np.ndarray  # (T, n) phase names as reported by each drone
+    leader_id: np.ndarray  # (T,) consensus leader (0 = unknown)
+    d_rms_m: np.ndarray  # (T,) from ground truth
+    goal_slots_ne_m: np.ndarray  # (n, 2) the formation at the goal
+
+
+@dataclass(frozen=True)
+class SimResult:
+    metrics: SimMetrics
+    series: SimSeries
+
+    def save(self, out_dir: str | Path) -> Path:
+        """Write ``result.json``, ``series.npz`` and ``trajectories.png`` into ``out_dir``."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        self.write_json(out / "result.json")
+        np.savez_compressed(out / "series.npz", **asdict(self.series))
+        self.plot_trajectories(out / "trajectories.png")
+        return out
+
+    def write_json(self, path: str | Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(self.metrics.to_json_dict(), indent=2) + "\n")
+
+    def plot_trajectories(self, path: str | Path) -> None:
+        """Top view of every drone's trace and the obstacles' motion, east right, north up."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.patches import Circle
+
+        s, m = self.series, self.metrics
+        fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
+        for i in range(s.pos_ned_m.shape[1]):
+            ax.plot(s.pos_ned_m[:, i, 1], s.pos_ned_m[:, i, 0], lw=1.2, label=f"UAV{i + 1}")
+            ax.plot(s.pos_ned_m[0, i, 1], s.pos_ned_m[0, i, 0], "o", ms=4, color="k")
+        ax.plot(
+            s.goal_slots_ne_m[:, 1], s.goal_slots_ne_m[:, 0], "x", color="k", label="goal slots"
+        )
+        for j, r in enumerate(s.obstacle_radii_m):
+            track = s.obstacles_ne_m[:, j, :]
+            ax.plot(track[:, 1], track[:, 0], ":", color="red", lw=1.0)
+            for k in (0, len(track) - 1):
+                ax.add_patch(Circle((track[k, 1], track[k, 0]), r, color="red", alpha=0.25))
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        done = f"{m.mission_time_s:.1f} s" if m.mission_time_s is not None else "not completed"
+        ax.set_title(
+            f"{m.scenario} — {m.method}, {m.drones} drones: mission {done}, "
+            f"collisions {m.collisions}"
+        )
+        ax.legend(loc="upper left", fontsize=8, ncols=min(4, m.drones + 1))
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+
+    def summary(self) -> str:
+        m = self.metrics
+
+        def fmt(v, unit=""):
+            return "—" if v is None else f"{v:.2f}{unit}" if isinstance(v, float) else f"{v}"
+
+        rows = [
+            ("scenario", m.scenario),
+            ("method", m.method),
+            ("drones", m.drones),
+            ("completed", m.completed),
+            ("mission time", fmt(m.mission_time_s, " s")),
+            ("ideal time", fmt(m.ideal_time_s, " s")),
+            ("re-formation time", fmt(m.reform_time_s, " s")),
+            ("min separation", fmt(m.min_separation_m, " m")),
+            ("min obstacle clearance", fmt(m.min_obstacle_clearance_m, " m")),
+            ("collisions", m.collisions),
+            ("leader changes", m.leader_changes),
+            ("path length (mean)", fmt(float(np.mean(m.path_length_m)), " m")),
+            ("energy (mean)", fmt(float(np.mean(m.energy_j)) / 1000.0, " kJ")),
+            (
+                "simulated / wall",
+                f"{m.sim_time_s:.1f} s / {m.sim_wall_s:.2f} s ({m.realtime_factor:.0f}x real time)",
+            ),
+        ]
+        width = max(len(k) for k, _ in rows)
+        return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
