@@ -72,8 +72,8 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
     agents = [initial_state(mission, i + 1) for i in range(n)]
     referee = Referee(mission, scenario.swarm.min_separation_m)
 
-    max_ticks = int(math.ceil(scenario.mission.time_limit_s / dt)) + 1
-    linger_ticks = int(round(options.linger_s / dt))
+    max_ticks = math.ceil(scenario.mission.time_limit_s / dt) + 1
+    linger_ticks = round(options.linger_s / dt)
     rec_t, rec_pos, rec_vel, rec_obs, rec_phase, rec_leader, rec_drms = ([] for _ in range(7))
     pos_sp = np.empty((n, 3))
     vel_sp = np.empty((n, 3))
