@@ -1,0 +1,92 @@
+"""The pure step function: form up, agree a departure, cruise, arrive."""
+
+import numpy as np
+import pytest
+
+from flightsw.core.agent import (
+    Mission,
+    Phase,
+    StepInputs,
+    VehicleState,
+    initial_state,
+    step,
+)
+from flightsw.core.messages import StateMsg
+from flightsw.scenario_file import load_scenario
+from tests.conftest import SCENARIOS
+
+
+@pytest.fixture
+def mission():
+    return Mission.from_scenario(load_scenario(SCENARIOS / "demo_v3.toml"))
+
+
+def at_slot(mission, vid, t=0.0):
+    ne = mission.tshape(mission.route.start_ne_m).slot_ne_m(vid - 1)
+    return VehicleState(np.array([ne[0], ne[1], -mission.altitude_m]), np.zeros(3))
+
+
+def peer_msg(mission, vid, t, ready=True, go_time=None):
+    own = at_slot(mission, vid)
+    return StateMsg(
+        sender_id=vid, t_s=t, pos_ned_m=tuple(own.pos_ned_m), vel_ned_m_s=(0.0, 0.0, 0.0),
+        phase="form_up", slot=vid - 1, ready=ready, go_time_s=go_time,
+    )  # fmt: skip
+
+
+def test_step_is_pure_and_deterministic(mission):
+    state = initial_state(mission, 1)
+    inputs = StepInputs(0.0, at_slot(mission, 1), (peer_msg(mission, 2, 0.0),))
+    s1, o1 = step(state, inputs)
+    s2, o2 = step(state, inputs)
+    assert s1 == s2
+    assert np.array_equal(o1.setpoint.pos_ned_m, o2.setpoint.pos_ned_m)
+    assert o1.state_msg == o2.state_msg
+    assert state.peers == {}, "the input state is not modified"
+
+
+def test_waits_in_form_up_until_every_peer_is_ready(mission):
+    state = initial_state(mission, 1)
+    state, out = step(state, StepInputs(0.0, at_slot(mission, 1), (peer_msg(mission, 2, 0.0),)))
+    assert out.diagnostics.phase is Phase.FORM_UP and state.go_time_s is None
+    not_ready = peer_msg(mission, 3, 0.1, ready=False)
+    state, out = step(state, StepInputs(0.1, at_slot(mission, 1), (not_ready,)))
+    assert state.go_time_s is None
+    state, out = step(state, StepInputs(0.2, at_slot(mission, 1), (peer_msg(mission, 3, 0.2),)))
+    assert state.go_time_s == pytest.approx(0.2 + mission.go_delay_s)
+    assert out.state_msg.go_time_s == state.go_time_s
+    assert out.diagnostics.phase is Phase.FORM_UP
+    state, out = step(state, StepInputs(1.2, at_slot(mission, 1)))
+    assert out.diagnostics.phase is Phase.CRUISE
+
+
+def test_adopts_the_earliest_departure_time_heard(mission):
+    state = initial_state(mission, 2)
+    msgs = (peer_msg(mission, 1, 0.0, go_time=5.0), peer_msg(mission, 3, 0.0, go_time=4.0))
+    state, _ = step(state, StepInputs(0.0, at_slot(mission, 2), msgs))
+    assert state.go_time_s == 4.0
+
+
+def test_cruise_setpoint_is_the_slot_on_the_moving_reference(mission):
+    state = initial_state(mission, 3)
+    msgs = (peer_msg(mission, 1, 0.0, go_time=0.0), peer_msg(mission, 2, 0.0))
+    state, out = step(state, StepInputs(10.0, at_slot(mission, 3), msgs))
+    ref, vel = mission.route.reference(10.0)
+    expected = mission.tshape(ref).slot_ne_m(2)
+    assert np.allclose(out.setpoint.pos_ned_m[:2], expected)
+    assert out.setpoint.pos_ned_m[2] == -mission.altitude_m
+    assert np.allclose(out.setpoint.vel_ned_m_s[:2], vel)
+    assert out.setpoint.yaw_rad == pytest.approx(mission.heading_rad)
+    assert out.diagnostics.leader_id == 1
+
+
+def test_older_peer_messages_do_not_replace_newer_ones(mission):
+    state = initial_state(mission, 1)
+    new, old = peer_msg(mission, 2, 2.0), peer_msg(mission, 2, 1.0, ready=False)
+    state, _ = step(state, StepInputs(2.0, at_slot(mission, 1), (new, old)))
+    assert state.peers[2] == new
+
+
+def test_vehicle_id_out_of_range(mission):
+    with pytest.raises(ValueError, match=r"outside 1\.\.3"):
+        initial_state(mission, 4)
