@@ -69,7 +69,7 @@ class Mission:
             heading_rad=heading_rad(start, goal),
             altitude_m=m.altitude_m,
             arrival_tolerance_m=m.arrival_tolerance_m,
-            form_tolerance_m=min(1.0, m.arrival_tolerance_m),
+            form_tolerance_m=min(0.5, m.arrival_tolerance_m),
         )
 
     def tshape(self, reference_ne_m: np.ndarray) -> TShape:

@@ -82,3 +82,17 @@ def test_cli_writes_json_and_plot(tmp_path, capsys):
     assert (out / "trajectories.png").stat().st_size > 10_000
     assert (out / "result.json").exists() and (out / "series.npz").exists()
     assert "mission time" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name", ["paper_v3", "paper_v8"])
+def test_obstacle_enters_the_leaders_sensor_range_about_30_s_in(name):
+    import numpy as np
+
+    scenario = load_scenario(SCENARIOS / f"{name}.toml")
+    s = run_fast(scenario).series
+    leader_to_surface = (
+        np.linalg.norm(s.pos_ned_m[:, 0, :2] - s.obstacles_ne_m[:, 0, :], axis=1)
+        - s.obstacle_radii_m[0]
+    )
+    t_in_range = s.t_s[np.argmax(leader_to_surface <= scenario.sensor.range_m)]
+    assert 28.0 <= t_in_range <= 32.0
