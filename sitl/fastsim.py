@@ -20,8 +20,10 @@ from flightsw.core.config import Scenario
 from sitl.bus import InMemoryBus
 from sitl.dynamics import Multicopter, MulticopterParams, MulticopterState
 from sitl.obstacles import ObstacleWorld
+from sitl.perception_referee import PerceptionReferee
 from sitl.referee import Referee
-from sitl.result import SimMetrics, SimResult, SimSeries
+from sitl.result import ObstacleEvents, SimMetrics, SimResult, SimSeries
+from sitl.sensor import SensorEmulator
 from sitl.spawn import scenario_spawn_ne_m
 
 
@@ -50,6 +52,20 @@ def _consensus_leader(leaders: list[int]) -> int:
     return Counter(known).most_common(1)[0][0]
 
 
+def _earliest(times: list[float | None]) -> float | None:
+    known = [t for t in times if t is not None]
+    return min(known) if known else None
+
+
+def _first_times(by_obstacle: list[dict[int, float]], n: int) -> np.ndarray:
+    """``(k, n)`` first time per obstacle and vehicle index, NaN for never."""
+    out = np.full((len(by_obstacle), n), np.nan)
+    for j, firsts in enumerate(by_obstacle):
+        for i, t in firsts.items():
+            out[j, i] = t
+    return out
+
+
 def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimResult:
     """Fly ``scenario`` to completion (or its time limit) and return the result."""
     options = options or FastSimOptions()
@@ -71,6 +87,9 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
     truth = MulticopterState.at_rest(start)
     agents = [initial_state(mission, i + 1) for i in range(n)]
     referee = Referee(mission, scenario.swarm.min_separation_m)
+    sensor = SensorEmulator(scenario.sensor, n, np.random.default_rng([seed, 4]))
+    perception = PerceptionReferee(n, len(world))
+    headings = np.full(n, mission.heading_rad)
 
     max_ticks = math.ceil(scenario.mission.time_limit_s / dt) + 1
     linger_ticks = round(options.linger_s / dt)
@@ -85,12 +104,25 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         measured = truth.pos_ned_m
         if cfg.position_noise_m > 0.0:
             measured = measured + rng_noise.normal(0.0, cfg.position_noise_m, measured.shape)
-        phases, leaders, slots = [], [], []
+        obstacles_now = world.positions_ne_m(t)
+        own_detections: list[list] = [[] for _ in range(n)]
+        if sensor.due(t):
+            scan = sensor.scan(
+                t, measured[:, :2], truth.vel_ned_m_s[:, :2], headings,
+                obstacles_now, world.radii_m, truth.pos_ned_m[:, :2],
+            )  # fmt: skip
+            own_detections = scan.detections
+            for i in range(n):
+                perception.saw(t, i, scan.labels[i])
+                for det in scan.detections[i]:
+                    bus.publish(t, i, det)
+        phases, leaders, slots, diags = [], [], [], []
         for i in range(n):
             inputs = AgentInputs(
                 t_s=t,
                 own=VehicleState(measured[i], truth.vel_ned_m_s[i]),
                 messages=bus.receive(i),
+                detections=tuple(own_detections[i]),
             )
             agents[i], out = step(agents[i], inputs)
             pos_sp[i] = out.setpoint.pos_ned_m
@@ -100,8 +132,9 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
             phases.append(out.diagnostics.phase.value)
             leaders.append(out.diagnostics.leader_id)
             slots.append(out.diagnostics.slot)
+            diags.append(out.diagnostics)
 
-        obstacles_now = world.positions_ne_m(t)
+        perception.observe(t, diags, obstacles_now, world.velocity_ne_m_s)
         leader = _consensus_leader(leaders)
         departed = any(p != Phase.FORM_UP.value for p in phases)
         d_rms = referee.observe(
@@ -160,6 +193,24 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         realtime_factor=sim_time / wall if wall > 0 else math.inf,
         messages_sent=bus.sent,
         messages_lost=bus.lost,
+        messages_dropped=sum(sum(a.dropped.values()) for a in agents),
+        first_detection_s=_earliest(perception.first_detection_s),
+        threat_s=_earliest(perception.first_threat_s),
+        track_pos_rmse_m=perception.track_pos_rmse_m,
+        track_vel_rmse_m_s=perception.track_vel_rmse_m_s,
+        paper_vel_rmse_m_s=perception.paper_vel_rmse_m_s,
+        false_threats=perception.false_threats,
+        first_obstacle_violation_s=referee.first_obstacle_violation_s,
+        obstacle_events=[
+            ObstacleEvents(
+                first_detection_s=perception.first_detection_s[j],
+                confirmed_s=perception.first_confirmed_s[j],
+                threat_s=perception.first_threat_s[j],
+                seen_by=sorted(i + 1 for i in perception.first_seen_by[j]),
+                held_by=sorted(i + 1 for i in perception.first_held_by[j]),
+            )
+            for j in range(len(world))
+        ],
     )
     series = SimSeries(
         t_s=np.asarray(rec_t),
@@ -171,5 +222,10 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         leader_id=np.asarray(rec_leader),
         d_rms_m=np.asarray(rec_drms),
         goal_slots_ne_m=mission.tshape(np.asarray(route.goal_ne_m, float)).slots_ne_m()[:n],
+        track_pos_err_m=np.asarray(perception.pos_err_series).reshape(len(rec_t), len(world)),
+        track_vel_err_m_s=np.asarray(perception.vel_err_series).reshape(len(rec_t), len(world)),
+        tracks_held=np.asarray(perception.held_series).reshape(len(rec_t), len(world)),
+        first_seen_s=_first_times(perception.first_seen_by, n),
+        first_held_s=_first_times(perception.first_held_by, n),
     )
     return SimResult(metrics, series)

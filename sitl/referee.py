@@ -32,6 +32,7 @@ class Referee:
     min_obstacle_clearance_m: float = math.inf
     separation_violations: int = 0
     obstacle_violations: int = 0
+    first_obstacle_violation_s: float | None = None
     leader_changes: int = 0
     leader_id: int = 0
     _pairs_violating: np.ndarray | None = None
@@ -99,7 +100,10 @@ class Referee:
                 if self._obstacle_violating is not None
                 else np.zeros_like(violating)
             )
-            self.obstacle_violations += int(np.count_nonzero(violating & ~previous))
+            onsets = int(np.count_nonzero(violating & ~previous))
+            self.obstacle_violations += onsets
+            if onsets and self.first_obstacle_violation_s is None:
+                self.first_obstacle_violation_s = t_s
             self._obstacle_violating = violating
 
         if leader_id and leader_id != self.leader_id:

@@ -11,6 +11,19 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class ObstacleEvents:
+    """When the swarm first saw, tracked and feared one obstacle (any vehicle)."""
+
+    first_detection_s: float | None
+    confirmed_s: float | None
+    threat_s: float | None
+    seen_by: list[int]
+    """Vehicle ids whose own sensor returned it."""
+    held_by: list[int]
+    """Vehicle ids whose tracker held it (confirmed)."""
+
+
+@dataclass(frozen=True)
 class SimMetrics:
     """Mission metrics, as written by ``--json``. Times in s, distances in m, energy in J."""
 
@@ -38,6 +51,17 @@ class SimMetrics:
     realtime_factor: float
     messages_sent: int
     messages_lost: int
+    messages_dropped: int
+    """Received messages that failed validation (all vehicles)."""
+    first_detection_s: float | None
+    threat_s: float | None
+    track_pos_rmse_m: float | None
+    track_vel_rmse_m_s: float | None
+    paper_vel_rmse_m_s: float | None
+    """Velocity error of the paper's equation (3) estimate, same ticks and vehicles."""
+    false_threats: int
+    first_obstacle_violation_s: float | None
+    obstacle_events: list[ObstacleEvents]
 
     def to_json_dict(self) -> dict:
         def clean(v):
@@ -45,6 +69,8 @@ class SimMetrics:
                 return None
             if isinstance(v, list):
                 return [clean(x) for x in v]
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
             return v
 
         return {k: clean(v) for k, v in asdict(self).items()}
@@ -63,6 +89,11 @@ class SimSeries:
     leader_id: np.ndarray  # (T,) consensus leader (0 = unknown)
     d_rms_m: np.ndarray  # (T,) from ground truth
     goal_slots_ne_m: np.ndarray  # (n, 2) the formation at the goal
+    track_pos_err_m: np.ndarray  # (T, k) mean over vehicles holding the obstacle, NaN if none
+    track_vel_err_m_s: np.ndarray  # (T, k)
+    tracks_held: np.ndarray  # (T, k) how many vehicles hold a track of the obstacle
+    first_seen_s: np.ndarray  # (k, n) first own-sensor return per vehicle, NaN never
+    first_held_s: np.ndarray  # (k, n) first confirmed track per vehicle, NaN never
 
 
 @dataclass(frozen=True)
@@ -136,6 +167,14 @@ class SimResult:
             ("min obstacle clearance", fmt(m.min_obstacle_clearance_m, " m")),
             ("collisions", m.collisions),
             ("leader changes", m.leader_changes),
+            ("first detection", fmt(m.first_detection_s, " s")),
+            ("threat raised", fmt(m.threat_s, " s")),
+            (
+                "track error pos / vel",
+                f"{fmt(m.track_pos_rmse_m, ' m')} / "
+                f"{fmt(m.track_vel_rmse_m_s, ' m/s')} (paper eq. 3: "
+                f"{fmt(m.paper_vel_rmse_m_s, ' m/s')})",
+            ),
             ("path length (mean)", fmt(float(np.mean(m.path_length_m)), " m")),
             ("energy (mean)", fmt(float(np.mean(m.energy_j)) / 1000.0, " kJ")),
             (

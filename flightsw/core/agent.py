@@ -26,10 +26,20 @@ import numpy as np
 
 from flightsw.core.config import Scenario
 from flightsw.core.formation import formation_slots_fr_m
-from flightsw.core.messages import StateMsg
+from flightsw.core.messages import DetectionMsg, StateMsg
 from flightsw.core.metrics import d_rms_from_radii_m
+from flightsw.core.paper_estimate import Motion, filter_motion
 from flightsw.core.route import RouteProfile
+from flightsw.core.threat import Threat, ThreatParams, assess
+from flightsw.core.tracking import (
+    TrackerParams,
+    TrackerState,
+    ingest,
+    max_std_m,
+    predict_track,
+)
 from flightsw.core.tshape import TShape, fr_to_ne, heading_rad
+from flightsw.core.validate import check_message
 
 
 class Phase(StrEnum):
@@ -53,6 +63,9 @@ class Mission:
     arrival_tolerance_m: float
     form_tolerance_m: float
     """A vehicle is "in its slot" for departure when closer than this and nearly still."""
+    min_separation_m: float = 2.0
+    tracker: TrackerParams = field(default_factory=TrackerParams)
+    threat: ThreatParams = field(default_factory=ThreatParams)
     go_delay_s: float = 1.0
     """How far ahead the departure time is set, so every peer hears it first."""
 
@@ -70,10 +83,20 @@ class Mission:
             altitude_m=m.altitude_m,
             arrival_tolerance_m=m.arrival_tolerance_m,
             form_tolerance_m=min(0.5, m.arrival_tolerance_m),
+            min_separation_m=scenario.swarm.min_separation_m,
+            tracker=TrackerParams(
+                range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
+                bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
+            ),
         )
 
     def tshape(self, reference_ne_m: np.ndarray) -> TShape:
         return TShape(self.slots_fr_m, reference_ne_m, self.heading_rad)
+
+    @cached_property
+    def cruise_vel_ne_m_s(self) -> np.ndarray:
+        """The swarm's planned velocity along the route."""
+        return self.route.direction_ne * self.route.cruise_speed_m_s
 
     @cached_property
     def slot_offsets_ne_m(self) -> np.ndarray:
@@ -108,8 +131,27 @@ class Setpoint:
 class StepInputs:
     t_s: float
     own: VehicleState
-    messages: tuple[StateMsg, ...] = ()
-    """Peer messages received since the previous step, in arrival order."""
+    messages: tuple[object, ...] = ()
+    """Peer messages received since the previous step, in arrival order, not yet checked."""
+    detections: tuple[DetectionMsg, ...] = ()
+    """This vehicle's own sensor returns since the previous step."""
+
+
+@dataclass(frozen=True)
+class TrackView:
+    """A confirmed track as this vehicle sees it now (predicted to the step's time)."""
+
+    track_id: int
+    pos_ne_m: tuple[float, float]
+    vel_ne_m_s: tuple[float, float]
+    radius_m: float
+    pos_sigma_m: float
+    hits: int
+    motion: Motion
+    paper_v_obs_m_s: float
+    """Equation (3) from this vehicle's own last two returns (NaN if it has none)."""
+    paper_vel_ne_m_s: tuple[float, float]
+    paper_motion: Motion
 
 
 @dataclass(frozen=True)
@@ -121,6 +163,11 @@ class Diagnostics:
     reference_ne_m: tuple[float, float]
     d_rms_m: float
     peers_known: int
+    tracks: tuple[TrackView, ...] = ()
+    threat: Threat | None = None
+    """The most urgent raised threat, else the closest call, else None."""
+    dropped: Mapping[str, int] = field(default_factory=dict)
+    """Received messages dropped so far, by reason."""
 
 
 @dataclass(frozen=True)
@@ -140,6 +187,8 @@ class AgentState:
     go_time_s: float | None = None
     peers: Mapping[int, StateMsg] = field(default_factory=dict)
     """Latest message of each peer, by vehicle id."""
+    tracker: TrackerState = field(default_factory=TrackerState)
+    dropped: Mapping[str, int] = field(default_factory=dict)
 
 
 def initial_state(mission: Mission, vehicle_id: int) -> AgentState:
@@ -149,15 +198,76 @@ def initial_state(mission: Mission, vehicle_id: int) -> AgentState:
     return AgentState(mission=mission, vehicle_id=vehicle_id, slot=vehicle_id - 1)
 
 
-def _merge_peers(state: AgentState, messages: tuple[StateMsg, ...]) -> dict[int, StateMsg]:
+def _receive(
+    state: AgentState, messages: tuple[object, ...]
+) -> tuple[dict[int, StateMsg], list[DetectionMsg], Mapping[str, int]]:
+    """Check every received message; keep the newest state of each peer and the detections."""
     peers = dict(state.peers)
+    detections: list[DetectionMsg] = []
+    dropped = state.dropped
     for msg in messages:
-        if msg.sender_id == state.vehicle_id:
+        reason = check_message(msg, state.mission.size, state.vehicle_id)
+        if reason is not None:
+            dropped = {**dropped, reason: dropped.get(reason, 0) + 1}
+        elif isinstance(msg, DetectionMsg):
+            detections.append(msg)
+        else:
+            old = peers.get(msg.sender_id)
+            if old is None or msg.t_s >= old.t_s:
+                peers[msg.sender_id] = msg
+    return peers, detections, dropped
+
+
+def _perceive(
+    state: AgentState,
+    detections: list[DetectionMsg],
+    t_s: float,
+    own_ne: tuple[float, ...],
+    reference_ne: np.ndarray,
+    phase: Phase,
+) -> tuple[TrackerState, tuple[TrackView, ...], Threat | None]:
+    """Fuse own and peers' detections; assess every confirmed track against the plan."""
+    mission = state.mission
+    params = mission.tracker
+    tracker = state.tracker
+    if detections or tracker.tracks or tracker.pending:
+        tracker = ingest(tracker, detections, t_s, params)
+    if not tracker.tracks:
+        return tracker, (), None
+    planned_vel = np.zeros(2) if phase is Phase.ARRIVED else mission.cruise_vel_ne_m_s
+    offsets = mission.slot_offsets_ne_m[: mission.size]
+    views, threats = [], []
+    for track in tracker.tracks:
+        if not track.confirmed:
             continue
-        old = peers.get(msg.sender_id)
-        if old is None or msg.t_s >= old.t_s:
-            peers[msg.sender_id] = msg
-    return peers
+        now = predict_track(track, t_s, params)
+        threats.append(
+            assess(track, t_s, reference_ne, planned_vel, offsets,
+                   mission.min_separation_m, params, mission.threat)
+        )  # fmt: skip
+        pos, vel = now.pos_ne_m.tolist(), now.vel_ne_m_s.tolist()
+        own = track.paper.get(state.vehicle_id)
+        fresh = own is not None and t_s - own.t_s <= 1.0
+        views.append(
+            TrackView(
+                track_id=track.track_id,
+                pos_ne_m=(pos[0], pos[1]),
+                vel_ne_m_s=(vel[0], vel[1]),
+                radius_m=track.radius_m,
+                pos_sigma_m=max_std_m(now.P[:2, :2]),
+                hits=track.hits,
+                motion=filter_motion(pos, vel, own_ne),
+                paper_v_obs_m_s=own.v_obs_m_s if fresh else math.nan,
+                paper_vel_ne_m_s=own.velocity_ne_m_s if fresh else (math.nan, math.nan),
+                paper_motion=own.motion if fresh else Motion.UNKNOWN,
+            )
+        )
+    raised = [th for th in threats if th.raised]
+    if raised:
+        threat = min(raised, key=lambda th: th.time_to_impact_s)
+    else:
+        threat = min(threats, key=lambda th: th.miss_distance_m - th.danger_radius_m, default=None)
+    return tracker, tuple(views), threat
 
 
 def _reference(mission: Mission, phase: Phase, go_time_s: float | None, t_s: float):
@@ -171,7 +281,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     """Advance one vehicle's decisions by one tick. Pure: same inputs, same outputs."""
     mission = state.mission
     t = inputs.t_s
-    peers = _merge_peers(state, inputs.messages)
+    peers, peer_detections, dropped = _receive(state, inputs.messages)
     pos = tuple(inputs.own.pos_ned_m.tolist())
     vel = tuple(inputs.own.vel_ned_m_s.tolist())
     own_ne = pos[:2]
@@ -204,6 +314,10 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t)
         slot_ne = ref_ne + mission.slot_offsets_ne_m[state.slot]
 
+    tracker, tracks, threat = _perceive(
+        state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase
+    )
+
     down_m = -mission.altitude_m
     setpoint = Setpoint(
         pos_ned_m=np.array([slot_ne[0], slot_ne[1], down_m]),
@@ -228,8 +342,13 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         reference_ne_m=(float(ref_ne[0]), float(ref_ne[1])),
         d_rms_m=_d_rms_known(mission, state, own_ne, peers),
         peers_known=len(peers),
+        tracks=tracks,
+        threat=threat,
+        dropped=dropped,
     )
-    new_state = AgentState(state.mission, state.vehicle_id, phase, state.slot, go_time, peers)
+    new_state = AgentState(
+        state.mission, state.vehicle_id, phase, state.slot, go_time, peers, tracker, dropped
+    )
     return new_state, StepOutputs(setpoint, msg, diagnostics)
 
 

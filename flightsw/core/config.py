@@ -97,12 +97,23 @@ class MissionConfig(_Section):
 
 
 class SensorConfig(_Section):
-    """The onboard obstacle sensor: range, noise (1 sigma) and rate."""
+    """The onboard obstacle sensor: range, noise (1 sigma) and rate; the optional
+    imperfections are off by default."""
 
     range_m: PositiveFloat = 25.0
     range_noise_m: NonNegativeFloat = 0.2
     bearing_noise_rad: NonNegativeFloat = 0.01
     rate_hz: Annotated[float, Meta(gt=0.0, le=100.0)] = 10.0
+    fov_deg: Annotated[float, Meta(gt=0.0, le=360.0)] = 360.0
+    """Field of view, centred on the vehicle's heading."""
+    dropout: Probability = 0.0
+    """Probability that a return which should be there is missed."""
+    clutter_per_scan: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.0
+    """Mean number of false returns per scan (Poisson), anywhere in range."""
+    occlusion: bool = False
+    """A nearer obstacle hides one behind it."""
+    carried_by: list[Annotated[int, Meta(ge=1)]] | None = None
+    """Vehicle ids that carry the sensor (default: all)."""
 
 
 class ObstacleConfig(_Section):

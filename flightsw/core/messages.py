@@ -23,3 +23,22 @@ class StateMsg(msgspec.Struct, frozen=True, kw_only=True, tag="state"):
     slot: int
     ready: bool
     go_time_s: float | None = None
+
+
+class DetectionMsg(msgspec.Struct, frozen=True, kw_only=True, tag="detection"):
+    """One sensor return about one obstacle (the paper's D, θ_LOL, θ_LOR), swarm frame.
+
+    Bearings are radians clockwise from north, as seen from the observer; the left edge has
+    the smaller bearing. ``observer_*`` is where the observing vehicle was and how it moved.
+    """
+
+    v: int = WIRE_VERSION
+    sender_id: int
+    seq: int
+    t_s: float
+    observer_ne_m: tuple[float, float]
+    observer_vel_ne_m_s: tuple[float, float]
+    range_m: float
+    bearing_rad: float
+    left_edge_rad: float
+    right_edge_rad: float

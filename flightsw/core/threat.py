@@ -1,0 +1,100 @@
+"""Threat assessment: does a tracked obstacle's predicted motion meet the swarm's plan?
+
+The swarm's planned motion is its formation slots moving with the reference (the desired
+centroid) at the planned velocity; the obstacle's is its track, constant velocity. For each
+slot the closest point of approach (CPA) within the horizon is found in closed form; the
+slot that comes closest defines:
+
+- ``time_to_impact_s``: time of that CPA from now;
+- ``point_of_impact_ne_m``: the obstacle's predicted position then (the paper's point of
+  impact);
+- ``d_impact_m``: distance from the swarm's reference now to the point of impact;
+- ``danger_radius_m``: the Danger Zone around the point of impact, obstacle radius plus the
+  safety distance plus ``k_sigma`` standard deviations of the track's predicted position
+  error at that time (so a poorly known obstacle gets a wider berth).
+
+A threat is raised when a slot's CPA distance falls inside the danger radius, i.e. the danger
+zone intersects the formation's swept area within the horizon.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsw.core.tracking import Track, TrackerParams, max_std_m, predict_track
+
+
+@dataclass(frozen=True)
+class ThreatParams:
+    horizon_s: float = 60.0
+    k_sigma: float = 2.0
+
+
+@dataclass(frozen=True)
+class Threat:
+    track_id: int
+    raised: bool
+    time_to_impact_s: float
+    point_of_impact_ne_m: tuple[float, float]
+    d_impact_m: float
+    danger_radius_m: float
+    miss_distance_m: float
+    """Predicted closest distance between a slot and the obstacle's centre."""
+    closest_slot: int
+    obstacle_radius_m: float
+
+
+def closest_approach(
+    rel_pos_m: np.ndarray, rel_vel_m_s: np.ndarray, horizon_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """CPA of points moving at a common relative velocity, within ``[0, horizon_s]``.
+
+    ``rel_pos_m`` ``(k, 2)``: obstacle minus each point now; ``rel_vel_m_s`` ``(2,)``:
+    obstacle velocity minus the points' velocity. Returns ``(t_cpa_s (k,), miss_m (k,))``.
+    """
+    rel_pos = np.atleast_2d(np.asarray(rel_pos_m, dtype=float))
+    w = np.asarray(rel_vel_m_s, dtype=float)
+    ww = float(w @ w)
+    if ww < 1e-12:
+        t = np.zeros(len(rel_pos))
+    else:
+        t = np.clip(-(rel_pos @ w) / ww, 0.0, horizon_s)
+    miss = np.linalg.norm(rel_pos + t[:, None] * w, axis=1)
+    return t, miss
+
+
+def assess(
+    track: Track,
+    t_s: float,
+    reference_ne_m: np.ndarray,
+    planned_vel_ne_m_s: np.ndarray,
+    slot_offsets_ne_m: np.ndarray,
+    min_separation_m: float,
+    tracker: TrackerParams,
+    params: ThreatParams,
+) -> Threat:
+    """Assess one track (estimated at or before ``t_s``) against the swarm's plan."""
+    now = predict_track(track, t_s, tracker)
+    slots_now = np.asarray(reference_ne_m) + np.asarray(slot_offsets_ne_m)
+    t_cpa, miss = closest_approach(
+        now.pos_ne_m - slots_now, now.vel_ne_m_s - np.asarray(planned_vel_ne_m_s), params.horizon_s
+    )
+    j = int(np.argmin(miss))
+    tau = float(t_cpa[j])
+    at_impact = predict_track(now, t_s + tau, tracker)
+    sigma = max_std_m(at_impact.P[:2, :2])
+    danger = track.radius_m + min_separation_m + params.k_sigma * sigma
+    poi = at_impact.pos_ne_m
+    return Threat(
+        track_id=track.track_id,
+        raised=bool(miss[j] < danger),
+        time_to_impact_s=tau,
+        point_of_impact_ne_m=(float(poi[0]), float(poi[1])),
+        d_impact_m=float(np.linalg.norm(poi - np.asarray(reference_ne_m))),
+        danger_radius_m=danger,
+        miss_distance_m=float(miss[j]),
+        closest_slot=j,
+        obstacle_radius_m=track.radius_m,
+    )

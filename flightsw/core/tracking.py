@@ -1,0 +1,363 @@
+"""Obstacle tracker: one shared obstacle picture from every vehicle's detections.
+
+Each obstacle is a constant-velocity Kalman filter (filterpy's ``predict`` / ``update``) on
+the state ``x = [north_m, east_m, v_north_m_s, v_east_m_s]`` in the swarm frame.
+
+Measurement model — a *converted measurement* filter: each (range, bearing) return is turned
+into a Cartesian position ``z = observer + r (cos b, sin b)`` with the covariance
+``R = J diag(σ_r², σ_b²) Jᵀ`` (J the Jacobian of that conversion at the measurement). We chose
+it over an EKF on range/bearing because detections come from many observers at different
+places: in Cartesian form they all update one linear filter with no per-observer
+linearisation, and at the sensor's ranges (r σ_b ≈ 0.25 m at 25 m) the conversion bias is
+negligible against σ_r.
+
+Around the filter:
+- gating: a detection may update a track only if its squared Mahalanobis distance to the
+  track's prediction is under the chi-square gate (2 dof);
+- association: the detections of one scan (one observer, one time) and the tracks are
+  matched by an optimal assignment (scipy) of Mahalanobis costs under the gate; a detection
+  that fits no track starts a tentative one;
+- confirmation: M hits within a window; a tentative track that does not make it is dropped;
+  a confirmed track is dropped when no detection has refreshed it for ``stale_s``;
+- radius: from the edge bearings, ``R = D sin((θ_right − θ_left) / 2)``, averaged over hits;
+- out-of-order input: detections are held for ``reorder_lag_s`` and processed in time order;
+  one that arrives later than that (older than what was already processed) is dropped and
+  counted. The picture therefore lags real time by ``reorder_lag_s``, and every consumer
+  predicts the tracks forward to its own time.
+
+Beside the filter, each track keeps the paper's own estimate (equations 1–3) per observer,
+so the filter's gain over it is measured (:mod:`flightsw.core.paper_estimate`).
+
+Pure: time comes in with each call, nothing is modified in place.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from functools import cache
+
+import numpy as np
+from filterpy.kalman import predict as kf_predict
+from filterpy.kalman import update as kf_update
+from scipy.optimize import linear_sum_assignment
+from scipy.stats import chi2
+
+from flightsw.core.messages import DetectionMsg
+from flightsw.core.paper_estimate import PaperEstimate, paper_estimate
+
+H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    range_sigma_m: float = 0.2
+    bearing_sigma_rad: float = 0.01
+    accel_sigma_m_s2: float = 0.3
+    """Process noise: white acceleration of the obstacle (a CV target that may turn gently)."""
+    initial_speed_sigma_m_s: float = 3.0
+    """Prior on an unseen obstacle's speed (the fastest obstacle we plan for)."""
+    gate_probability: float = 0.9999
+    """Of a true return falling inside its track's gate. Many observers update one track
+    tens of times a second, so a looser gate lets chance outliers seed duplicate tracks."""
+    confirm_hits: int = 3
+    confirm_window_s: float = 0.6
+    stale_s: float = 2.0
+    reorder_lag_s: float = 0.25
+    max_tracks: int = 64
+
+    @property
+    def gate_chi2(self) -> float:
+        return _chi2_gate(self.gate_probability)
+
+
+@cache
+def _chi2_gate(p: float) -> float:
+    return float(chi2.ppf(p, df=2))
+
+
+@dataclass(frozen=True)
+class Track:
+    """One obstacle's filter. ``x`` ``(4,)`` [n, e, vn, ve], ``P`` ``(4, 4)`` at ``t_s``."""
+
+    track_id: int
+    x: np.ndarray
+    P: np.ndarray
+    t_s: float
+    first_s: float
+    last_hit_s: float
+    hits: int
+    confirmed: bool
+    radius_sum_m: float
+    radius_n: int
+    paper: Mapping[int, PaperEstimate] = field(default_factory=dict)
+    """The paper's estimate, per observing vehicle id (latest)."""
+
+    @property
+    def radius_m(self) -> float:
+        return self.radius_sum_m / max(1, self.radius_n)
+
+    @property
+    def pos_ne_m(self) -> np.ndarray:
+        return self.x[:2]
+
+    @property
+    def vel_ne_m_s(self) -> np.ndarray:
+        return self.x[2:]
+
+
+@dataclass(frozen=True)
+class TrackerState:
+    tracks: tuple[Track, ...] = ()
+    pending: tuple[DetectionMsg, ...] = ()
+    """Detections held back for re-ordering, sorted by time."""
+    processed_until_s: float = -math.inf
+    next_id: int = 1
+    late_dropped: int = 0
+    gated_out: int = 0
+
+
+def transition(dt_s: float) -> np.ndarray:
+    F = np.eye(4)
+    F[0, 2] = F[1, 3] = dt_s
+    return F
+
+
+def process_noise(dt_s: float, accel_sigma_m_s2: float) -> np.ndarray:
+    """Piecewise white-noise acceleration, per axis ``σ² [[dt⁴/4, dt³/2], [dt³/2, dt²]]``.
+
+    The matrix filterpy's ``Q_discrete_white_noise(dim=2, block_size=2,
+    order_by_dim=False)`` builds (a unit test holds them equal), written out because it is
+    built for every prediction and the general routine costs more than the filter step.
+    """
+    var = accel_sigma_m_s2 * accel_sigma_m_s2
+    a, b, c = var * dt_s**4 / 4.0, var * dt_s**3 / 2.0, var * dt_s * dt_s
+    return np.array([[a, 0.0, b, 0.0], [0.0, a, 0.0, b], [b, 0.0, c, 0.0], [0.0, b, 0.0, c]])
+
+
+def max_std_m(P2: np.ndarray) -> float:
+    """Square root of the largest eigenvalue of a 2x2 covariance (closed form)."""
+    a, b, d = float(P2[0, 0]), float(P2[0, 1]), float(P2[1, 1])
+    return math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
+
+
+def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
+    """The track's state predicted to ``t_s`` (no-op when ``t_s`` is not later)."""
+    dt = t_s - track.t_s
+    if dt <= 0.0:
+        return track
+    x, P = kf_predict(track.x, track.P, transition(dt), process_noise(dt, params.accel_sigma_m_s2))
+    return Track(
+        track.track_id, x, P, t_s, track.first_s, track.last_hit_s, track.hits,
+        track.confirmed, track.radius_sum_m, track.radius_n, track.paper,
+    )  # fmt: skip
+
+
+def measurement(det: DetectionMsg, params: TrackerParams) -> tuple[np.ndarray, np.ndarray]:
+    """Converted Cartesian position ``(2,)`` of a detection and its covariance ``(2, 2)``."""
+    r, b = det.range_m, det.bearing_rad
+    c, s = math.cos(b), math.sin(b)
+    z = np.array([det.observer_ne_m[0] + r * c, det.observer_ne_m[1] + r * s])
+    J = np.array([[c, -r * s], [s, r * c]])
+    R = J @ np.diag([params.range_sigma_m**2, params.bearing_sigma_rad**2]) @ J.T
+    return z, R
+
+
+def radius_from_edges_m(det: DetectionMsg) -> float:
+    """Obstacle radius from the angle its edges subtend: ``D sin(half-angle)``."""
+    half = 0.5 * math.remainder(det.right_edge_rad - det.left_edge_rad, 2.0 * math.pi)
+    return det.range_m * math.sin(min(abs(half), 0.5 * math.pi))
+
+
+def mahalanobis_sq(track: Track, z: np.ndarray, R: np.ndarray) -> float:
+    y = z - track.x[:2]
+    S = track.P[:2, :2] + R
+    return float(y @ np.linalg.solve(S, y))
+
+
+def _new_track(det: DetectionMsg, track_id: int, params: TrackerParams) -> Track:
+    z, R = measurement(det, params)
+    P = np.zeros((4, 4))
+    P[:2, :2] = R
+    P[2, 2] = P[3, 3] = params.initial_speed_sigma_m_s**2
+    return Track(
+        track_id=track_id,
+        x=np.array([z[0], z[1], 0.0, 0.0]),
+        P=P,
+        t_s=det.t_s,
+        first_s=det.t_s,
+        last_hit_s=det.t_s,
+        hits=1,
+        confirmed=params.confirm_hits <= 1,
+        radius_sum_m=radius_from_edges_m(det),
+        radius_n=1,
+        paper={det.sender_id: paper_estimate(None, det)},
+    )
+
+
+def _update(
+    track: Track,
+    dets: list[DetectionMsg],
+    meas: list[tuple[np.ndarray, np.ndarray]],
+    params: TrackerParams,
+) -> Track:
+    """Update a track with every return given to it at one time (one per observer).
+
+    Returns of the same instant with independent noise are fused in information form into
+    one measurement, ``R = (Σ R_i⁻¹)⁻¹``, ``z = R Σ R_i⁻¹ z_i``: for a linear filter this equals
+    updating with each in turn, at a fraction of the cost.
+    """
+    if len(meas) == 1:
+        z, R = meas[0]
+    else:
+        infos = [np.linalg.inv(R_i) for _, R_i in meas]
+        R = np.linalg.inv(sum(infos))
+        z = R @ sum(info @ z_i for info, (z_i, _) in zip(infos, meas, strict=True))
+        R = 0.5 * (R + R.T)
+    x, P = kf_update(track.x, track.P, z, R, H)
+    t = dets[0].t_s
+    hits = track.hits + len(dets)
+    confirmed = track.confirmed or (
+        hits >= params.confirm_hits and t - track.first_s <= params.confirm_window_s
+    )
+    paper = dict(track.paper)
+    for det in dets:
+        paper[det.sender_id] = paper_estimate(track.paper.get(det.sender_id), det)
+    return Track(
+        track_id=track.track_id,
+        x=x,
+        P=0.5 * (P + P.T),
+        t_s=t,
+        first_s=track.first_s,
+        last_hit_s=t,
+        hits=hits,
+        confirmed=confirmed,
+        radius_sum_m=track.radius_sum_m + sum(radius_from_edges_m(d) for d in dets),
+        radius_n=track.radius_n + len(dets),
+        paper=paper,
+    )
+
+
+def _associate(
+    tracks: list[Track], meas: list[tuple[np.ndarray, np.ndarray]], gate: float
+) -> tuple[dict[int, int], np.ndarray]:
+    """Optimal one-to-one assignment of one observer's returns to tracks under the gate.
+
+    Returns ``{return index: track index}`` and the cost matrix (squared Mahalanobis)."""
+    if not tracks:
+        return {}, np.full((len(meas), 0), np.inf)
+    cost = np.array([[mahalanobis_sq(tr, z, R) for tr in tracks] for z, R in meas])
+    rows, cols = linear_sum_assignment(np.where(cost <= gate, cost, 1e9))
+    pairs = zip(rows, cols, strict=True)
+    return {int(r): int(c) for r, c in pairs if cost[r, c] <= gate}, cost
+
+
+def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) -> TrackerState:
+    """Take in every return of one instant, from one or more observers."""
+    t = scan[0].t_s
+    tracks = [predict_track(tr, t, params) for tr in state.tracks]
+    gate = params.gate_chi2
+    meas_all = [measurement(d, params) for d in scan]
+    by_observer: dict[int, list[int]] = {}
+    for i, det in enumerate(scan):
+        by_observer.setdefault(det.sender_id, []).append(i)
+    given: dict[int, list[int]] = {}
+    next_id, gated_out = state.next_id, state.gated_out
+    new_tracks: list[Track] = []
+    for indices in by_observer.values():
+        assigned, cost = _associate(tracks, [meas_all[i] for i in indices], gate)
+        for k, i in enumerate(indices):
+            if k in assigned:
+                given.setdefault(assigned[k], []).append(i)
+            elif bool((cost[k] <= gate).any()):
+                # Inside a track's gate but not given to it: a second return near one
+                # obstacle in one scan, not a new obstacle.
+                gated_out += 1
+            elif len(tracks) + len(new_tracks) < params.max_tracks:
+                gated_out += bool(tracks)
+                new_tracks.append(_new_track(scan[i], next_id, params))
+                next_id += 1
+    kept = list(state.tracks)
+    for j, indices in given.items():
+        dets = [scan[i] for i in indices]
+        kept[j] = _update(tracks[j], dets, [meas_all[i] for i in indices], params)
+    return replace(
+        state,
+        tracks=_merge_duplicates(kept + new_tracks, t, params),
+        next_id=next_id,
+        gated_out=gated_out,
+    )
+
+
+def _merge_duplicates(tracks: list[Track], t_s: float, params: TrackerParams) -> tuple:
+    """Drop a track that is statistically the same obstacle as a stronger one.
+
+    Several observers may each start a track on a new obstacle in the same instant, and a
+    chance outlier may seed one beside a true track. Tracks are compared by the Mahalanobis
+    distance of their predicted positions under their summed covariances; the one with
+    fewer hits (then the younger) goes.
+    """
+    if len(tracks) < 2:
+        return tuple(tracks)
+    now = [predict_track(tr, t_s, params) for tr in tracks]
+    order = sorted(range(len(tracks)), key=lambda i: (-tracks[i].hits, tracks[i].track_id))
+    kept: list[int] = []
+    for i in order:
+        same = False
+        for k in kept:
+            y = now[i].x[:2] - now[k].x[:2]
+            S = now[i].P[:2, :2] + now[k].P[:2, :2]
+            if float(y @ np.linalg.solve(S, y)) <= params.gate_chi2:
+                same = True
+                break
+        if not same:
+            kept.append(i)
+    return tuple(tracks[i] for i in sorted(kept))
+
+
+def ingest(
+    state: TrackerState,
+    detections: Iterable[DetectionMsg],
+    t_s: float,
+    params: TrackerParams,
+) -> TrackerState:
+    """Take in new detections and process those older than ``t_s - reorder_lag_s``."""
+    late = 0
+    pending = list(state.pending)
+    for det in detections:
+        if det.t_s <= state.processed_until_s:
+            late += 1
+        else:
+            pending.append(det)
+    pending.sort(key=lambda d: (d.t_s, d.sender_id, d.seq))
+    horizon = t_s - params.reorder_lag_s
+    due = [d for d in pending if d.t_s <= horizon]
+    rest = tuple(d for d in pending if d.t_s > horizon)
+    state = replace(state, pending=rest, late_dropped=state.late_dropped + late)
+    i = 0
+    while i < len(due):
+        j = i
+        while j < len(due) and due[j].t_s == due[i].t_s:
+            j += 1
+        state = _scan(state, due[i:j], params)
+        i = j
+    if due:
+        state = replace(state, processed_until_s=max(state.processed_until_s, due[-1].t_s))
+    return _prune(state, t_s, params)
+
+
+def _prune(state: TrackerState, t_s: float, params: TrackerParams) -> TrackerState:
+    lag = params.reorder_lag_s
+    keep = tuple(
+        tr
+        for tr in state.tracks
+        if (tr.confirmed and t_s - lag - tr.last_hit_s <= params.stale_s)
+        or (not tr.confirmed and t_s - lag - tr.first_s <= params.confirm_window_s)
+    )
+    return state if len(keep) == len(state.tracks) else replace(state, tracks=keep)
+
+
+def confirmed_tracks(state: TrackerState, t_s: float, params: TrackerParams) -> list[Track]:
+    """Confirmed tracks predicted to ``t_s``."""
+    return [predict_track(tr, t_s, params) for tr in state.tracks if tr.confirmed]

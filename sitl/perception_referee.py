@@ -1,0 +1,120 @@
+"""Judges the swarm's obstacle picture against the true obstacles.
+
+Each tick, every vehicle's confirmed tracks are matched to the true obstacles (nearest within
+a gate) and their errors accumulated; tracks that match nothing are false tracks, and a threat
+raised on one is a false threat. The paper's equation-(3) estimate of each vehicle is scored
+against the same truth, so the filter's gain over it is measured.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightsw.core.agent import Diagnostics
+
+MATCH_GATE_M = 5.0
+
+
+@dataclass
+class PerceptionReferee:
+    n: int
+    k: int
+    first_detection_s: list[float | None] = field(default_factory=list)
+    first_confirmed_s: list[float | None] = field(default_factory=list)
+    first_threat_s: list[float | None] = field(default_factory=list)
+    first_held_by: list[dict[int, float]] = field(default_factory=list)
+    """Per obstacle: vehicle index -> first time its tracker held the obstacle."""
+    first_seen_by: list[dict[int, float]] = field(default_factory=list)
+    """Per obstacle: vehicle index -> first time its own sensor returned it."""
+    false_threats: int = 0
+    false_tracks_ticks: int = 0
+    _pos_sq: float = 0.0
+    _vel_sq: float = 0.0
+    _paper_sq: float = 0.0
+    _count: int = 0
+    _paper_count: int = 0
+    _false_raised: set[tuple[int, int]] = field(default_factory=set)
+    pos_err_series: list[list[float]] = field(default_factory=list)
+    vel_err_series: list[list[float]] = field(default_factory=list)
+    held_series: list[list[int]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.first_detection_s = [None] * self.k
+        self.first_confirmed_s = [None] * self.k
+        self.first_threat_s = [None] * self.k
+        self.first_held_by = [{} for _ in range(self.k)]
+        self.first_seen_by = [{} for _ in range(self.k)]
+
+    def saw(self, t_s: float, vehicle: int, labels: list[int]) -> None:
+        for j in labels:
+            if j >= 0:
+                if self.first_detection_s[j] is None:
+                    self.first_detection_s[j] = t_s
+                self.first_seen_by[j].setdefault(vehicle, t_s)
+
+    def observe(
+        self,
+        t_s: float,
+        diagnostics: list[Diagnostics],
+        obstacles_ne_m: np.ndarray,
+        obstacle_vel_ne_m_s: np.ndarray,
+    ) -> None:
+        pos_err = [[] for _ in range(self.k)]
+        vel_err = [[] for _ in range(self.k)]
+        for i, diag in enumerate(diagnostics):
+            matched: dict[int, int] = {}
+            for view in diag.tracks:
+                j = self._match(view.pos_ne_m, obstacles_ne_m)
+                if j is None:
+                    self.false_tracks_ticks += 1
+                    continue
+                matched[view.track_id] = j
+                ep = math.dist(view.pos_ne_m, obstacles_ne_m[j])
+                ev = math.dist(view.vel_ne_m_s, obstacle_vel_ne_m_s[j])
+                pos_err[j].append(ep)
+                vel_err[j].append(ev)
+                self._pos_sq += ep * ep
+                self._vel_sq += ev * ev
+                self._count += 1
+                if self.first_confirmed_s[j] is None:
+                    self.first_confirmed_s[j] = t_s
+                self.first_held_by[j].setdefault(i, t_s)
+                if math.isfinite(view.paper_vel_ne_m_s[0]):
+                    e = math.dist(view.paper_vel_ne_m_s, obstacle_vel_ne_m_s[j])
+                    self._paper_sq += e * e
+                    self._paper_count += 1
+            threat = diag.threat
+            if threat is not None and threat.raised:
+                j = matched.get(threat.track_id)
+                if j is None:
+                    key = (i, threat.track_id)
+                    if key not in self._false_raised:
+                        self._false_raised.add(key)
+                        self.false_threats += 1
+                elif self.first_threat_s[j] is None:
+                    self.first_threat_s[j] = t_s
+        self.pos_err_series.append([float(np.mean(e)) if e else math.nan for e in pos_err])
+        self.vel_err_series.append([float(np.mean(e)) if e else math.nan for e in vel_err])
+        self.held_series.append([len(e) for e in pos_err])
+
+    def _match(self, pos_ne_m, obstacles_ne_m) -> int | None:
+        if not len(obstacles_ne_m):
+            return None
+        d = np.hypot(*(np.asarray(obstacles_ne_m) - np.asarray(pos_ne_m)).T)
+        j = int(np.argmin(d))
+        return j if d[j] <= MATCH_GATE_M else None
+
+    @property
+    def track_pos_rmse_m(self) -> float | None:
+        return math.sqrt(self._pos_sq / self._count) if self._count else None
+
+    @property
+    def track_vel_rmse_m_s(self) -> float | None:
+        return math.sqrt(self._vel_sq / self._count) if self._count else None
+
+    @property
+    def paper_vel_rmse_m_s(self) -> float | None:
+        return math.sqrt(self._paper_sq / self._paper_count) if self._paper_count else None
