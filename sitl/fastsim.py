@@ -206,6 +206,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
                 first_detection_s=perception.first_detection_s[j],
                 confirmed_s=perception.first_confirmed_s[j],
                 threat_s=perception.first_threat_s[j],
+                threat_danger_radius_m=perception.threat_danger_radius_m[j],
                 seen_by=sorted(i + 1 for i in perception.first_seen_by[j]),
                 held_by=sorted(i + 1 for i in perception.first_held_by[j]),
             )

@@ -17,6 +17,7 @@ class ObstacleEvents:
     first_detection_s: float | None
     confirmed_s: float | None
     threat_s: float | None
+    threat_danger_radius_m: float | None
     seen_by: list[int]
     """Vehicle ids whose own sensor returned it."""
     held_by: list[int]

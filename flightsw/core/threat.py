@@ -10,11 +10,18 @@ slot that comes closest defines:
   impact);
 - ``d_impact_m``: distance from the swarm's reference now to the point of impact;
 - ``danger_radius_m``: the Danger Zone around the point of impact, obstacle radius plus the
-  safety distance plus ``k_sigma`` standard deviations of the track's predicted position
-  error at that time (so a poorly known obstacle gets a wider berth).
+  safety distance plus ``k_sigma`` standard deviations of the track's position error at that
+  time (so a poorly known obstacle gets a wider berth). The error is the track's present
+  uncertainty carried forward by the motion model, ``F P Fᵀ``, without the process noise:
+  the filter's manoeuvre noise held over tens of seconds would make every obstacle a threat,
+  and a manoeuvre shows up in the track itself and is assessed again the next step.
 
 A threat is raised when a slot's CPA distance falls inside the danger radius, i.e. the danger
-zone intersects the formation's swept area within the horizon.
+zone intersects the formation's swept area within the horizon, once the track's velocity is
+known well enough to plan against (its standard deviation under ``settle_speed_sigma_m_s``).
+A fresh track starts with the prior speed uncertainty of an unseen obstacle, which would
+make its first danger zones tens of metres wide; it settles within about a second under the
+swarm's returns. An impact closer than ``urgent_s`` is raised at once, settled or not.
 """
 
 from __future__ import annotations
@@ -23,13 +30,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightsw.core.tracking import Track, TrackerParams, max_std_m, predict_track
+from flightsw.core.tracking import Track, TrackerParams, max_std_m, predict_track, transition
 
 
 @dataclass(frozen=True)
 class ThreatParams:
     horizon_s: float = 60.0
     k_sigma: float = 2.0
+    settle_speed_sigma_m_s: float = 0.5
+    urgent_s: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -83,13 +92,14 @@ def assess(
     )
     j = int(np.argmin(miss))
     tau = float(t_cpa[j])
-    at_impact = predict_track(now, t_s + tau, tracker)
-    sigma = max_std_m(at_impact.P[:2, :2])
+    F = transition(tau)
+    poi = (F @ now.x)[:2]
+    sigma = max_std_m((F @ now.P @ F.T)[:2, :2])
     danger = track.radius_m + min_separation_m + params.k_sigma * sigma
-    poi = at_impact.pos_ne_m
+    settled = max_std_m(now.P[2:, 2:]) <= params.settle_speed_sigma_m_s
     return Threat(
         track_id=track.track_id,
-        raised=bool(miss[j] < danger),
+        raised=bool(miss[j] < danger and (settled or tau <= params.urgent_s)),
         time_to_impact_s=tau,
         point_of_impact_ne_m=(float(poi[0]), float(poi[1])),
         d_impact_m=float(np.linalg.norm(poi - np.asarray(reference_ne_m))),

@@ -69,12 +69,18 @@ class TrackerParams:
 
     @property
     def gate_chi2(self) -> float:
-        return _chi2_gate(self.gate_probability)
+        """Gate on a position measurement (2 degrees of freedom)."""
+        return _chi2_gate(self.gate_probability, 2)
+
+    @property
+    def state_gate_chi2(self) -> float:
+        """Gate on a difference of two full states (4 degrees of freedom)."""
+        return _chi2_gate(self.gate_probability, 4)
 
 
 @cache
-def _chi2_gate(p: float) -> float:
-    return float(chi2.ppf(p, df=2))
+def _chi2_gate(p: float, dof: int) -> float:
+    return float(chi2.ppf(p, df=dof))
 
 
 @dataclass(frozen=True)
@@ -149,7 +155,7 @@ def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
         return track
     x, P = kf_predict(track.x, track.P, transition(dt), process_noise(dt, params.accel_sigma_m_s2))
     return Track(
-        track.track_id, x, P, t_s, track.first_s, track.last_hit_s, track.hits,
+        track.track_id, x, 0.5 * (P + P.T), t_s, track.first_s, track.last_hit_s, track.hits,
         track.confirmed, track.radius_sum_m, track.radius_n, track.paper,
     )  # fmt: skip
 
@@ -161,7 +167,7 @@ def measurement(det: DetectionMsg, params: TrackerParams) -> tuple[np.ndarray, n
     z = np.array([det.observer_ne_m[0] + r * c, det.observer_ne_m[1] + r * s])
     J = np.array([[c, -r * s], [s, r * c]])
     R = J @ np.diag([params.range_sigma_m**2, params.bearing_sigma_rad**2]) @ J.T
-    return z, R
+    return z, 0.5 * (R + R.T)
 
 
 def radius_from_edges_m(det: DetectionMsg) -> float:
@@ -295,8 +301,9 @@ def _merge_duplicates(tracks: list[Track], t_s: float, params: TrackerParams) ->
 
     Several observers may each start a track on a new obstacle in the same instant, and a
     chance outlier may seed one beside a true track. Tracks are compared by the Mahalanobis
-    distance of their predicted positions under their summed covariances; the one with
-    fewer hits (then the younger) goes.
+    distance of their predicted states (position and velocity, so two obstacles crossing
+    each other stay two) under their summed covariances; the one with fewer hits (then the
+    younger) goes.
     """
     if len(tracks) < 2:
         return tuple(tracks)
@@ -306,9 +313,9 @@ def _merge_duplicates(tracks: list[Track], t_s: float, params: TrackerParams) ->
     for i in order:
         same = False
         for k in kept:
-            y = now[i].x[:2] - now[k].x[:2]
-            S = now[i].P[:2, :2] + now[k].P[:2, :2]
-            if float(y @ np.linalg.solve(S, y)) <= params.gate_chi2:
+            y = now[i].x - now[k].x
+            S = now[i].P + now[k].P
+            if float(y @ np.linalg.solve(S, y)) <= params.state_gate_chi2:
                 same = True
                 break
         if not same:

@@ -12,7 +12,8 @@ from tests.conftest import SCENARIOS
 REQUIRED_KEYS = {
     "scenario", "method", "drones", "completed", "mission_time_s", "reform_time_s",
     "min_separation_m", "min_obstacle_clearance_m", "collisions", "leader_changes",
-    "path_length_m", "energy_j", "sim_wall_s",
+    "path_length_m", "energy_j", "sim_wall_s", "first_detection_s", "threat_s",
+    "track_pos_rmse_m", "track_vel_rmse_m_s", "paper_vel_rmse_m_s",
 }  # fmt: skip
 
 

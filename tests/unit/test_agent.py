@@ -90,3 +90,20 @@ def test_older_peer_messages_do_not_replace_newer_ones(mission):
 def test_vehicle_id_out_of_range(mission):
     with pytest.raises(ValueError, match=r"outside 1\.\.3"):
         initial_state(mission, 4)
+
+
+def test_malformed_messages_are_dropped_and_counted_not_raised(mission):
+    import math
+
+    from tests.unit.perception_helpers import detection
+
+    state = initial_state(mission, 1)
+    bad = (
+        detection((0, 0), (10, 0), math.nan, sender_id=2),
+        detection((0, 0), (10, 0), 0.0, sender_id=9),
+        b"\x00garbage",
+        None,
+    )
+    state, out = step(state, StepInputs(0.1, at_slot(mission, 1), bad))
+    assert out.diagnostics.dropped == {"non_finite": 1, "unknown_sender": 1, "unknown_type": 2}
+    assert state.peers == {} and state.tracker.tracks == ()

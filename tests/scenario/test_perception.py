@@ -1,0 +1,64 @@
+"""The shared obstacle picture in whole missions (fast simulator)."""
+
+import msgspec
+import numpy as np
+import pytest
+
+from flightsw.scenario_file import load_scenario
+from sitl.fastsim import run_fast
+from tests.conftest import SCENARIOS
+
+
+def paper_v3(**sensor):
+    s = load_scenario(SCENARIOS / "paper_v3.toml")
+    return msgspec.structs.replace(s, sensor=msgspec.structs.replace(s.sensor, **sensor))
+
+
+@pytest.fixture(scope="module")
+def paper_v3_result():
+    return run_fast(paper_v3())
+
+
+def test_every_drone_holds_the_obstacle(paper_v3_result):
+    m = paper_v3_result.metrics
+    (events,) = m.obstacle_events
+    assert events.held_by == [1, 2, 3]
+    assert m.track_pos_rmse_m < 0.5
+    assert m.track_vel_rmse_m_s < 0.5
+    assert m.paper_vel_rmse_m_s > 5 * m.track_vel_rmse_m_s
+    assert m.false_threats == 0 and m.messages_dropped == 0
+
+
+def test_followers_know_the_obstacle_before_they_see_it(paper_v3_result):
+    s = paper_v3_result.series
+    seen, held = s.first_seen_s[0], s.first_held_s[0]
+    assert seen[0] == np.nanmin(seen), "the leader sees it first"
+    for i in (1, 2):
+        assert held[i] < seen[i]
+
+
+def test_drones_without_a_sensor_still_hold_it():
+    m = run_fast(paper_v3(carried_by=[1])).metrics
+    (events,) = m.obstacle_events
+    assert events.seen_by == [1]
+    assert events.held_by == [1, 2, 3]
+
+
+def test_threat_is_raised_before_the_leader_is_within_twice_the_danger_zone(paper_v3_result):
+    m, s = paper_v3_result.metrics, paper_v3_result.series
+    (events,) = m.obstacle_events
+    assert events.first_detection_s <= events.confirmed_s <= events.threat_s
+    k = int(np.searchsorted(s.t_s, events.threat_s))
+    leader_to_obstacle = np.linalg.norm(s.pos_ned_m[k, 0, :2] - s.obstacles_ne_m[k, 0])
+    assert leader_to_obstacle > 2.0 * events.threat_danger_radius_m
+    assert events.threat_s - events.first_detection_s < 1.0
+
+
+def test_picture_survives_a_lossy_late_bus():
+    s = paper_v3()
+    bus = msgspec.structs.replace(s.sim.bus, latency_s=0.1, loss=0.2)
+    s = msgspec.structs.replace(s, sim=msgspec.structs.replace(s.sim, bus=bus))
+    m = run_fast(s).metrics
+    (events,) = m.obstacle_events
+    assert events.held_by == [1, 2, 3]
+    assert m.threat_s is not None and m.false_threats == 0

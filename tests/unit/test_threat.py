@@ -1,0 +1,77 @@
+"""Closest point of approach, point of impact, D_impact, danger zone, against hand-worked cases."""
+
+import numpy as np
+import pytest
+
+from flightsw.core.threat import ThreatParams, assess, closest_approach
+from flightsw.core.tracking import Track, TrackerParams
+
+TRACKER = TrackerParams()
+PARAMS = ThreatParams(horizon_s=60.0, k_sigma=2.0)
+
+
+def track(pos, vel, radius=3.0, sigma_m=0.0):
+    P = np.diag([sigma_m**2 + 1e-12, sigma_m**2 + 1e-12, 1e-12, 1e-12])
+    return Track(1, np.array([*pos, *vel], float), P, 0.0, 0.0, 0.0, 10, True, radius, 1)
+
+
+def test_head_on():
+    # Swarm (one slot) at the origin going east at 2 m/s; obstacle 50 m east coming at 1 m/s.
+    th = assess(track((0, 50), (0, -1)), 0.0, np.zeros(2), np.array([0, 2.0]),
+                np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    assert th.time_to_impact_s == pytest.approx(50 / 3)
+    assert th.miss_distance_m == pytest.approx(0.0, abs=1e-9)
+    assert th.point_of_impact_ne_m == pytest.approx((0.0, 50 - 50 / 3))
+    assert th.d_impact_m == pytest.approx(50 - 50 / 3)
+    assert th.danger_radius_m == pytest.approx(3.0 + 2.0, abs=1e-3)
+    assert th.raised
+
+
+def test_offset_pass_uses_the_closest_slot():
+    slots = np.array([[0.0, 0.0], [-6.0, -6.0], [6.0, -6.0]])  # apex and two wings (n, e)
+    # Obstacle 7 m north of the route, coming west: it passes 1 m from the north wing.
+    th = assess(track((7.0, 40.0), (0.0, -1.0)), 0.0, np.zeros(2), np.array([0.0, 2.0]),
+                slots, 2.0, TRACKER, PARAMS)  # fmt: skip
+    assert th.closest_slot == 2
+    assert th.miss_distance_m == pytest.approx(1.0)
+    assert th.time_to_impact_s == pytest.approx(46.0 / 3.0)
+    assert th.raised
+
+
+def test_parallel_motion_keeps_todays_distance():
+    # Same velocity as the swarm, 10 m abeam: CPA is now and stays 10 m.
+    th = assess(track((10.0, 0.0), (0.0, 2.0)), 0.0, np.zeros(2), np.array([0.0, 2.0]),
+                np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    assert th.time_to_impact_s == 0.0
+    assert th.miss_distance_m == pytest.approx(10.0)
+    assert not th.raised
+
+
+def test_obstacle_moving_away():
+    th = assess(track((0.0, 20.0), (0.0, 5.0)), 0.0, np.zeros(2), np.array([0.0, 2.0]),
+                np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    assert th.time_to_impact_s == 0.0
+    assert th.miss_distance_m == pytest.approx(20.0)
+    assert th.d_impact_m == pytest.approx(20.0)
+    assert not th.raised
+
+
+def test_beyond_the_horizon_is_no_threat():
+    far = ThreatParams(horizon_s=10.0)
+    th = assess(track((0, 500), (0, -1)), 0.0, np.zeros(2), np.array([0, 2.0]),
+                np.zeros((1, 2)), 2.0, TRACKER, far)  # fmt: skip
+    assert th.time_to_impact_s == 10.0 and not th.raised
+
+
+def test_uncertainty_widens_the_danger_zone():
+    sure = assess(track((6.5, 40.0), (0, -1)), 0.0, np.zeros(2), np.array([0, 2.0]),
+                  np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    unsure = assess(track((6.5, 40.0), (0, -1), sigma_m=1.0), 0.0, np.zeros(2),
+                    np.array([0, 2.0]), np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    assert not sure.raised and unsure.raised
+    assert unsure.danger_radius_m == pytest.approx(sure.danger_radius_m + 2.0, abs=1e-3)
+
+
+def test_closest_approach_vectorised():
+    t, miss = closest_approach(np.array([[10.0, 0.0], [10.0, 3.0]]), np.array([-1.0, 0.0]), 60)
+    assert np.allclose(t, [10.0, 10.0]) and np.allclose(miss, [0.0, 3.0])

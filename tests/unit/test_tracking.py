@@ -1,0 +1,160 @@
+"""The obstacle tracker: invariants, recovery, gating, association."""
+
+import math
+
+import numpy as np
+import pytest
+from filterpy.common import Q_discrete_white_noise
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flightsw.core.tracking import (
+    TrackerParams,
+    TrackerState,
+    confirmed_tracks,
+    ingest,
+    process_noise,
+    radius_from_edges_m,
+)
+from tests.unit.perception_helpers import detection
+
+PARAMS = TrackerParams()
+RATE = 10.0
+
+
+def fly(obstacles, seconds, observers=((0.0, 0.0),), params=PARAMS, t0=0.0, state=None,
+        noise=None):  # fmt: skip
+    """Feed scans at RATE of constant-velocity obstacles [(pos0, vel)] to one tracker."""
+    state = state or TrackerState()
+    rng = np.random.default_rng(0)
+    seq = 0
+    for k in range(int(seconds * RATE)):
+        t = t0 + k / RATE
+        dets = []
+        for o, observer in enumerate(observers):
+            for pos0, vel in obstacles:
+                pos = (pos0[0] + vel[0] * t, pos0[1] + vel[1] * t)
+                seq += 1
+                kw = {}
+                if noise:
+                    kw = {"range_offset_m": rng.normal(0, noise[0]),
+                          "bearing_offset_rad": rng.normal(0, noise[1])}  # fmt: skip
+                dets.append(detection(observer, pos, t, sender_id=o + 1, seq=seq, **kw))
+        state = ingest(state, dets, t, params)
+    t_end = t0 + (int(seconds * RATE) - 1) / RATE
+    # Process what the re-ordering window still holds.
+    return ingest(state, [], t_end + params.reorder_lag_s, params), t_end
+
+
+def test_process_noise_is_filterpys():
+    for dt in (0.01, 0.1, 1.3):
+        ours = process_noise(dt, 0.7)
+        theirs = Q_discrete_white_noise(2, dt, 0.49, block_size=2, order_by_dim=False)
+        assert np.allclose(ours, theirs, rtol=1e-12, atol=0)
+
+
+def test_noise_free_constant_velocity_obstacle_is_recovered():
+    pos0, vel = (40.0, 10.0), (-1.5, 0.7)
+    state, t = fly([(pos0, vel)], 60.0)
+    (track,) = confirmed_tracks(state, t, PARAMS)
+    truth = np.array([pos0[0] + vel[0] * t, pos0[1] + vel[1] * t, *vel])
+    assert np.abs(track.x - truth).max() < 1e-6
+    assert track.radius_m == pytest.approx(2.0, abs=1e-9)
+
+
+@settings(max_examples=25)
+@given(
+    pos=st.tuples(st.floats(-30, 30), st.floats(5, 30)),
+    vel=st.tuples(st.floats(-3, 3), st.floats(-3, 3)),
+    observers=st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 0)), min_size=1, max_size=4),
+)
+def test_covariance_stays_symmetric_positive_definite(pos, vel, observers):
+    state = TrackerState()
+    rng = np.random.default_rng(1)
+    for k in range(30):
+        t = k / RATE
+        obst = (pos[0] + vel[0] * t, pos[1] + vel[1] * t)
+        dets = [
+            detection(ob, obst, t, sender_id=i + 1, seq=k,
+                      range_offset_m=rng.normal(0, 0.2), bearing_offset_rad=rng.normal(0, 0.01))
+            for i, ob in enumerate(observers)
+            if math.dist(ob, obst) > 2.5
+        ]  # fmt: skip
+        state = ingest(state, dets, t, PARAMS)
+        for tr in state.tracks:
+            assert np.array_equal(tr.P, tr.P.T)
+            assert np.linalg.eigvalsh(tr.P).min() > 0.0
+
+
+def test_confirmation_needs_m_hits_and_stale_tracks_go():
+    state, t = fly([((30.0, 0.0), (0.0, 0.0))], 0.2)  # two scans
+    assert not confirmed_tracks(state, t + 1.0, PARAMS)
+    state, t = fly([((30.0, 0.0), (0.0, 0.0))], 0.5)
+    assert len(confirmed_tracks(state, t + 1.0, PARAMS)) == 1
+    later = ingest(state, [], t + PARAMS.reorder_lag_s + PARAMS.stale_s + 0.1, PARAMS)
+    assert later.tracks == ()
+
+
+def test_a_single_return_is_not_a_track():
+    state = ingest(TrackerState(), [detection((0, 0), (20, 0), 0.0)], 1.0, PARAMS)
+    state = ingest(state, [], 3.0, PARAMS)
+    assert state.tracks == ()
+
+
+def test_gating_rejects_a_far_outlier():
+    state, t = fly([((30.0, 0.0), (-1.0, 0.0))], 3.0)
+    (before,) = confirmed_tracks(state, t, PARAMS)
+    outlier = detection((0.0, 0.0), (before.x[0] + 15.0, before.x[1] + 5.0), t + 0.1, seq=999)
+    after = ingest(state, [outlier], t + 0.1 + PARAMS.reorder_lag_s, PARAMS)
+    kept = [tr for tr in after.tracks if tr.track_id == before.track_id]
+    assert kept and kept[0].hits == before.hits, "the outlier did not update the track"
+    assert any(not tr.confirmed for tr in after.tracks), "it seeded a tentative track"
+
+
+def test_late_detections_are_dropped_and_counted():
+    state, t = fly([((30.0, 0.0), (0.0, 0.0))], 1.0)
+    old = detection((0.0, 0.0), (30.0, 0.0), t - 0.5, seq=500)
+    after = ingest(state, [old], t + 0.1, PARAMS)
+    assert after.late_dropped == 1
+
+
+def test_out_of_order_within_the_lag_is_reordered():
+    d1 = detection((0, 0), (30.0, 0.0), 0.0, seq=1)
+    d2 = detection((0, 0), (29.9, 0.0), 0.1, seq=2)
+    d3 = detection((0, 0), (29.8, 0.0), 0.2, seq=3)
+    a = ingest(ingest(TrackerState(), [d2, d1], 0.15, PARAMS), [d3], 1.0, PARAMS)
+    b = ingest(ingest(TrackerState(), [d1, d2], 0.15, PARAMS), [d3], 1.0, PARAMS)
+    assert a.late_dropped == 0
+    assert np.array_equal(a.tracks[0].x, b.tracks[0].x)
+
+
+def test_two_crossing_obstacles_keep_their_identities():
+    # A goes north-east, B goes south-east; they cross at (0, 30) at t = 10 s.
+    a = ((-20.0, 10.0), (2.0, 2.0))
+    b = ((20.0, 10.0), (-2.0, 2.0))
+    observers = ((-40.0, 30.0), (0.0, 0.0))
+    state, t = fly([a, b], 3.0, observers=observers)
+    ids = {}
+    for tr in confirmed_tracks(state, t, PARAMS):
+        ids["a" if tr.x[3] > 0 and tr.x[2] > 0 else "b"] = tr.track_id
+    assert len(ids) == 2
+    state, t = fly([a, b], 17.0, observers=observers, t0=3.0 + 1 / RATE, state=state)
+    tracks = {tr.track_id: tr for tr in confirmed_tracks(state, t, PARAMS)}
+    assert len(tracks) == 2
+    for name, (pos0, vel) in (("a", a), ("b", b)):
+        truth = np.array([pos0[0] + vel[0] * t, pos0[1] + vel[1] * t])
+        assert np.linalg.norm(tracks[ids[name]].x[:2] - truth) < 0.5
+
+
+def test_several_observers_share_one_track_and_noise_is_filtered():
+    pos0, vel = (10.0, 40.0), (0.0, -1.0)
+    observers = ((0.0, 0.0), (-6.0, -6.0), (6.0, -6.0))
+    state, t = fly([(pos0, vel)], 10.0, observers=observers, noise=(0.2, 0.01))
+    (track,) = confirmed_tracks(state, t, PARAMS)
+    assert np.linalg.norm(track.x[2:] - vel) < 0.3
+    assert len(track.paper) == 3, "the paper's estimate is kept per observer"
+
+
+def test_radius_from_edges():
+    det = detection((0.0, 0.0), (10.0, 0.0), 0.0, radius_m=3.0)
+    assert radius_from_edges_m(det) == pytest.approx(3.0)
