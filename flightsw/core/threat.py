@@ -37,7 +37,7 @@ from flightsw.core.tracking import Track, TrackerParams, max_std_m, predict_trac
 class ThreatParams:
     horizon_s: float = 60.0
     k_sigma: float = 2.0
-    settle_speed_sigma_m_s: float = 0.5
+    settle_speed_sigma_m_s: float = 0.3
     urgent_s: float = 3.0
 
 

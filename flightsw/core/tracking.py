@@ -61,8 +61,10 @@ class TrackerParams:
     gate_probability: float = 0.9999
     """Of a true return falling inside its track's gate. Many observers update one track
     tens of times a second, so a looser gate lets chance outliers seed duplicate tracks."""
-    confirm_hits: int = 3
-    confirm_window_s: float = 0.6
+    confirm_hits: int = 5
+    confirm_window_s: float = 1.0
+    """M of the M-of-N rule and the time N scans take: with 0.5 false returns per scan,
+    3 hits in 0.6 s still let clutter through; 5 in 1 s did not in our benchmark."""
     stale_s: float = 2.0
     reorder_lag_s: float = 0.25
     max_tracks: int = 64

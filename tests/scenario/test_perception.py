@@ -51,7 +51,7 @@ def test_threat_is_raised_before_the_leader_is_within_twice_the_danger_zone(pape
     k = int(np.searchsorted(s.t_s, events.threat_s))
     leader_to_obstacle = np.linalg.norm(s.pos_ned_m[k, 0, :2] - s.obstacles_ne_m[k, 0])
     assert leader_to_obstacle > 2.0 * events.threat_danger_radius_m
-    assert events.threat_s - events.first_detection_s < 1.0
+    assert events.threat_s - events.first_detection_s < 2.0
 
 
 def test_picture_survives_a_lossy_late_bus():

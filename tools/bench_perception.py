@@ -1,0 +1,178 @@
+"""Perception benchmark: the Kalman tracker against the paper's equation (3), over many cases.
+
+    python tools/bench_perception.py [--variants 50] [--json FILE]
+
+Cases: the paper scenarios and ``--variants`` seeded random encounters (obstacle speed 0-3 m/s
+from any direction, crossing the route where the swarm will be, up to 10 m to either side),
+each at the scenario's sensor noise and at 3x that. The agents do not avoid yet, so an
+obstacle "would collide" when the referee sees a drone closer than the safety distance to
+its surface; a threat is missed if it was not raised before that moment. False threats are
+counted on missions with clutter on (0.5 false returns per scan and vehicle) and no obstacle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import msgspec
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from flightsw.core.config import ObstacleConfig, Scenario  # noqa: E402
+from flightsw.scenario_file import load_scenario  # noqa: E402
+from sitl.fastsim import run_fast  # noqa: E402
+
+replace = msgspec.structs.replace
+
+
+def with_noise(s: Scenario, factor: float, clutter: float = 0.0) -> Scenario:
+    sensor = replace(
+        s.sensor,
+        range_noise_m=s.sensor.range_noise_m * factor,
+        bearing_noise_rad=s.sensor.bearing_noise_rad * factor,
+        clutter_per_scan=clutter,
+    )
+    return replace(s, sensor=sensor)
+
+
+def random_encounter(base: Scenario, rng: np.random.Generator, route_m: float) -> Scenario:
+    """The swarm flies east from the origin; an obstacle crosses its path ``t_meet`` later,
+    up to 20 m to either side. Drawn again until the obstacle starts out of every drone's
+    sensor range (an obstacle that shadows the swarm from the start is not an encounter)."""
+    v_swarm = base.swarm.cruise_speed_m_s
+    while True:
+        t_meet = rng.uniform(35.0, 55.0)
+        meet_e = v_swarm * (t_meet - 3.0)  # about 3 s of form-up and acceleration
+        offset_n = rng.uniform(-20.0, 20.0)
+        speed = rng.uniform(0.0, 3.0)
+        heading = rng.uniform(-math.pi, math.pi)
+        vel = (speed * math.cos(heading), speed * math.sin(heading))
+        start = (offset_n - vel[0] * t_meet, meet_e - vel[1] * t_meet)
+        radius = float(rng.uniform(1.0, 6.0))
+        if math.hypot(*start) - radius > base.sensor.range_m + 15.0:
+            break
+    mission = replace(base.mission, goal_ne_m=[0.0, route_m], time_limit_s=route_m / v_swarm + 60)
+    obstacle = ObstacleConfig(start_ne_m=list(start), velocity_ne_m_s=list(vel), radius_m=radius)
+    return replace(base, mission=mission, obstacles=[obstacle])
+
+
+def measure(s: Scenario) -> dict:
+    m = run_fast(s).metrics
+    ev = m.obstacle_events[0] if m.obstacle_events else None
+    would_collide = m.first_obstacle_violation_s is not None
+    missed = would_collide and (m.threat_s is None or m.threat_s > m.first_obstacle_violation_s)
+    det_to_threat = None
+    if ev is not None and ev.threat_s is not None and ev.first_detection_s is not None:
+        det_to_threat = ev.threat_s - ev.first_detection_s
+    return {
+        "scenario": s.name,
+        "seed": s.method.seed,
+        "filter_vel_rmse_m_s": m.track_vel_rmse_m_s,
+        "paper_vel_rmse_m_s": m.paper_vel_rmse_m_s,
+        "pos_rmse_m": m.track_pos_rmse_m,
+        "detection_to_threat_s": det_to_threat,
+        "would_collide": would_collide,
+        "missed_threat": missed,
+        "false_threats": m.false_threats,
+        "sim_time_s": m.sim_time_s,
+        "obstacle": [o.start_ne_m + o.velocity_ne_m_s + [o.radius_m] for o in s.obstacles],
+    }
+
+
+def summarise(rows: list[dict]) -> dict:
+    def vals(key):
+        return [r[key] for r in rows if r[key] is not None]
+
+    filt, paper = vals("filter_vel_rmse_m_s"), vals("paper_vel_rmse_m_s")
+    ratios = [
+        r["paper_vel_rmse_m_s"] / r["filter_vel_rmse_m_s"]
+        for r in rows
+        if r["paper_vel_rmse_m_s"] and r["filter_vel_rmse_m_s"]
+    ]
+    d2t = vals("detection_to_threat_s")
+    return {
+        "cases": len(rows),
+        "filter_vel_rmse_median_m_s": statistics.median(filt) if filt else None,
+        "paper_vel_rmse_median_m_s": statistics.median(paper) if paper else None,
+        "ratio_median": statistics.median(ratios) if ratios else None,
+        "ratio_min": min(ratios) if ratios else None,
+        "pos_rmse_median_m": statistics.median(vals("pos_rmse_m")) if vals("pos_rmse_m") else None,
+        "detection_to_threat_median_s": statistics.median(d2t) if d2t else None,
+        "detection_to_threat_max_s": max(d2t) if d2t else None,
+        "would_collide": sum(r["would_collide"] for r in rows),
+        "missed_threats": sum(r["missed_threat"] for r in rows),
+    }
+
+
+def fmt(v, spec=".2f"):
+    return "—" if v is None else format(v, spec)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", type=int, default=50)
+    parser.add_argument("--clutter-missions", type=int, default=12)
+    parser.add_argument("--json", type=Path, default=ROOT / "runs" / "bench_perception.json")
+    args = parser.parse_args(argv)
+    wall0 = time.perf_counter()
+
+    scen = ROOT / "configs" / "scenarios"
+    papers = [load_scenario(scen / f"{n}.toml") for n in ("paper_v3", "paper_v8")]
+    base = papers[0]
+    rng = np.random.default_rng(2026)
+    variants = [
+        replace(random_encounter(base, rng, 150.0), name=f"encounter_{i}").with_method(seed=i + 1)
+        for i in range(args.variants)
+    ]
+    results: dict[str, dict] = {}
+    for factor in (1.0, 3.0):
+        rows = [measure(with_noise(s, factor)) for s in papers + variants]
+        results[f"noise_x{factor:g}"] = {"summary": summarise(rows), "cases": rows}
+
+    quiet = replace(base, obstacles=[])
+    clutter_rows = [
+        measure(with_noise(quiet, 1.0, clutter=0.5).with_method(seed=100 + i))
+        for i in range(args.clutter_missions)
+    ]
+    hours = sum(r["sim_time_s"] for r in clutter_rows) / 3600.0
+    false_threats = sum(r["false_threats"] for r in clutter_rows)
+    results["clutter"] = {
+        "missions": len(clutter_rows),
+        "hours": hours,
+        "false_threats": false_threats,
+        "false_threats_per_hour": false_threats / hours,
+        "clutter_per_scan": 0.5,
+    }
+
+    print(f"{'noise':>6} {'cases':>5} {'vel RMSE filter':>15} {'eq.(3)':>7} {'ratio med/min':>14} "
+          f"{'pos RMSE':>8} {'det->threat med/max':>20} {'collide':>7} {'missed':>6}")  # fmt: skip
+    for key in ("noise_x1", "noise_x3"):
+        s = results[key]["summary"]
+        ratio = f"{fmt(s['ratio_median'], '.1f')} / {fmt(s['ratio_min'], '.1f')}"
+        d2t = f"{fmt(s['detection_to_threat_median_s'])} / {fmt(s['detection_to_threat_max_s'])}"
+        print(f"{key[6:]:>6} {s['cases']:>5} {fmt(s['filter_vel_rmse_median_m_s']):>15} "
+              f"{fmt(s['paper_vel_rmse_median_m_s']):>7} {ratio:>14} "
+              f"{fmt(s['pos_rmse_median_m']):>8} {d2t:>20} "
+              f"{s['would_collide']:>7} {s['missed_threats']:>6}")  # fmt: skip
+    c = results["clutter"]
+    print(
+        f"\nclutter 0.5/scan: {c['false_threats']} false threats in {c['hours']:.2f} h "
+        f"of flight ({c['missions']} missions) = {c['false_threats_per_hour']:.2f} per hour"
+    )
+    results["wall_s"] = time.perf_counter() - wall0
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.json} ({results['wall_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
