@@ -1,0 +1,273 @@
+"""The cellular-automaton model of collision avoidance (paper §2.2, Algorithm 3).
+
+When a threat is raised, a bounded grid of identical square cells is laid around the danger
+zone, aligned with the swarm's direction of travel: cell coordinates are (u, w) = (forward,
+right) in cells, from the swarm's reference at the plan's start time. One time step is the
+time to cross one cell at cruise speed, so "straight on" keeps the swarm at cruise.
+
+Each step a drone stays or moves to one of its 8 neighbours: energy 0 (stay), 1 (cardinal),
+2 (inter-cardinal), as in the paper. A candidate solution is a rule (move sequence) per drone.
+It is scored by the paper's time — steps until the *highest formation disturbance*, when
+every drone has passed the line through the obstacle's centre perpendicular to the swarm's
+velocity (with the obstacle's radius and the safety distance as margin) — its total energy,
+its deviation from the formation then, and penalties for any conflict:
+
+- a drone inside the inflated obstacle (radius + safety distance + uncertainty margin), at a
+  step or half-way between two, the obstacle moving with its track's prediction;
+- two drones in one cell; two drones whose moves share a midpoint (they swap cells or cross
+  diagonals in one step);
+- a move faster than the vehicles' maximum speed, a drone leaving the grid.
+
+Cell size. Drones sit on cell centres at each step and move in straight lines between them.
+Two drones in different cells whose moves share no midpoint can still come as close as
+``cell/√2`` mid-step (a diagonal move past a drone on the corner), so the cell is
+``√2 · min_separation_m``: any two conflict-free rules keep ``min_separation_m`` throughout.
+
+Everything here is pure and vectorised over a population of candidates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# Moves in (forward, right) cells: stay, then clockwise from straight on.
+MOVES = np.array(
+    [[0, 0], [1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.int64
+)
+MOVE_ENERGY = np.array([0, 1, 2, 1, 2, 1, 2, 1, 2], dtype=np.int64)
+STAY, FORWARD, FORWARD_RIGHT, FORWARD_LEFT = 0, 1, 2, 8
+DIAGONAL = MOVE_ENERGY == 2
+
+
+@dataclass(frozen=True)
+class FitnessWeights:
+    """How the GA trades the paper's terms. Time dominates, as in the paper."""
+
+    time: float = 10.0
+    energy: float = 1.0
+    deviation: float = 0.5
+    conflict: float = 1000.0
+    not_passed: float = 500.0
+
+
+@dataclass(frozen=True)
+class AvoidanceProblem:
+    """One threat, as the grid sees it. Cell units unless named otherwise."""
+
+    start_cells: np.ndarray
+    """``(n, 2)`` int: each drone's cell at step 0."""
+    obstacle_cells: np.ndarray
+    """``(H + 1, 2)`` float: the obstacle centre at each step (and its motion between)."""
+    inflated_radius_cells: float
+    """Obstacle radius + safety distance + uncertainty margin, in cells."""
+    pass_margin_cells: float
+    """Obstacle radius + safety distance: how far past its centre line a drone must be."""
+    horizon: int
+    """H, steps in a rule."""
+    half_width_cells: int
+    """The grid spans w in [-half_width, half_width]."""
+    diagonal_allowed: bool
+    """False when a diagonal move (√2 cells per step) would exceed the maximum speed."""
+    weights: FitnessWeights = FitnessWeights()
+
+    @property
+    def n(self) -> int:
+        return len(self.start_cells)
+
+
+@dataclass(frozen=True)
+class GridFrame:
+    """How grid cells map to the swarm frame: origin, heading, cell size and step time."""
+
+    origin_ne_m: np.ndarray
+    heading_rad: float
+    cell_m: float
+    step_s: float
+    t0_s: float
+
+    def to_ne_m(self, cells: np.ndarray) -> np.ndarray:
+        """Cell coordinates ``(..., 2)`` (forward, right) to swarm-frame (north, east)."""
+        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
+        u = np.asarray(cells, dtype=float)[..., 0] * self.cell_m
+        w = np.asarray(cells, dtype=float)[..., 1] * self.cell_m
+        return np.stack([self.origin_ne_m[0] + c * u - s * w, self.origin_ne_m[1] + s * u + c * w],
+                        axis=-1)  # fmt: skip
+
+    def to_cells(self, ne_m: np.ndarray) -> np.ndarray:
+        """Swarm-frame (north, east) ``(..., 2)`` to fractional cell coordinates."""
+        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
+        d = np.asarray(ne_m, dtype=float) - self.origin_ne_m
+        u = (c * d[..., 0] + s * d[..., 1]) / self.cell_m
+        w = (-s * d[..., 0] + c * d[..., 1]) / self.cell_m
+        return np.stack([u, w], axis=-1)
+
+
+def cell_size_m(min_separation_m: float) -> float:
+    return math.sqrt(2.0) * min_separation_m
+
+
+def build_problem(
+    drones_ne_m: np.ndarray,
+    obstacle_ne_m: np.ndarray,
+    obstacle_vel_ne_m_s: np.ndarray,
+    obstacle_radius_m: float,
+    uncertainty_margin_m: float,
+    frame: GridFrame,
+    min_separation_m: float,
+    max_speed_m_s: float,
+    max_horizon: int = 60,
+    slack_steps: int = 4,
+    weights: FitnessWeights | None = None,
+) -> AvoidanceProblem:
+    """Lay the grid for one threat. Positions are swarm frame at the plan's start time."""
+    start = np.rint(frame.to_cells(drones_ne_m)).astype(np.int64)
+    obs0 = frame.to_cells(obstacle_ne_m)
+    vel_cells = frame.to_cells(np.asarray(obstacle_ne_m) + obstacle_vel_ne_m_s) - obs0  # per s
+    vel_steps = vel_cells * frame.step_s  # cells per step
+    pass_margin = (obstacle_radius_m + min_separation_m) / frame.cell_m
+    # Steps until the rearmost drone, flying straight on, is past the obstacle's line.
+    closing = 1.0 - vel_steps[0]
+    gap = obs0[0] + pass_margin - start[:, 0].min()
+    needed = math.ceil(max(gap, 0.0) / closing) if closing > 1e-6 else max_horizon
+    horizon = int(min(max_horizon, max(needed + slack_steps, 2)))
+    steps = np.arange(horizon + 1)[:, None]
+    inflated = (obstacle_radius_m + min_separation_m + uncertainty_margin_m) / frame.cell_m
+    spread = int(np.abs(start[:, 1]).max()) if len(start) else 0
+    half_width = spread + math.ceil(2.0 * inflated + abs(obs0[1])) + 2
+    diagonal_ok = math.sqrt(2.0) * frame.cell_m / frame.step_s <= max_speed_m_s + 1e-9
+    return AvoidanceProblem(
+        start_cells=start,
+        obstacle_cells=obs0 + steps * vel_steps,
+        inflated_radius_cells=inflated,
+        pass_margin_cells=pass_margin,
+        horizon=horizon,
+        half_width_cells=half_width,
+        diagonal_allowed=diagonal_ok,
+        weights=weights or FitnessWeights(),
+    )
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Scores of a population of P candidates (each ``(P,)``)."""
+
+    fitness: np.ndarray
+    steps: np.ndarray
+    """Time: steps to the highest disturbance (horizon + 1 if never reached)."""
+    energy: np.ndarray
+    deviation: np.ndarray
+    conflicts: np.ndarray
+    passed: np.ndarray
+
+
+def trajectories(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
+    """Cell positions ``(P, n, H + 1, 2)`` of candidates ``genes`` ``(P, n, H)``."""
+    steps = MOVES[genes]  # (P, n, H, 2)
+    pos = np.cumsum(steps, axis=2)
+    start = problem.start_cells[None, :, None, :]
+    return np.concatenate([np.broadcast_to(start, (*pos.shape[:2], 1, 2)), start + pos], axis=2)
+
+
+def _duplicates(keys: np.ndarray) -> np.ndarray:
+    """Count, along axis 1, entries equal to another entry: ``keys`` ``(P, n, T)``."""
+    s = np.sort(keys, axis=1)
+    equal = s[:, 1:, :] == s[:, :-1, :]
+    return equal.sum(axis=1)  # (P, T)
+
+
+def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
+    """Score candidates ``genes`` ``(P, n, H)`` of move indices, all at once."""
+    P = genes.shape[0]
+    H = problem.horizon
+    w = problem.weights
+    pos = trajectories(problem, genes)  # (P, n, H+1, 2)
+
+    # Highest disturbance: first step at which every drone is past the obstacle's line.
+    line = problem.obstacle_cells[:, 0] + problem.pass_margin_cells  # (H+1,)
+    past = (pos[..., 0] > line[None, None, :]).all(axis=1)  # (P, H+1)
+    passed = past.any(axis=1)
+    K = np.where(passed, past.argmax(axis=1), H)  # (P,)
+    active_steps = np.arange(H + 1)[None, :] <= K[:, None]  # (P, H+1) steps that count
+    active_moves = active_steps[:, 1:]  # move k leads into step k+1
+
+    energy = (MOVE_ENERGY[genes] * active_moves[:, None, :]).sum(axis=(1, 2))
+    nominal = problem.start_cells[None, :, :] + np.stack([K, np.zeros_like(K)], 1)[:, None, :]
+    at_k = pos[np.arange(P), :, K, :]  # (P, n, 2)
+    deviation = np.linalg.norm(at_k - nominal, axis=2).sum(axis=1)
+
+    # Conflicts, counted over the steps that count.
+    conflicts = np.zeros(P, dtype=np.int64)
+    obs = problem.obstacle_cells
+    r2 = problem.inflated_radius_cells**2
+    rel = pos - obs[None, None, :, :]
+    d2_obs = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (P, n, H+1)
+    rel_mid = 0.5 * (rel[:, :, 1:, :] + rel[:, :, :-1, :])  # both move linearly in a step
+    d2_mid = rel_mid[..., 0] ** 2 + rel_mid[..., 1] ** 2  # (P, n, H)
+    conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
+    conflicts += ((d2_mid < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
+    if problem.n > 1:
+        big = 4 * (problem.half_width_cells + 2 * H + 8)
+        cell_key = pos[..., 0] * big + pos[..., 1]  # (P, n, H+1)
+        conflicts += (_duplicates(cell_key) * active_steps).sum(axis=1)
+        twice_mid = pos[:, :, 1:, :] + pos[:, :, :-1, :]  # midpoints, in half cells
+        mid_key = twice_mid[..., 0] * (2 * big) + twice_mid[..., 1]
+        moving = genes != STAY
+        # A stationary drone's "midpoint" is its cell, already covered above.
+        mid_key = np.where(moving, mid_key, -np.arange(problem.n)[None, :, None] - 1 - 10**12)
+        conflicts += (_duplicates(mid_key) * active_moves).sum(axis=1)
+    outside = np.abs(pos[..., 1]) > problem.half_width_cells
+    conflicts += (outside & active_steps[:, None, :]).sum(axis=(1, 2))
+    if not problem.diagonal_allowed:
+        conflicts += (DIAGONAL[genes] & active_moves[:, None, :]).sum(axis=(1, 2))
+
+    fitness = (
+        w.time * K
+        + w.energy * energy
+        + w.deviation * deviation
+        + w.conflict * conflicts
+        + w.not_passed * (~passed)
+    )
+    return Evaluation(fitness.astype(float), K, energy, deviation, conflicts, passed)
+
+
+def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.ndarray:
+    """The seeded candidates: straight on, and every shift left / right by k cells (made by
+    diagonal moves at the start) then straight on — for the whole swarm, for only the drones
+    whose straight path meets the obstacle, and parting the swarm around it. ``(S, n, H)``."""
+    n, H = problem.n, problem.horizon
+    max_shift = max_shift or min(H, math.ceil(2 * problem.inflated_radius_cells) + 2)
+    straight = np.full((n, H), FORWARD, dtype=np.int64)
+    blocked = _blocked_straight(problem)
+    # Part the swarm around the obstacle: those on its left go left, the others right.
+    left_of = problem.start_cells[:, 1] < problem.obstacle_cells[0, 1]
+    rules = [straight]
+    for k in range(1, max_shift + 1):
+        for move in (FORWARD_RIGHT, FORWARD_LEFT):
+            all_shift = straight.copy()
+            all_shift[:, :k] = move
+            rules.append(all_shift)
+            if blocked.any() and not blocked.all():
+                some = straight.copy()
+                some[blocked, :k] = move
+                rules.append(some)
+        parted = straight.copy()
+        parted[left_of, :k] = FORWARD_LEFT
+        parted[~left_of, :k] = FORWARD_RIGHT
+        rules.append(parted)
+    return np.stack(rules)
+
+
+def _blocked_straight(problem: AvoidanceProblem) -> np.ndarray:
+    """``(n,)`` which drones flying straight on would meet the inflated obstacle."""
+    genes = np.full((1, problem.n, problem.horizon), FORWARD, dtype=np.int64)
+    pos = trajectories(problem, genes)[0]  # (n, H+1, 2)
+    d = np.linalg.norm(pos - problem.obstacle_cells[None, :, :], axis=2)
+    return (d < problem.inflated_radius_cells).any(axis=1)
+
+
+def waypoints_cells(problem: AvoidanceProblem, rule: np.ndarray, steps: int) -> np.ndarray:
+    """Cell positions ``(n, steps + 1, 2)`` of one candidate ``rule`` ``(n, H)``."""
+    return trajectories(problem, rule[None])[0, :, : steps + 1, :]

@@ -1,0 +1,118 @@
+"""Exact solution of small avoidance-grid problems, the reference the GA is measured against.
+
+Dynamic programming over the joint cell positions of all drones, step by step: a joint state
+is kept only with its cheapest energy so far, expanded by every joint move that makes no
+conflict, and closed when every drone has passed the obstacle's line (the highest
+disturbance; the time is then fixed and the deviation known). Branch and bound prunes states
+whose lower bound (the time and energy every drone still needs to pass, flying straight on)
+cannot beat the best closed state or a given upper bound.
+
+Exponential in the number of drones (9^n joint moves): meant for 2-3 drones and short
+horizons. The cost is the GA's fitness without penalties, so the two are comparable.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsw.core.avoidance import DIAGONAL, MOVE_ENERGY, MOVES, STAY, AvoidanceProblem
+
+
+@dataclass(frozen=True)
+class ExactResult:
+    fitness: float
+    steps: int
+    energy: int
+    deviation: float
+    rule: np.ndarray | None
+    """``(n, K)`` move indices of an optimal rule (None when nothing is feasible)."""
+    states_expanded: int
+
+
+def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> ExactResult:
+    n, H, w = problem.n, problem.horizon, problem.weights
+    joint = np.array(list(itertools.product(range(len(MOVES)), repeat=n)), dtype=np.int64)
+    if not problem.diagonal_allowed:
+        joint = joint[~DIAGONAL[joint].any(axis=1)]
+    jm = MOVES[joint]  # (J, n, 2)
+    je = MOVE_ENERGY[joint].sum(axis=1)  # (J,)
+    obs = problem.obstacle_cells
+    line = obs[:, 0] + problem.pass_margin_cells
+    r2 = problem.inflated_radius_cells**2
+    start = problem.start_cells.astype(np.int64)
+
+    created = start[None]  # (S, n, 2) joint states of this step, as created
+    created_e = np.zeros(1, dtype=np.int64)
+    history: list[tuple[np.ndarray, np.ndarray]] = []  # per step: (parent, joint move)
+    best = ExactResult(math.inf, -1, -1, math.inf, None, 0)
+    best_cost, best_at = upper_bound, None
+    expanded = 0
+    for k in range(H + 1):
+        passed = (created[..., 0] > line[k]).all(axis=1)
+        if passed.any():
+            idx = np.flatnonzero(passed)
+            dev = np.linalg.norm(created[idx] - (start + [k, 0])[None], axis=2).sum(axis=1)
+            cost = w.time * k + w.energy * created_e[idx] + w.deviation * dev
+            i = int(np.argmin(cost))
+            if cost[i] < best_cost:
+                best_cost = float(cost[i])
+                best_at = (k, int(idx[i]), int(created_e[idx[i]]), float(dev[i]))
+        if k == H:
+            break
+        # Lower bound on what an open state still costs. Time: flying straight on at one
+        # cell a step, the first step at which every drone is past the (moving) line.
+        # Energy: each drone needs at least one forward move per cell between it and the
+        # line's nearest position from now on.
+        ahead = np.arange(1, H - k + 1)  # steps from now
+        u = created[..., 0][:, :, None] + ahead[None, None, :]  # (S, n, steps)
+        past_all = (u > line[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
+        first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, H - k + 1)
+        gap = np.ceil(line[k + 1 :].min() - created[..., 0] + 1e-9)
+        moves_needed = np.maximum(gap, 0).sum(axis=1)
+        lb = w.time * (k + first) + w.energy * (created_e + moves_needed)
+        alive = np.flatnonzero(~passed & (lb < best_cost))
+        if not len(alive):
+            break
+        states, energy = created[alive], created_e[alive]
+        expanded += len(states)
+        nxt = states[:, None, :, :] + jm[None, :, :, :]  # (S, J, n, 2)
+        rel = nxt - obs[k + 1]
+        ok = ((rel**2).sum(axis=3) >= r2).all(axis=2)
+        mid = 0.5 * (nxt + states[:, None]) - 0.5 * (obs[k] + obs[k + 1])
+        ok &= ((mid**2).sum(axis=3) >= r2).all(axis=2)
+        ok &= (np.abs(nxt[..., 1]) <= problem.half_width_cells).all(axis=2)
+        if n > 1:
+            twice_mid = nxt + states[:, None]
+            moving = joint != STAY
+            for a, b in itertools.combinations(range(n), 2):
+                ok &= (nxt[:, :, a] != nxt[:, :, b]).any(axis=2)
+                both = moving[:, a] & moving[:, b]
+                same_mid = (twice_mid[:, :, a] == twice_mid[:, :, b]).all(axis=2)
+                ok &= ~(same_mid & both[None, :])
+        local, move = np.nonzero(ok)
+        cand = nxt[local, move]
+        cand_e = energy[local] + je[move]
+        # Keep the cheapest way into each joint state.
+        keys = cand.reshape(len(cand), -1)
+        order = np.lexsort((cand_e, *keys.T[::-1]))
+        keys, cand, cand_e = keys[order], cand[order], cand_e[order]
+        parent, move = alive[local[order]], move[order]
+        first = np.ones(len(keys), dtype=bool)
+        first[1:] = (keys[1:] != keys[:-1]).any(axis=1)
+        created, created_e = cand[first], cand_e[first]
+        history.append((parent[first], move[first]))
+    if best_at is None:
+        return best
+    k, idx, e, dev = best_at
+    # Walk back through the parents to the rule that led here.
+    moves = []
+    for step in range(k - 1, -1, -1):
+        parent, move = history[step]
+        moves.append(joint[move[idx]])
+        idx = int(parent[idx])
+    rule = np.array(moves[::-1]).T if moves else np.zeros((n, 0), dtype=np.int64)
+    return ExactResult(best_cost, k, e, dev, rule, expanded)

@@ -1,0 +1,125 @@
+"""The genetic algorithm that finds each drone's rule in the avoidance grid.
+
+A candidate is a rule (move sequence) per drone, ``(n, H)`` move indices. The population
+starts from random rules and the seeded ones (straight on; shifts left / right). Each
+generation: elitism keeps the best few; the rest are children of tournament-selected
+parents, recombined drone by drone (a child takes each drone's whole rule from one parent)
+and mutated (random moves, and a drone's rule reset to a shifted-then-straight one, which
+keeps good structure). Whole populations are evaluated at once (:func:`evaluate`).
+
+The budget is a number of generations, with an early stop when the best score has not
+improved for ``patience`` generations; a caller that also wants a wall-time budget passes
+``keep_going(generation) -> bool`` (the agent runtime does, with its clock; the fast
+simulator does not, so its runs are deterministic). Same problem, parameters and seed: the
+same plan.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightsw.core.avoidance import (
+    FORWARD,
+    FORWARD_LEFT,
+    FORWARD_RIGHT,
+    MOVES,
+    AvoidanceProblem,
+    Evaluation,
+    evaluate,
+    seed_rules,
+)
+
+
+@dataclass(frozen=True)
+class GAParams:
+    population: int = 48
+    generations: int = 40
+    patience: int = 10
+    elite: int = 4
+    tournament: int = 3
+    gene_mutation: float = 0.02
+    """Probability of each move being replaced by a random one."""
+    rule_reset: float = 0.05
+    """Probability of a drone's rule being replaced by a shift-then-straight one."""
+
+
+@dataclass(frozen=True)
+class GAResult:
+    rule: np.ndarray
+    """Best candidate, ``(n, H)`` move indices."""
+    evaluation: Evaluation
+    """Its scores (arrays of length 1)."""
+    best_fitness: list[float]
+    """Best fitness after each generation (index 0: the initial population)."""
+    generations: int
+
+
+def _random_rules(rng: np.random.Generator, count: int, n: int, horizon: int) -> np.ndarray:
+    # Mostly straight on, as good rules are: a uniform draw over 9 moves is nearly all noise.
+    genes = np.full((count, n, horizon), FORWARD, dtype=np.int64)
+    noisy = rng.random((count, n, horizon)) < 0.3
+    genes[noisy] = rng.integers(0, len(MOVES), int(noisy.sum()))
+    return genes
+
+
+def _shift_bank(horizon: int, max_shift: int) -> np.ndarray:
+    """Every single-drone rule "straight, shift k cells to one side, straight", ``(B, H)``."""
+    bank = []
+    for k in range(max_shift + 1):
+        for start in range(max(1, horizon - k)):
+            for move in (FORWARD_RIGHT, FORWARD_LEFT):
+                rule = np.full(horizon, FORWARD, dtype=np.int64)
+                rule[start : start + k] = move
+                bank.append(rule)
+    return np.stack(bank)
+
+
+def evolve(
+    problem: AvoidanceProblem,
+    params: GAParams,
+    seed: int,
+    keep_going: Callable[[int], bool] | None = None,
+) -> GAResult:
+    rng = np.random.default_rng(seed)
+    n, H, P = problem.n, problem.horizon, params.population
+    seeds = seed_rules(problem)[:P]
+    pop = np.concatenate([seeds, _random_rules(rng, P - len(seeds), n, H)])
+    ev = evaluate(problem, pop)
+    history = [float(ev.fitness.min())]
+    max_shift = max(2, int(np.ceil(2 * problem.inflated_radius_cells)) + 2)
+    bank = _shift_bank(H, max_shift)
+    stale = 0
+    gen = 0
+    for gen in range(1, params.generations + 1):
+        if keep_going is not None and not keep_going(gen):
+            gen -= 1
+            break
+        order = np.argsort(ev.fitness, kind="stable")
+        elite = pop[order[: params.elite]]
+        count = P - params.elite
+        # Tournament selection of two parents per child.
+        contenders = rng.integers(0, P, (2, count, params.tournament))
+        winners = contenders[
+            np.arange(2)[:, None], np.arange(count)[None, :],
+            ev.fitness[contenders].argmin(axis=2),
+        ]  # fmt: skip
+        mother, father = pop[winners[0]], pop[winners[1]]
+        take_father = rng.random((count, n, 1)) < 0.5
+        children = np.where(take_father, father, mother)
+        mutate = rng.random(children.shape) < params.gene_mutation
+        children[mutate] = rng.integers(0, len(MOVES), int(mutate.sum()))
+        reset = rng.random((count, n)) < params.rule_reset
+        children[reset] = bank[rng.integers(0, len(bank), int(reset.sum()))]
+        pop = np.concatenate([elite, children])
+        ev = evaluate(problem, pop)
+        best = float(ev.fitness.min())
+        stale = stale + 1 if best >= history[-1] - 1e-9 else 0
+        history.append(best)
+        if stale >= params.patience:
+            break
+    i = int(np.argmin(ev.fitness))
+    one = evaluate(problem, pop[i : i + 1])
+    return GAResult(pop[i].copy(), one, history, gen)
