@@ -55,7 +55,8 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         passed = (created[..., 0] > line[k]).all(axis=1)
         if passed.any():
             idx = np.flatnonzero(passed)
-            dev = np.linalg.norm(created[idx] - (start + [k, 0])[None], axis=2).sum(axis=1)
+            nominal = start + np.array([k, 0])
+            dev = np.linalg.norm(created[idx] - nominal[None], axis=2).sum(axis=1)
             cost = w.time * k + w.energy * created_e[idx] + w.deviation * dev
             i = int(np.argmin(cost))
             if cost[i] < best_cost:
