@@ -17,6 +17,8 @@ import numpy as np
 from flightsw.core.agent import Mission, Phase, VehicleState, initial_state, step
 from flightsw.core.agent import StepInputs as AgentInputs
 from flightsw.core.config import Scenario
+from flightsw.core.messages import PlanMsg
+from flightsw.core.planner import make_plan
 from sitl.bus import InMemoryBus
 from sitl.dynamics import Multicopter, MulticopterParams, MulticopterState
 from sitl.obstacles import ObstacleWorld
@@ -43,6 +45,9 @@ class FastSimOptions:
 
     linger_s: float = 0.0
     """Keep simulating this long after the mission is complete (for plots)."""
+    remove_at_threat: int | None = None
+    """Vehicle id taken out of the flight (its agent silenced, the vehicle landed out of the
+    way) the moment the first threat is raised: the fault test of plan agreement."""
 
 
 def _consensus_leader(leaders: list[int]) -> int:
@@ -50,6 +55,23 @@ def _consensus_leader(leaders: list[int]) -> int:
     if not known:
         return 0
     return Counter(known).most_common(1)[0][0]
+
+
+def _disturbance_reached(
+    t_s: float,
+    drones_ne_m: np.ndarray,
+    obstacle_ne_m: np.ndarray,
+    radius_m: float,
+    mission: Mission,
+    min_separation_m: float,
+) -> float | None:
+    """``t_s`` if every drone is past the line through the obstacle's centre perpendicular
+    to the route (with radius and safety distance as margin), the paper's highest formation
+    disturbance, judged from ground truth."""
+    u = mission.route.direction_ne
+    line = float(obstacle_ne_m @ u) + radius_m + min_separation_m
+    ahead = float(np.asarray(mission.route.start_ne_m) @ u) < line  # the obstacle is en route
+    return t_s if ahead and bool(((drones_ne_m @ u) > line).all()) else None
 
 
 def _earliest(times: list[float | None]) -> float | None:
@@ -97,6 +119,11 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
     pos_sp = np.empty((n, 3))
     vel_sp = np.empty((n, 3))
     end_tick: int | None = None
+    active = np.ones(n, dtype=bool)
+    ready_plans: dict[int, PlanMsg] = {}
+    plan_latency_ms: list[float] = []
+    executed: dict[int, set[tuple[int, int]]] = {}
+    highest_disturbance_s: float | None = None
 
     for k in range(max_ticks):
         t = k * dt
@@ -118,21 +145,55 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
                     bus.publish(t, i, det)
         phases, leaders, slots, diags = [], [], [], []
         for i in range(n):
+            if not active[i]:
+                phases.append("removed")
+                leaders.append(0)
+                slots.append(agents[i].slot)
+                diags.append(None)
+                continue
             inputs = AgentInputs(
                 t_s=t,
                 own=VehicleState(measured[i], truth.vel_ned_m_s[i]),
                 messages=bus.receive(i),
                 detections=tuple(own_detections[i]),
+                own_plan=ready_plans.pop(i, None),
             )
             agents[i], out = step(agents[i], inputs)
             pos_sp[i] = out.setpoint.pos_ned_m
             vel_sp[i] = out.setpoint.vel_ned_m_s
             if k % publish_every == 0:
                 bus.publish(t, i, out.state_msg)
-            phases.append(out.diagnostics.phase.value)
-            leaders.append(out.diagnostics.leader_id)
-            slots.append(out.diagnostics.slot)
-            diags.append(out.diagnostics)
+            for plan in out.plans:
+                bus.publish(t, i, plan)
+            if out.plan_request is not None:
+                # The planner runs off the control loop: its plan is an input of the next
+                # tick (deterministic), its wall time is recorded as the latency.
+                t_plan = time.perf_counter()
+                ready_plans[i] = make_plan(out.plan_request, mission.planner)
+                plan_latency_ms.append(1000.0 * (time.perf_counter() - t_plan))
+            d = out.diagnostics
+            phases.append(d.phase.value)
+            leaders.append(d.leader_id)
+            slots.append(d.slot)
+            diags.append(d)
+            if d.phase is Phase.AVOID:
+                executed.setdefault(d.plan_epoch, set()).add((d.plan_epoch, d.plan_proposer))
+
+        if (
+            options.remove_at_threat is not None
+            and active.all()
+            and any(d is not None and d.threat is not None and d.threat.raised for d in diags)
+        ):
+            gone = options.remove_at_threat - 1
+            active[gone] = False
+            bus.take_down(gone)
+            pos_sp[gone] = truth.pos_ned_m[gone] * [1.0, 1.0, 0.0]  # straight down
+            vel_sp[gone] = 0.0
+        if highest_disturbance_s is None and len(world):
+            highest_disturbance_s = _disturbance_reached(
+                t, truth.pos_ned_m[active, :2], obstacles_now[0], world.radii_m[0],
+                mission, scenario.swarm.min_separation_m,
+            )  # fmt: skip
 
         perception.observe(t, diags, obstacles_now, world.velocity_ne_m_s)
         leader = _consensus_leader(leaders)
@@ -147,6 +208,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
             leader,
             slots,
             departed,
+            active,
         )
         rec_t.append(t)
         rec_pos.append(truth.pos_ned_m.copy())
@@ -201,6 +263,10 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         paper_vel_rmse_m_s=perception.paper_vel_rmse_m_s,
         false_threats=perception.false_threats,
         first_obstacle_violation_s=referee.first_obstacle_violation_s,
+        plan_latency_ms=plan_latency_ms,
+        plan_epochs=max(executed, default=0),
+        plan_disagreements=sum(len(v) > 1 for v in executed.values()),
+        highest_disturbance_s=highest_disturbance_s,
         obstacle_events=[
             ObstacleEvents(
                 first_detection_s=perception.first_detection_s[j],

@@ -61,13 +61,15 @@ class PerceptionReferee:
     def observe(
         self,
         t_s: float,
-        diagnostics: list[Diagnostics],
+        diagnostics: list[Diagnostics | None],
         obstacles_ne_m: np.ndarray,
         obstacle_vel_ne_m_s: np.ndarray,
     ) -> None:
         pos_err = [[] for _ in range(self.k)]
         vel_err = [[] for _ in range(self.k)]
         for i, diag in enumerate(diagnostics):
+            if diag is None:  # a vehicle no longer flying
+                continue
             matched: dict[int, int] = {}
             for view in diag.tracks:
                 j = self._match(view.pos_ne_m, obstacles_ne_m)

@@ -60,24 +60,30 @@ class Referee:
         leader_id: int,
         slots: list[int],
         departed: bool,
+        active: np.ndarray | None = None,
     ) -> float:
         """Take in one instant of truth; ``slots`` are the slots the drones say they hold.
-        Returns the true d_rms at that instant (drone i against slot ``slots[i]``)."""
+        Returns the true d_rms at that instant (drone i against slot ``slots[i]``).
+        Vehicles not ``active`` (lost, landed out of the way) no longer count."""
         n = self.mission.size
         pos = np.asarray(pos_ned_m, float)
         ne = pos[:, :2]
+        act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool)
         dt = 0.0 if self.t_s is None else t_s - self.t_s
         self.t_s = t_s
         if departed and self.depart_s is None:
             self.depart_s = t_s
 
         if self._last_pos is not None:
-            self.path_length_m += np.linalg.norm(pos - self._last_pos, axis=1)
+            self.path_length_m += np.linalg.norm(pos - self._last_pos, axis=1) * act
         self._last_pos = pos.copy()
-        self.energy_j += self.power_model.power_w(vel_ned_m_s, acc_ned_m_s2) * dt
+        self.energy_j += self.power_model.power_w(vel_ned_m_s, acc_ned_m_s2) * dt * act
 
         if n >= 2:
             dists = pdist(pos)
+            if not act.all():
+                rows, cols = np.triu_indices(n, k=1)
+                dists = np.where(act[rows] & act[cols], dists, np.inf)
             self.min_separation_seen_m = min(self.min_separation_seen_m, float(dists.min()))
             violating = dists < self.min_separation_m
             previous = (
@@ -91,6 +97,7 @@ class Referee:
         if len(obstacles_ne_m):
             centre = np.linalg.norm(ne[:, None, :] - obstacles_ne_m[None, :, :], axis=2)
             clearance = centre - np.asarray(obstacle_radii_m)[None, :]
+            clearance = np.where(act[:, None], clearance, np.inf)
             self.min_obstacle_clearance_m = min(
                 self.min_obstacle_clearance_m, float(clearance.min())
             )
@@ -112,14 +119,22 @@ class Referee:
             self.leader_id = leader_id
 
         tol = self.mission.arrival_tolerance_m
-        if (
-            self.completed_s is None
-            and float(np.linalg.norm(ne.mean(axis=0) - self._goal_ne)) <= tol
-            and float(slot_errors_m(ne, self._goal_slots_ne)[0].max()) <= tol
-        ):
-            self.completed_s = t_s
+        flying = ne[act]
+        if self.completed_s is None and self._near_goal(flying, tol):
+            errors, slot_of = slot_errors_m(flying, self._goal_slots_ne)
+            # With a vehicle lost, the goal is the centroid of the slots still held.
+            centre = self._goal_slots_ne[slot_of].mean(axis=0)
+            if errors.max() <= tol and np.linalg.norm(flying.mean(axis=0) - centre) <= tol:
+                self.completed_s = t_s
         radii = self.mission.model_radii_m
-        return d_rms_from_radii_m(ne.tolist(), [radii[s] for s in slots])
+        return d_rms_from_radii_m(
+            flying.tolist(), [radii[s] for s, a in zip(slots, act, strict=True) if a]
+        )
+
+    def _near_goal(self, flying: np.ndarray, tol: float) -> bool:
+        """Cheap test first: the swarm is within its own size of the goal."""
+        spread = float(np.abs(self._goal_slots_ne - self._goal_ne).max())
+        return float(np.linalg.norm(flying.mean(axis=0) - self._goal_ne)) <= spread + tol
 
     @property
     def collisions(self) -> int:

@@ -63,6 +63,13 @@ class SimMetrics:
     false_threats: int
     first_obstacle_violation_s: float | None
     obstacle_events: list[ObstacleEvents]
+    plan_latency_ms: list[float]
+    """Planner wall time of every plan made (all vehicles)."""
+    plan_epochs: int
+    """Plan epochs executed (a new epoch replaces a plan the live track showed unsafe)."""
+    plan_disagreements: int
+    """Epochs in which vehicles executed different plans (the target is zero)."""
+    highest_disturbance_s: float | None
 
     def to_json_dict(self) -> dict:
         def clean(v):
@@ -170,6 +177,13 @@ class SimResult:
             ("leader changes", m.leader_changes),
             ("first detection", fmt(m.first_detection_s, " s")),
             ("threat raised", fmt(m.threat_s, " s")),
+            ("highest disturbance", fmt(m.highest_disturbance_s, " s")),
+            (
+                "plans",
+                f"{m.plan_epochs} epoch(s) executed, {len(m.plan_latency_ms)} proposals, "
+                f"{m.plan_disagreements} disagreements, planner max "
+                f"{fmt(max(m.plan_latency_ms, default=None), ' ms')}",
+            ),
             (
                 "track error pos / vel",
                 f"{fmt(m.track_pos_rmse_m, ' m')} / "

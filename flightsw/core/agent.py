@@ -10,25 +10,45 @@ Phases (the paper's Global Routine, Algorithm 1):
   every peer hears it before it comes);
 - ``cruise``: the TShape's reference (the desired swarm centroid) advances along the route;
   each vehicle tracks its slot with the reference velocity as feed-forward;
-- ``avoid`` / ``reform``: the obstacle phases (entered from cruise once a threat is raised);
+- ``avoid``: a swarm plan (:mod:`flightsw.core.coordination`) is in force: fly its timed
+  waypoints until the highest formation disturbance;
+- ``reform``: back to the slot on the reference, which never stopped advancing;
 - ``arrived``: the reference has stopped at the goal and the vehicle is in its slot.
+
+The reference is the same function of time for every vehicle (the route's profile from the
+agreed departure time), so the swarm never waits for any one vehicle.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
 
 import numpy as np
 
 from flightsw.core.config import Scenario
+from flightsw.core.coordination import (
+    PlanningState,
+    absorb,
+    broadcast,
+    choose,
+    may_request,
+    requested,
+    to_broadcast,
+)
 from flightsw.core.formation import formation_slots_fr_m
-from flightsw.core.messages import DetectionMsg, StateMsg
+from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.core.metrics import d_rms_from_radii_m
 from flightsw.core.paper_estimate import Motion, filter_motion
+from flightsw.core.planner import (
+    PlannerParams,
+    PlanRequest,
+    plan_clearance_m,
+    plan_setpoint,
+)
 from flightsw.core.route import RouteProfile
 from flightsw.core.threat import Threat, ThreatParams, assess
 from flightsw.core.tracking import (
@@ -64,8 +84,13 @@ class Mission:
     form_tolerance_m: float
     """A vehicle is "in its slot" for departure when closer than this and nearly still."""
     min_separation_m: float = 2.0
+    max_speed_m_s: float = 4.0
+    seed: int = 1
     tracker: TrackerParams = field(default_factory=TrackerParams)
     threat: ThreatParams = field(default_factory=ThreatParams)
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    peer_timeout_s: float = 1.0
+    """A peer silent for longer is left out of the swarm's decisions."""
     go_delay_s: float = 1.0
     """How far ahead the departure time is set, so every peer hears it first."""
 
@@ -84,6 +109,8 @@ class Mission:
             arrival_tolerance_m=m.arrival_tolerance_m,
             form_tolerance_m=min(0.5, m.arrival_tolerance_m),
             min_separation_m=scenario.swarm.min_separation_m,
+            max_speed_m_s=scenario.swarm.max_speed_m_s,
+            seed=scenario.method.seed,
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
                 bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
@@ -135,6 +162,8 @@ class StepInputs:
     """Peer messages received since the previous step, in arrival order, not yet checked."""
     detections: tuple[DetectionMsg, ...] = ()
     """This vehicle's own sensor returns since the previous step."""
+    own_plan: PlanMsg | None = None
+    """The plan made for this vehicle's latest :class:`PlanRequest`, once it is ready."""
 
 
 @dataclass(frozen=True)
@@ -168,6 +197,9 @@ class Diagnostics:
     """The most urgent raised threat, else the closest call, else None."""
     dropped: Mapping[str, int] = field(default_factory=dict)
     """Received messages dropped so far, by reason."""
+    plan_epoch: int = 0
+    plan_proposer: int = 0
+    """Epoch and proposer of the adopted plan (0: none)."""
 
 
 @dataclass(frozen=True)
@@ -175,6 +207,10 @@ class StepOutputs:
     setpoint: Setpoint
     state_msg: StateMsg
     diagnostics: Diagnostics
+    plan_request: PlanRequest | None = None
+    """A plan to be made off the control loop; its result comes back as ``own_plan``."""
+    plans: tuple[PlanMsg, ...] = ()
+    """Plans to broadcast to the peers."""
 
 
 @dataclass(frozen=True)
@@ -189,6 +225,7 @@ class AgentState:
     """Latest message of each peer, by vehicle id."""
     tracker: TrackerState = field(default_factory=TrackerState)
     dropped: Mapping[str, int] = field(default_factory=dict)
+    planning: PlanningState = field(default_factory=PlanningState)
 
 
 def initial_state(mission: Mission, vehicle_id: int) -> AgentState:
@@ -200,10 +237,12 @@ def initial_state(mission: Mission, vehicle_id: int) -> AgentState:
 
 def _receive(
     state: AgentState, messages: tuple[object, ...]
-) -> tuple[dict[int, StateMsg], list[DetectionMsg], Mapping[str, int]]:
-    """Check every received message; keep the newest state of each peer and the detections."""
+) -> tuple[dict[int, StateMsg], list[DetectionMsg], list[PlanMsg], Mapping[str, int]]:
+    """Check every received message; keep the newest state of each peer, the detections
+    and the plans."""
     peers = dict(state.peers)
     detections: list[DetectionMsg] = []
+    plans: list[PlanMsg] = []
     dropped = state.dropped
     for msg in messages:
         reason = check_message(msg, state.mission.size, state.vehicle_id)
@@ -211,11 +250,13 @@ def _receive(
             dropped = {**dropped, reason: dropped.get(reason, 0) + 1}
         elif isinstance(msg, DetectionMsg):
             detections.append(msg)
+        elif isinstance(msg, PlanMsg):
+            plans.append(msg)
         else:
             old = peers.get(msg.sender_id)
             if old is None or msg.t_s >= old.t_s:
                 peers[msg.sender_id] = msg
-    return peers, detections, dropped
+    return peers, detections, plans, dropped
 
 
 def _perceive(
@@ -281,7 +322,8 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     """Advance one vehicle's decisions by one tick. Pure: same inputs, same outputs."""
     mission = state.mission
     t = inputs.t_s
-    peers, peer_detections, dropped = _receive(state, inputs.messages)
+    peers, peer_detections, peer_plans, dropped = _receive(state, inputs.messages)
+    live = {i: m for i, m in peers.items() if t - m.t_s <= mission.peer_timeout_s}
     pos = tuple(inputs.own.pos_ned_m.tolist())
     vel = tuple(inputs.own.vel_ned_m_s.tolist())
     own_ne = pos[:2]
@@ -296,32 +338,68 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     slot_error = math.hypot(own_ne[0] - slot_ne[0], own_ne[1] - slot_ne[1])
     speed = math.hypot(vel[0], vel[1])
 
+    tracker, tracks, threat = _perceive(
+        state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase
+    )
+    own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
+    planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
+    if planning.in_force(t) and not _plan_still_safe(state, planning, tracker, t):
+        planning = replace(planning, adopted=None)  # replan: a new epoch is asked for below
+
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
     if phase is Phase.FORM_UP:
         everyone_ready = (
-            ready and len(peers) == mission.size - 1 and all(p.ready for p in peers.values())
+            ready and len(live) == mission.size - 1 and all(p.ready for p in live.values())
         )
         if go_time is None and everyone_ready:
             go_time = t + mission.go_delay_s
         if go_time is not None and t >= go_time:
             phase = Phase.CRUISE
-    elif phase is Phase.CRUISE:
-        tau = t - (go_time if go_time is not None else t)
-        if tau >= mission.route.duration_s and slot_error <= mission.arrival_tolerance_m:
+    if phase in (Phase.CRUISE, Phase.REFORM) and planning.executing(t):
+        phase = Phase.AVOID
+    elif phase is Phase.AVOID and not planning.executing(t):
+        phase = Phase.REFORM
+    elif phase is Phase.REFORM and slot_error <= mission.arrival_tolerance_m:
+        phase = Phase.CRUISE
+    elif phase is Phase.CRUISE and go_time is not None:
+        done = t - go_time >= mission.route.duration_s
+        if done and slot_error <= mission.arrival_tolerance_m:
             phase = Phase.ARRIVED
 
     if phase is not state.phase:  # the reference of the new phase applies at once
         ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t)
         slot_ne = ref_ne + mission.slot_offsets_ne_m[state.slot]
 
-    tracker, tracks, threat = _perceive(
-        state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase
-    )
+    request = None
+    if (
+        threat is not None
+        and threat.raised
+        and phase not in (Phase.FORM_UP, Phase.ARRIVED)
+        and not planning.in_force(t)
+        and may_request(planning, t)
+    ):
+        request = _plan_request(state, planning, threat, tracker, live, pos, vel, go_time, t)
+        planning = requested(planning, request.epoch, t)
+
+    target_ne, target_vel_ne = slot_ne, ref_vel_ne
+    if phase is Phase.AVOID and planning.adopted is not None:
+        on_plan = plan_setpoint(planning.adopted, state.vehicle_id, t)
+        if on_plan is not None:
+            target_ne, target_vel_ne = on_plan
+
+    outgoing: tuple[PlanMsg, ...] = ()
+    repeat = to_broadcast(planning, t, mission.planner.rebroadcast_s, state.vehicle_id)
+    if inputs.own_plan is not None:
+        outgoing = (inputs.own_plan,)
+        planning = broadcast(planning, t)
+    elif repeat is not None:
+        outgoing = (repeat,)
+        planning = broadcast(planning, t)
 
     down_m = -mission.altitude_m
     setpoint = Setpoint(
-        pos_ned_m=np.array([slot_ne[0], slot_ne[1], down_m]),
-        vel_ned_m_s=np.array([ref_vel_ne[0], ref_vel_ne[1], 0.0]),
+        pos_ned_m=np.array([target_ne[0], target_ne[1], down_m]),
+        vel_ned_m_s=np.array([target_vel_ne[0], target_vel_ne[1], 0.0]),
         yaw_rad=mission.heading_rad,
     )
     msg = StateMsg(
@@ -334,22 +412,93 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         ready=ready,
         go_time_s=go_time,
     )
+    adopted = planning.adopted
     diagnostics = Diagnostics(
         phase=phase,
-        leader_id=_leader_id(state.vehicle_id, state.slot, peers),
+        leader_id=_leader_id(state.vehicle_id, state.slot, live),
         slot=state.slot,
         slot_error_m=slot_error,
         reference_ne_m=(float(ref_ne[0]), float(ref_ne[1])),
-        d_rms_m=_d_rms_known(mission, state, own_ne, peers),
-        peers_known=len(peers),
+        d_rms_m=_d_rms_known(mission, state, own_ne, live),
+        peers_known=len(live),
         tracks=tracks,
         threat=threat,
         dropped=dropped,
+        plan_epoch=adopted.epoch if adopted is not None else 0,
+        plan_proposer=adopted.proposer_id if adopted is not None else 0,
     )
     new_state = AgentState(
-        state.mission, state.vehicle_id, phase, state.slot, go_time, peers, tracker, dropped
+        state.mission, state.vehicle_id, phase, state.slot, go_time, peers, tracker,
+        dropped, planning,
+    )  # fmt: skip
+    return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
+
+
+def _plan_request(
+    state: AgentState,
+    planning: PlanningState,
+    threat: Threat,
+    tracker: TrackerState,
+    live: Mapping[int, StateMsg],
+    pos: tuple[float, ...],
+    vel: tuple[float, ...],
+    go_time: float | None,
+    t: float,
+) -> PlanRequest:
+    """Everything the planner needs, predicted for the plan's start."""
+    mission = state.mission
+    t0 = t + mission.planner.commit_delay_s
+    ref0, _ = (
+        mission.route.reference(t0 - go_time)
+        if go_time is not None
+        else (np.asarray(mission.route.start_ne_m, float), None)
     )
-    return new_state, StepOutputs(setpoint, msg, diagnostics)
+    ids = sorted([state.vehicle_id, *live])
+    predicted = {state.vehicle_id: (pos[0] + vel[0] * (t0 - t), pos[1] + vel[1] * (t0 - t))}
+    for pid, m in live.items():
+        dt = t0 - m.t_s
+        predicted[pid] = (m.pos_ned_m[0] + m.vel_ned_m_s[0] * dt,
+                          m.pos_ned_m[1] + m.vel_ned_m_s[1] * dt)  # fmt: skip
+    track = next(tr for tr in tracker.tracks if tr.track_id == threat.track_id)
+    at_t0 = predict_track(track, t0, mission.tracker)
+    margin = threat.danger_radius_m - threat.obstacle_radius_m - mission.min_separation_m
+    epoch = planning.latest_epoch + 1
+    return PlanRequest(
+        proposer_id=state.vehicle_id,
+        epoch=epoch,
+        t0_s=t0,
+        heading_rad=mission.heading_rad,
+        reference_ne_m=(float(ref0[0]), float(ref0[1])),
+        vehicle_ids=tuple(ids),
+        vehicles_ne_m=tuple(predicted[i] for i in ids),
+        obstacle_ne_m=(float(at_t0.x[0]), float(at_t0.x[1])),
+        obstacle_vel_ne_m_s=(float(at_t0.x[2]), float(at_t0.x[3])),
+        obstacle_radius_m=threat.obstacle_radius_m,
+        uncertainty_margin_m=max(0.0, margin),
+        min_separation_m=mission.min_separation_m,
+        cruise_speed_m_s=mission.route.cruise_speed_m_s,
+        max_speed_m_s=mission.max_speed_m_s,
+        seed=(mission.seed * 1_000_003 + epoch * 1009 + state.vehicle_id) % (2**32),
+    )
+
+
+def _plan_still_safe(
+    state: AgentState, planning: PlanningState, tracker: TrackerState, t: float
+) -> bool:
+    """Does the rest of this vehicle's plan keep clear of every obstacle as tracked now?"""
+    plan = planning.adopted
+    assert plan is not None
+    mission = state.mission
+    for track in tracker.tracks:
+        if not track.confirmed:
+            continue
+        now = predict_track(track, t, mission.tracker)
+        clearance = plan_clearance_m(
+            plan, state.vehicle_id, t, now.x[:2], now.x[2:], track.radius_m
+        )
+        if clearance < mission.min_separation_m:
+            return False
+    return True
 
 
 def _leader_id(own_id: int, own_slot: int, peers: Mapping[int, StateMsg]) -> int:

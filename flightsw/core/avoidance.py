@@ -29,7 +29,7 @@ Everything here is pure and vectorised over a population of candidates.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -71,7 +71,7 @@ class AvoidanceProblem:
     """The grid spans w in [-half_width, half_width]."""
     diagonal_allowed: bool
     """False when a diagonal move (√2 cells per step) would exceed the maximum speed."""
-    weights: FitnessWeights = FitnessWeights()
+    weights: FitnessWeights = field(default_factory=FitnessWeights)
 
     @property
     def n(self) -> int:

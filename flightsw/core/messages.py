@@ -42,3 +42,29 @@ class DetectionMsg(msgspec.Struct, frozen=True, kw_only=True, tag="detection"):
     bearing_rad: float
     left_edge_rad: float
     right_edge_rad: float
+
+
+class PlanMsg(msgspec.Struct, frozen=True, kw_only=True, tag="plan"):
+    """An avoidance plan proposed for the whole swarm: timed waypoints per vehicle.
+
+    Waypoint j of every vehicle is where it should be at ``t0_s + j * step_s`` (swarm frame,
+    north-east metres); the last is the highest formation disturbance. Plans of a higher
+    ``epoch`` replace lower ones; within an epoch the lowest ``score``, then the lowest
+    ``proposer_id``, wins. Vehicles repeat the plan they adopted: ``sender_id`` is who sent
+    this copy, ``proposer_id`` who made the plan.
+    """
+
+    v: int = WIRE_VERSION
+    sender_id: int
+    proposer_id: int
+    epoch: int
+    score: float
+    t0_s: float
+    step_s: float
+    vehicle_ids: tuple[int, ...]
+    waypoints_ne_m: tuple[tuple[tuple[float, float], ...], ...]
+    obstacle_ne_m: tuple[float, float]
+    """The obstacle estimate the plan was made for, at ``t0_s``."""
+    obstacle_vel_ne_m_s: tuple[float, float]
+    obstacle_radius_m: float
+    generations: int = 0

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import math
 
-from flightsw.core.messages import WIRE_VERSION, DetectionMsg, StateMsg
+from flightsw.core.messages import WIRE_VERSION, DetectionMsg, PlanMsg, StateMsg
 
 MAX_RANGE_M = 10_000.0
 MAX_ABS_POSITION_M = 1.0e6
 MAX_SPEED_M_S = 200.0
+MAX_PLAN_WAYPOINTS = 400
+MAX_PLAN_VEHICLES = 256
 
 
 def _finite(*values: float) -> bool:
@@ -24,7 +26,7 @@ def _finite(*values: float) -> bool:
 
 def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
     """``None`` when ``msg`` may be used, else the reason to drop it."""
-    if not isinstance(msg, StateMsg | DetectionMsg):
+    if not isinstance(msg, StateMsg | DetectionMsg | PlanMsg):
         return "unknown_type"
     if msg.v != WIRE_VERSION:
         return "version"
@@ -32,6 +34,8 @@ def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
         return "unknown_sender"
     if msg.sender_id == own_id:
         return "impersonation"
+    if isinstance(msg, PlanMsg):
+        return _check_plan(msg, swarm_size)
     if not math.isfinite(msg.t_s):
         return "non_finite"
     if isinstance(msg, StateMsg):
@@ -52,5 +56,33 @@ def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
     if not 0.0 < msg.range_m <= MAX_RANGE_M:
         return "bad_range"
     if max(abs(on), abs(oe)) > MAX_ABS_POSITION_M or math.hypot(vn, ve) > MAX_SPEED_M_S:
+        return "out_of_range"
+    return None
+
+
+def _check_plan(msg: PlanMsg, swarm_size: int) -> str | None:
+    if not _finite(msg.score, msg.t0_s, msg.step_s, *msg.obstacle_ne_m,
+                   *msg.obstacle_vel_ne_m_s, msg.obstacle_radius_m):  # fmt: skip
+        return "non_finite"
+    if msg.step_s <= 0.0 or msg.epoch < 0 or msg.obstacle_radius_m < 0.0:
+        return "out_of_range"
+    if not 1 <= msg.proposer_id <= swarm_size:
+        return "unknown_sender"
+    ids = msg.vehicle_ids
+    if (
+        not 1 <= len(ids) <= min(swarm_size, MAX_PLAN_VEHICLES)
+        or len(set(ids)) != len(ids)
+        or not all(1 <= i <= swarm_size for i in ids)
+        or len(msg.waypoints_ne_m) != len(ids)
+    ):
+        return "bad_plan"
+    lengths = {len(w) for w in msg.waypoints_ne_m}
+    if len(lengths) != 1 or not 1 <= lengths.pop() <= MAX_PLAN_WAYPOINTS:
+        return "bad_plan"
+    total = sum(x + y for wps in msg.waypoints_ne_m for x, y in wps)
+    if not math.isfinite(total):
+        return "non_finite"
+    if any(abs(x) > MAX_ABS_POSITION_M or abs(y) > MAX_ABS_POSITION_M
+           for wps in msg.waypoints_ne_m for x, y in wps):  # fmt: skip
         return "out_of_range"
     return None

@@ -60,10 +60,16 @@ def test_lossy_late_bus_still_departs_together():
     assert len(set(first_cruise)) == 1
 
 
-def test_referee_counts_obstacle_collisions_the_agents_ignore():
-    # The agents here fly straight through: the obstacle sits on the route and is never
-    # avoided, so the referee must see it.
-    m = run_fast(load_scenario(SCENARIOS / "demo_v3.toml")).metrics
+def test_referee_counts_obstacle_collisions_of_a_blind_swarm():
+    # No vehicle carries a sensor: the swarm flies straight through the obstacle on its
+    # route, and the referee must see it.
+    import msgspec
+
+    base = load_scenario(SCENARIOS / "demo_v3.toml")
+    blind = msgspec.structs.replace(
+        base, sensor=msgspec.structs.replace(base.sensor, carried_by=[])
+    )
+    m = run_fast(blind).metrics
     assert m.obstacle_violations >= 1
     assert m.min_obstacle_clearance_m < 0.0
 

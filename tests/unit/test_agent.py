@@ -69,7 +69,7 @@ def test_adopts_the_earliest_departure_time_heard(mission):
 
 def test_cruise_setpoint_is_the_slot_on_the_moving_reference(mission):
     state = initial_state(mission, 3)
-    msgs = (peer_msg(mission, 1, 0.0, go_time=0.0), peer_msg(mission, 2, 0.0))
+    msgs = (peer_msg(mission, 1, 9.9, go_time=0.0), peer_msg(mission, 2, 9.9))
     state, out = step(state, StepInputs(10.0, at_slot(mission, 3), msgs))
     ref, vel = mission.route.reference(10.0)
     expected = mission.tshape(ref).slot_ne_m(2)

@@ -1,0 +1,103 @@
+"""One plan for the whole swarm, with no single point of failure.
+
+Every vehicle that sees a raised threat and has no plan in force asks its planner for one,
+for the next *epoch*, and broadcasts the result. Every vehicle adopts, among the proposals it
+holds, the highest epoch's best (lowest score, then lowest proposer id): a deterministic rule,
+so vehicles holding the same proposals adopt the same plan. Proposals start
+``commit_delay_s`` after they are requested and are repeated until then, so under message
+loss every vehicle still hears every proposal before anyone acts on it; a better proposal
+that arrives after the adopted plan has started is not switched to (the swarm would be torn
+between two plans mid-manoeuvre). If a proposer is lost, the others' proposals remain, and a
+vehicle always holds its own. A plan that the live track shows to be unsafe (the obstacle
+turned or sped up) makes the vehicle ask for the next epoch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+
+import msgspec
+
+from flightsw.core.messages import PlanMsg
+from flightsw.core.planner import plan_end_s, plan_rank
+
+REQUEST_TIMEOUT_S = 3.0
+"""A request whose plan has not come back by then may be made again."""
+
+
+@dataclass(frozen=True)
+class PlanningState:
+    adopted: PlanMsg | None = None
+    candidates: Mapping[tuple[int, int], PlanMsg] = field(default_factory=dict)
+    """Proposals held, by (epoch, proposer id); only the newest epochs are kept."""
+    requested_epoch: int | None = None
+    requested_at_s: float = -1e9
+    last_broadcast_s: float = -1e9
+    adopted_count: int = 0
+
+    @property
+    def latest_epoch(self) -> int:
+        epochs = [e for e, _ in self.candidates]
+        if self.adopted is not None:
+            epochs.append(self.adopted.epoch)
+        return max(epochs, default=0)
+
+    def in_force(self, t_s: float) -> bool:
+        """An adopted plan not yet finished (it may not have started)."""
+        return self.adopted is not None and t_s < plan_end_s(self.adopted)
+
+    def executing(self, t_s: float) -> bool:
+        return self.in_force(t_s) and t_s >= self.adopted.t0_s  # type: ignore[union-attr]
+
+
+def absorb(state: PlanningState, plans: Iterable[PlanMsg]) -> PlanningState:
+    """Hold new proposals (own or received); forget those of superseded epochs."""
+    plans = list(plans)
+    if not plans:
+        return state
+    candidates = dict(state.candidates)
+    for plan in plans:
+        candidates[(plan.epoch, plan.proposer_id)] = plan
+    newest = max(e for e, _ in candidates)
+    candidates = {k: p for k, p in candidates.items() if k[0] >= newest - 1}
+    return replace(state, candidates=candidates)
+
+
+def choose(state: PlanningState, t_s: float) -> PlanningState:
+    """Adopt the best proposal held, unless the adopted plan has started and is as new."""
+    if not state.candidates:
+        return state
+    best = min(state.candidates.values(), key=plan_rank)
+    current = state.adopted
+    if current is not None:
+        if plan_rank(best) >= plan_rank(current):
+            return state
+        if best.epoch == current.epoch and t_s >= current.t0_s:
+            return state
+    return replace(state, adopted=best, adopted_count=state.adopted_count + 1)
+
+
+def may_request(state: PlanningState, t_s: float) -> bool:
+    """No request of ours is still waiting: none made, or a proposal of its epoch is held
+    (ours or a peer's), or it timed out."""
+    if state.requested_epoch is None:
+        return True
+    answered = state.latest_epoch >= state.requested_epoch
+    return answered or t_s - state.requested_at_s > REQUEST_TIMEOUT_S
+
+
+def requested(state: PlanningState, epoch: int, t_s: float) -> PlanningState:
+    return replace(state, requested_epoch=epoch, requested_at_s=t_s)
+
+
+def to_broadcast(state: PlanningState, t_s: float, every_s: float, own_id: int) -> PlanMsg | None:
+    """The adopted plan, repeated every ``every_s`` until it starts, sent as ours."""
+    plan = state.adopted
+    if plan is None or t_s >= plan.t0_s or t_s - state.last_broadcast_s < every_s:
+        return None
+    return msgspec.structs.replace(plan, sender_id=own_id)
+
+
+def broadcast(state: PlanningState, t_s: float) -> PlanningState:
+    return replace(state, last_broadcast_s=t_s)

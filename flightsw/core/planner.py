@@ -1,0 +1,151 @@
+"""From a raised threat to a swarm plan, and from a plan to each vehicle's setpoint.
+
+The agent's ``step`` does not run the genetic algorithm itself: it emits a
+:class:`PlanRequest` (everything the planner needs, fixed at request time) and receives the
+resulting :class:`~flightsw.core.messages.PlanMsg` as an input of a later step. The shell
+runs :func:`make_plan` off the control loop, so setpoints keep flowing and a replay that
+feeds the logged plan back in reproduces every decision.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flightsw.core.avoidance import GridFrame, build_problem, cell_size_m, waypoints_cells
+from flightsw.core.ga import GAParams, evolve
+from flightsw.core.messages import PlanMsg
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """A plan to be made: the swarm and the obstacle as predicted for ``t0_s``."""
+
+    proposer_id: int
+    epoch: int
+    t0_s: float
+    heading_rad: float
+    reference_ne_m: tuple[float, float]
+    """The swarm's reference (desired centroid) at ``t0_s``: the grid's origin."""
+    vehicle_ids: tuple[int, ...]
+    vehicles_ne_m: tuple[tuple[float, float], ...]
+    """Where each vehicle is expected at ``t0_s``."""
+    obstacle_ne_m: tuple[float, float]
+    obstacle_vel_ne_m_s: tuple[float, float]
+    obstacle_radius_m: float
+    uncertainty_margin_m: float
+    min_separation_m: float
+    cruise_speed_m_s: float
+    max_speed_m_s: float
+    seed: int
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    ga: GAParams = field(default_factory=GAParams)
+    commit_delay_s: float = 1.0
+    """A plan starts this long after it is requested, so that every proposal reaches every
+    vehicle (and is repeated) before anyone acts on it."""
+    rebroadcast_s: float = 0.25
+    max_horizon: int = 60
+
+
+def make_plan(
+    request: PlanRequest,
+    params: PlannerParams,
+    keep_going: Callable[[int], bool] | None = None,
+) -> PlanMsg:
+    """Lay the grid, evolve the rules, and express the best as timed waypoints."""
+    cell = cell_size_m(request.min_separation_m)
+    frame = GridFrame(
+        origin_ne_m=np.asarray(request.reference_ne_m, dtype=float),
+        heading_rad=request.heading_rad,
+        cell_m=cell,
+        step_s=cell / request.cruise_speed_m_s,
+        t0_s=request.t0_s,
+    )
+    problem = build_problem(
+        np.asarray(request.vehicles_ne_m, dtype=float),
+        np.asarray(request.obstacle_ne_m, dtype=float),
+        np.asarray(request.obstacle_vel_ne_m_s, dtype=float),
+        request.obstacle_radius_m,
+        request.uncertainty_margin_m,
+        frame,
+        request.min_separation_m,
+        request.max_speed_m_s,
+        max_horizon=params.max_horizon,
+    )
+    result = evolve(problem, params.ga, request.seed, keep_going)
+    steps = int(result.evaluation.steps[0])
+    cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))
+    ne = frame.to_ne_m(cells)  # (n, K+1, 2)
+    return PlanMsg(
+        sender_id=request.proposer_id,
+        proposer_id=request.proposer_id,
+        epoch=request.epoch,
+        score=float(result.evaluation.fitness[0]),
+        t0_s=request.t0_s,
+        step_s=frame.step_s,
+        vehicle_ids=request.vehicle_ids,
+        waypoints_ne_m=tuple(tuple((float(p[0]), float(p[1])) for p in row) for row in ne),
+        obstacle_ne_m=request.obstacle_ne_m,
+        obstacle_vel_ne_m_s=request.obstacle_vel_ne_m_s,
+        obstacle_radius_m=request.obstacle_radius_m,
+        generations=result.generations,
+    )
+
+
+def plan_end_s(plan: PlanMsg) -> float:
+    """When the plan reaches the highest formation disturbance."""
+    return plan.t0_s + (len(plan.waypoints_ne_m[0]) - 1) * plan.step_s
+
+
+def plan_setpoint(plan: PlanMsg, vehicle_id: int, t_s: float):
+    """Position ``(2,)`` and velocity ``(2,)`` on the plan at ``t_s``, or None if the vehicle
+    is not in it. Linear between waypoints; held at the ends."""
+    if vehicle_id not in plan.vehicle_ids:
+        return None
+    wps = plan.waypoints_ne_m[plan.vehicle_ids.index(vehicle_id)]
+    x = (t_s - plan.t0_s) / plan.step_s
+    if x <= 0.0 or len(wps) == 1:
+        j = 0 if x <= 0.0 else len(wps) - 1
+        return np.asarray(wps[j], dtype=float), np.zeros(2)
+    j = min(math.floor(x), len(wps) - 2)
+    a, b = np.asarray(wps[j], dtype=float), np.asarray(wps[j + 1], dtype=float)
+    frac = min(1.0, x - j)
+    vel = (b - a) / plan.step_s if x < len(wps) - 1 else np.zeros(2)
+    return a + frac * (b - a), vel
+
+
+def plan_rank(plan: PlanMsg) -> tuple[int, float, int]:
+    """Sort key of competing plans: higher epoch first, then lower score, then lower id."""
+    return (-plan.epoch, plan.score, plan.proposer_id)
+
+
+def plan_clearance_m(
+    plan: PlanMsg,
+    vehicle_id: int,
+    t_s: float,
+    obstacle_ne_m: np.ndarray,
+    obstacle_vel_ne_m_s: np.ndarray,
+    obstacle_radius_m: float,
+) -> float:
+    """Smallest predicted distance from the vehicle's remaining plan to the obstacle's
+    surface, the obstacle as estimated now (at ``t_s``) moving at constant velocity."""
+    if vehicle_id not in plan.vehicle_ids:
+        return math.inf
+    wps = np.asarray(plan.waypoints_ne_m[plan.vehicle_ids.index(vehicle_id)], dtype=float)
+    times = plan.t0_s + plan.step_s * np.arange(len(wps))
+    # Half-steps too: the plan moves in straight lines between waypoints.
+    mid_t = 0.5 * (times[1:] + times[:-1])
+    mid = 0.5 * (wps[1:] + wps[:-1])
+    all_t = np.concatenate([times, mid_t])
+    all_p = np.concatenate([wps, mid])
+    future = all_t >= t_s
+    if not future.any():
+        return math.inf
+    obs = obstacle_ne_m[None, :] + (all_t[future] - t_s)[:, None] * obstacle_vel_ne_m_s[None, :]
+    return float(np.linalg.norm(all_p[future] - obs, axis=1).min() - obstacle_radius_m)
