@@ -16,6 +16,7 @@ from flightsw.errors import UsageError
 # (command, module, one-line help). Modules are imported only when their command runs.
 COMMANDS: list[tuple[str, str, str]] = [
     ("sim", "flightsw.sim_command", "fly a scenario in the simulator"),
+    ("mock-autopilot", "flightsw.mock_command", "run N mock PX4 multicopters"),
 ]
 
 

@@ -1,0 +1,235 @@
+"""The mock autopilot process: N vehicles, their UDP links, one loop.
+
+One thread runs everything: it waits on all vehicle sockets until the next physics tick,
+handles what arrived, steps the :class:`~sitl.mock_autopilot.fleet.Fleet` at a fixed
+simulation rate (``speedup`` times faster than the wall clock), and sends each vehicle's due
+telemetry as one datagram per destination, as PX4 batches its MAVLink output.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import selectors
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sitl.mock_autopilot.endpoint import VehicleEndpoint
+from sitl.mock_autopilot.fleet import Fleet
+from sitl.mock_autopilot.geodesy import FleetGeodesy
+from sitl.mock_autopilot.link import FrameDecoder, UdpLink, split_frames
+from sitl.mock_autopilot.params import ParamStore
+from sitl.mock_autopilot.telemetry import Position
+from sitl.mock_autopilot.truth import (
+    TRUTH_SCHEMA_VERSION,
+    NullTruthPublisher,
+    TruthMsg,
+    TruthPublisher,
+)
+from sitl.mock_autopilot.vehicle import Vehicle
+
+log = logging.getLogger(__name__)
+
+_MAX_CATCHUP_STEPS = 10
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    spawn_ne_m: np.ndarray
+    origin_lla: tuple[float, float, float]
+    base_port: int = 14540
+    gcs_port: int | None = 14550
+    host: str = "127.0.0.1"
+    swarm: str = "mock"
+    speedup: float = 1.0
+    physics_rate_hz: float = 100.0
+    truth_rate_hz: float = 25.0
+    gps_fix_delay_s: float = 2.0
+    param_overrides: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def count(self) -> int:
+        return len(self.spawn_ne_m)
+
+
+class MockAutopilotServer:
+    """Hosts ``config.count`` vehicles; :meth:`run` until :meth:`request_stop`."""
+
+    def __init__(
+        self,
+        config: ServerConfig,
+        truth: TruthPublisher | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.clock = clock
+        self.truth = truth if truth is not None else NullTruthPublisher()
+        self.geodesy = FleetGeodesy(config.origin_lla, config.spawn_ne_m)
+        wall = clock()
+        vehicles = []
+        for i in range(config.count):
+            overrides = {"MAV_SYS_ID": i + 1, **config.param_overrides}
+            vehicles.append(
+                Vehicle(i + 1, ParamStore(overrides), gps_fix_delay_s=config.gps_fix_delay_s)
+            )
+        self.fleet = Fleet(vehicles)
+        self.endpoints = [VehicleEndpoint(v, self.geodesy, i, wall) for i, v in enumerate(vehicles)]
+        self.links = [
+            UdpLink(config.host, config.base_port + i, config.gcs_port) for i in range(config.count)
+        ]
+        self._decoders = [FrameDecoder() for _ in range(config.count)]
+        self._dt = 1.0 / config.physics_rate_hz
+        self.sim_time_s = 0.0
+        self.steps = 0
+        self._stop = False
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._next_heartbeat_gcs = wall
+        self._next_truth = wall
+        for i, link in enumerate(self.links):
+            log.info(
+                "vehicle %d: sysid %d, local %s:%d -> offboard %s:%d, gcs %s",
+                i,
+                i + 1,
+                *link.local_address,
+                *link.primary,
+                link.gcs,
+            )
+
+    # ------------------------------------------------------------------ control
+    def request_stop(self) -> None:
+        """Ask :meth:`run` to return; safe to call from a signal handler."""
+        self._stop = True
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+        self._wake_r.close()
+        self._wake_w.close()
+        self.truth.close()
+
+    def counters_summary(self) -> list[str]:
+        lines = []
+        for ep, link in zip(self.endpoints, self.links, strict=True):
+            c = link.counters
+            c.unhandled_msg = ep.unhandled
+            lines.append(f"vehicle {ep.sysid} link: {c.summary()}")
+        return lines
+
+    # --------------------------------------------------------------------- loop
+    def run(self) -> None:
+        sel = selectors.DefaultSelector()
+        for i, link in enumerate(self.links):
+            sel.register(link.sock, selectors.EVENT_READ, i)
+        sel.register(self._wake_r, selectors.EVENT_READ, -1)
+        period = self._dt / self.config.speedup
+        next_tick = self.clock()
+        try:
+            while not self._stop:
+                timeout = max(0.0, next_tick - self.clock())
+                for key, _ in sel.select(timeout):
+                    if key.data < 0:
+                        self._drain_wakeup()
+                    else:
+                        self._receive(key.data)
+                now = self.clock()
+                steps = 0
+                while now >= next_tick and steps < _MAX_CATCHUP_STEPS:
+                    self.steps += 1
+                    self.sim_time_s = self.steps * self._dt
+                    self.fleet.step(self.sim_time_s, self._dt)
+                    next_tick += period
+                    steps += 1
+                if steps == _MAX_CATCHUP_STEPS and now >= next_tick:
+                    next_tick = now + period  # too slow: drop sim time rather than spiral
+                if steps:
+                    self._send_telemetry(now)
+        finally:
+            sel.close()
+
+    def _drain_wakeup(self) -> None:
+        try:
+            while self._wake_r.recv(64):
+                pass
+        except BlockingIOError:
+            pass
+
+    def _receive(self, i: int) -> None:
+        link, ep, decoder = self.links[i], self.endpoints[i], self._decoders[i]
+        wall = self.clock()
+        for data, addr in link.receive():
+            for frame in split_frames(data, link.counters):
+                msg = decoder.decode(frame, link.counters)
+                if msg is None:
+                    continue
+                if not ep.addressed_to_us(msg):
+                    link.counters.other_system += 1
+                    continue
+                link.note_peer(addr, wall)
+                out = ep.handle(msg, self.sim_time_s, wall)
+                if ep.vehicle.failures.link_off:
+                    continue
+                if out.reply:
+                    link.send(b"".join(out.reply), [addr])
+                if out.broadcast:
+                    dests = link.peers(wall)
+                    if addr not in dests:
+                        dests.append(addr)
+                    link.send(b"".join(out.broadcast), dests)
+
+    def _send_telemetry(self, wall: float) -> None:
+        now = self.sim_time_s
+        lat, lon, alt = self.geodesy.local_to_lla(self.fleet.state.pos_ned_m)
+        g = self.geodesy
+        gcs_heartbeat = wall >= self._next_heartbeat_gcs
+        if gcs_heartbeat:
+            self._next_heartbeat_gcs = max(self._next_heartbeat_gcs + 1.0, wall - 1.0)
+        for i, (ep, link) in enumerate(zip(self.endpoints, self.links, strict=True)):
+            pos = Position(
+                float(lat[i]),
+                float(lon[i]),
+                float(alt[i]),
+                float(g.home_lat[i]),
+                float(g.home_lon[i]),
+                float(g.home_alt[i]),
+            )
+            texts = ep.drain_statustext()
+            frames = ep.telemetry(now, wall, pos)
+            if ep.vehicle.failures.link_off:
+                continue
+            frames.extend(texts)
+            if frames:
+                link.send(b"".join(frames), link.peers(wall))
+            if link.gcs is not None and (gcs_heartbeat or texts):
+                gcs_frames = [ep.enc.heartbeat()] if gcs_heartbeat else []
+                gcs_frames.extend(texts)
+                if link.gcs not in link.peers(wall):
+                    link.send(b"".join(gcs_frames), [link.gcs])
+        if wall >= self._next_truth:
+            self._next_truth = max(self._next_truth + 1.0 / self.config.truth_rate_hz, wall)
+            self._publish_truth(lat, lon, alt)
+
+    def _publish_truth(self, lat: np.ndarray, lon: np.ndarray, alt: np.ndarray) -> None:
+        swarm_pos = self.geodesy.lla_to_swarm(lat, lon, alt)
+        vel = self.fleet.state.vel_ned_m_s
+        for i, v in enumerate(self.fleet.vehicles):
+            self.truth.publish(
+                TruthMsg(
+                    v=TRUTH_SCHEMA_VERSION,
+                    id=v.sysid,
+                    t_s=round(self.sim_time_s, 6),
+                    pos_ned_m=(
+                        float(swarm_pos[i, 0]),
+                        float(swarm_pos[i, 1]),
+                        float(swarm_pos[i, 2]),
+                    ),
+                    vel_ned_m_s=(float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2])),
+                )
+            )

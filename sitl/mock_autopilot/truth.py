@@ -1,0 +1,102 @@
+"""Ground truth of the mock vehicles on Zenoh: ``sim/<swarm>/truth/<id>``.
+
+Each sample is a JSON :class:`TruthMsg` (schema version :data:`TRUTH_SCHEMA_VERSION`): the
+vehicle's true position and velocity in the swarm frame (local NED at the scenario origin),
+unaffected by injected sensor failures. Zenoh runs in peer mode with multicast scouting off,
+so it talks only to the endpoints it is given.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Protocol
+
+import msgspec
+
+log = logging.getLogger(__name__)
+
+TRUTH_SCHEMA_VERSION = 1
+
+
+class TruthMsg(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    v: int
+    id: int
+    t_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+
+
+_encoder = msgspec.json.Encoder()
+_decoder = msgspec.json.Decoder(TruthMsg)
+
+
+def truth_key(swarm: str, vehicle_id: int | str) -> str:
+    return f"sim/{swarm}/truth/{vehicle_id}"
+
+
+def encode_truth(msg: TruthMsg) -> bytes:
+    return _encoder.encode(msg)
+
+
+def decode_truth(payload: bytes) -> TruthMsg:
+    """Parse and validate a truth sample (raises :class:`msgspec.ValidationError`)."""
+    msg = _decoder.decode(payload)
+    if msg.v != TRUTH_SCHEMA_VERSION:
+        raise msgspec.ValidationError(f"truth schema v{msg.v}, expected v{TRUTH_SCHEMA_VERSION}")
+    return msg
+
+
+class TruthPublisher(Protocol):
+    def publish(self, msg: TruthMsg) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class NullTruthPublisher:
+    def publish(self, msg: TruthMsg) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+
+def zenoh_config(
+    config_file: str | Path | None = None,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+):
+    """A peer-mode Zenoh config without multicast scouting, from a file and/or endpoints."""
+    import zenoh
+
+    conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if listen:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return conf
+
+
+class ZenohTruthPublisher:
+    """One Zenoh session, one publisher per vehicle key."""
+
+    def __init__(self, swarm: str, vehicle_ids: list[int], config) -> None:
+        import zenoh
+
+        self._session = zenoh.open(config)
+        self._pubs = {
+            vid: self._session.declare_publisher(truth_key(swarm, vid)) for vid in vehicle_ids
+        }
+        log.info("publishing ground truth on %s", truth_key(swarm, "*"))
+
+    def publish(self, msg: TruthMsg) -> None:
+        self._pubs[msg.id].put(encode_truth(msg))
+
+    def close(self) -> None:
+        for pub in self._pubs.values():
+            pub.undeclare()
+        self._pubs.clear()
+        self._session.close()
