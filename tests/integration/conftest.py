@@ -1,0 +1,124 @@
+"""Fixtures for the mock autopilot's integration tests: free ports and the mock process.
+
+The mock runs as a real subprocess (``python -m flightsw mock-autopilot ...``) on ports the
+OS reports free; its log goes to a file the test can read after it has stopped.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("0.0.0.0", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_udp_block(n: int, attempts: int = 200) -> int:
+    """First port of ``n`` consecutive UDP ports that are free now."""
+    for _ in range(attempts):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("0.0.0.0", 0))
+            base = s.getsockname()[1]
+        if base + n < 65535 and all(_udp_free(base + k) for k in range(n)):
+            return base
+    raise RuntimeError(f"no block of {n} free UDP ports")
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class MockProcess:
+    """A running ``flightsw mock-autopilot``."""
+
+    def __init__(self, args: list[str], log_path: Path) -> None:
+        self.args = args
+        self.log_path = log_path
+        self._log = open(log_path, "wb")  # noqa: SIM115 - closed in stop()
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "flightsw", "mock-autopilot", *args],
+            cwd=ROOT,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int:
+        """Send ``sig`` and wait; returns the exit status (kills after ``timeout_s``)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self._log.close()
+        return self.proc.returncode
+
+    def log_text(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+
+@pytest.fixture
+def start_mock(tmp_path: Path) -> Iterator:
+    """``start_mock(*args) -> MockProcess``; every process started is stopped at teardown."""
+    started: list[MockProcess] = []
+
+    def start(*args: str) -> MockProcess:
+        proc = MockProcess(list(args), tmp_path / f"mock{len(started)}.log")
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        with contextlib.suppress(OSError):
+            proc.stop(signal.SIGKILL if proc.alive() else signal.SIGINT, timeout_s=5)
+
+
+@pytest.fixture
+def ports() -> dict[str, int]:
+    """A free block for up to 4 vehicles, a GCS port and a Zenoh TCP port."""
+    base = free_udp_block(5)
+    return {"base": base, "gcs": base + 4, "zenoh": free_tcp_port()}
+
+
+def mock_args(ports: dict[str, int], count: int, *extra: str) -> list[str]:
+    return [
+        "--count",
+        str(count),
+        "--base-port",
+        str(ports["base"]),
+        "--gcs-port",
+        str(ports["gcs"]),
+        *extra,
+    ]
+
+
+@pytest.fixture
+def deadline() -> float:
+    """Wall-clock time by which a whole test must be done (a guard against hangs)."""
+    return time.monotonic() + 150.0
