@@ -4,6 +4,7 @@ and waiting on conditions under a timeout (no sleeps standing in for events)."""
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import inspect
 import math
@@ -173,13 +174,13 @@ class RawGcs:
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=190)
         self.mav.robust_parsing = True
         self.addr: dict[int, tuple[str, int]] = {}
-        self.inbox: list[mav.MAVLink_message] = []
+        self._pending: collections.deque[mav.MAVLink_message] = collections.deque()
 
     def close(self) -> None:
         self.sock.close()
 
     def pump(self, duration_s: float = 0.1) -> list[mav.MAVLink_message]:
-        """Receive for ``duration_s``; returns the messages received."""
+        """Receive for ``duration_s``; the messages are queued for :meth:`wait`."""
         got = []
         end = time.monotonic() + duration_s
         while time.monotonic() < end:
@@ -192,18 +193,26 @@ class RawGcs:
                     continue
                 self.addr.setdefault(msg.get_srcSystem(), addr)
                 got.append(msg)
-        self.inbox.extend(got)
+        self._pending.extend(got)
         return got
 
     def wait(
         self, pred: Callable[[mav.MAVLink_message], bool], timeout_s: float, what: str
     ) -> mav.MAVLink_message:
         end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            for msg in self.pump(0.05):
+        while True:
+            while self._pending:
+                msg = self._pending.popleft()
                 if pred(msg):
                     return msg
-        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            if time.monotonic() >= end:
+                raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+            self.pump(0.05)
+
+    def forget(self) -> None:
+        """Drop the messages received so far (so a wait sees only newer ones)."""
+        self.pump(0.0)
+        self._pending.clear()
 
     def wait_vehicle(self, sysid: int, timeout_s: float = 10.0) -> tuple[str, int]:
         self.wait(
