@@ -51,7 +51,11 @@ class LinkCounters:
 
 
 def split_frames(datagram: bytes, counters: LinkCounters) -> Iterator[bytes]:
-    """MAVLink v1/v2 frames in ``datagram``; junk and truncated tails count as malformed."""
+    """MAVLink v1/v2 frames in ``datagram``.
+
+    Bytes between frames (junk, counted once per datagram) and a truncated last frame each
+    count as malformed.
+    """
     n = len(datagram)
     i = 0
     junk = False
@@ -62,18 +66,16 @@ def split_frames(datagram: bytes, counters: LinkCounters) -> Iterator[bytes]:
             i += 1
             continue
         if magic == _V2_MAGIC:
-            if i + 3 > n:
-                counters.malformed += 1
-                return
-            size = 10 + datagram[i + 1] + 2 + (13 if datagram[i + 2] & 0x01 else 0)
+            size = (
+                10 + datagram[i + 1] + 2 + (13 if datagram[i + 2] & 0x01 else 0)
+                if i + 3 <= n
+                else n + 1
+            )
         else:
-            if i + 2 > n:
-                counters.malformed += 1
-                return
-            size = 6 + datagram[i + 1] + 2
+            size = 6 + datagram[i + 1] + 2 if i + 2 <= n else n + 1
         if i + size > n:
-            counters.malformed += 1
-            return
+            counters.malformed += 1  # truncated
+            break
         yield datagram[i : i + size]
         i += size
     if junk:

@@ -1,0 +1,271 @@
+"""The mock vehicle's state machine on simulated time, without sockets or MAVLink framing."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mav
+
+from sitl.mock_autopilot import px4_modes as modes
+from sitl.mock_autopilot.fleet import Fleet
+from sitl.mock_autopilot.params import ParamStore
+from sitl.mock_autopilot.vehicle import Vehicle
+
+DT = 0.01
+POS_ONLY = 0b0000_1101_1111_1000  # ignore velocity, acceleration and yaw rate
+VEL_ONLY = 0b0000_1101_1100_0111
+
+
+class Sim:
+    """A fleet stepped on simulated time; ``t`` is the time passed to every call."""
+
+    def __init__(self, n: int = 1, fix_delay_s: float = 0.5, **params: float) -> None:
+        self.vehicles = [
+            Vehicle(i + 1, ParamStore(dict(params)), gps_fix_delay_s=fix_delay_s) for i in range(n)
+        ]
+        self.fleet = Fleet(self.vehicles)
+        self.t = 0.0
+
+    @property
+    def v(self) -> Vehicle:
+        return self.vehicles[0]
+
+    def run(self, seconds: float, until=None) -> bool:
+        for _ in range(round(seconds / DT)):
+            self.t += DT
+            self.fleet.step(self.t, DT)
+            if until is not None and until():
+                return True
+        return until is None
+
+    def setpoint(self, v: Vehicle, pos=(0, 0, 0), vel=(0, 0, 0), mask=POS_ONLY, frame=1):
+        assert v.on_local_setpoint(self.t, frame, mask, pos, vel, (0, 0, 0), 0.0, 0.0)
+
+    def hold_setpoint(self, v: Vehicle, pos, seconds: float, mask=POS_ONLY, vel=(0, 0, 0)):
+        """Stream a setpoint at 20 Hz for ``seconds`` (as MAVSDK does)."""
+        for _ in range(round(seconds * 20)):
+            self.setpoint(v, pos, vel, mask)
+            self.run(0.05)
+
+    def airborne(self, alt: float | None = None) -> Vehicle:
+        self.run(1.0)
+        assert self.v.arm(self.t) == mav.MAV_RESULT_ACCEPTED
+        assert self.v.takeoff(self.t) == mav.MAV_RESULT_ACCEPTED
+        assert self.run(15, lambda: self.v.mode == modes.HOLD)
+        return self.v
+
+
+def texts(v: Vehicle) -> list[str]:
+    return [st.text for st in v.outbox]
+
+
+def test_arming_refused_until_position_valid_then_accepted():
+    sim = Sim(fix_delay_s=2.0)
+    assert sim.v.arm(sim.t) == mav.MAV_RESULT_DENIED
+    assert "Arming denied: no valid global position" in texts(sim.v)
+    assert not sim.v.armed
+    sim.run(2.0)
+    assert sim.v.preflight_failure(sim.t) is None
+    assert sim.v.arm(sim.t) == mav.MAV_RESULT_ACCEPTED and sim.v.armed
+    assert sim.v.home_set
+
+
+def test_takeoff_climbs_to_mis_takeoff_alt_then_holds():
+    sim = Sim(MIS_TAKEOFF_ALT=3.0)
+    assert sim.v.takeoff(sim.t) == mav.MAV_RESULT_DENIED  # not armed
+    v = sim.airborne()
+    assert -v.pos[2] == pytest.approx(3.0, abs=0.1)
+    assert v.landed_state() == mav.MAV_LANDED_STATE_IN_AIR
+    sim.run(3.0)
+    assert -v.pos[2] == pytest.approx(3.0, abs=0.05)
+    assert np.linalg.norm(v.vel) < 0.05
+
+
+def test_takeoff_climb_rate_follows_mpc_tko_speed():
+    sim = Sim(MPC_TKO_SPEED=1.0, MIS_TAKEOFF_ALT=5.0)
+    sim.run(1.0)
+    sim.v.arm(sim.t)
+    sim.v.takeoff(sim.t)
+    top = 0.0
+    for _ in range(300):
+        sim.run(DT)
+        top = max(top, -sim.v.vel[2])
+    assert 0.9 < top <= 1.02
+
+
+def test_offboard_needs_fresh_setpoints_and_valid_position():
+    sim = Sim(fix_delay_s=1.0)
+    v = sim.v
+    assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_DENIED  # no setpoint
+    sim.setpoint(v)
+    assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_DENIED  # no position yet
+    sim.run(1.0)
+    sim.setpoint(v)
+    assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_ACCEPTED
+
+
+def test_offboard_loss_holds_after_com_of_loss_t_with_statustext():
+    sim = Sim(COM_OF_LOSS_T=0.8)
+    v = sim.airborne()
+    sim.setpoint(v, (2.0, 0.0, v.pos[2]))
+    assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_ACCEPTED
+    sim.hold_setpoint(v, (2.0, 0.0, -2.5), 4.0)
+    last = sim.t - 0.05
+    v.outbox.clear()
+    assert sim.run(2.0, lambda: v.mode != modes.OFFBOARD)
+    assert sim.t - last == pytest.approx(0.8, abs=0.06)
+    assert v.mode == modes.HOLD
+    assert any("no offboard signal" in t for t in texts(v))
+    here = v.pos.copy()
+    sim.run(3.0)
+    assert np.linalg.norm(v.pos - here) < 0.3
+
+
+@pytest.mark.parametrize(("action", "mode"), [(3, modes.RTL), (4, modes.LAND), (5, modes.HOLD)])
+def test_offboard_loss_action_follows_com_obl_rc_act(action, mode):
+    sim = Sim(COM_OBL_RC_ACT=action)
+    v = sim.airborne()
+    sim.setpoint(v, (0.0, 0.0, -2.5))
+    v.set_mode(modes.OFFBOARD, sim.t)
+    assert sim.run(2.0, lambda: v.mode != modes.OFFBOARD)
+    assert v.mode == mode
+
+
+def test_velocity_only_setpoints_and_body_frame():
+    sim = Sim()
+    v = sim.airborne()
+    sim.setpoint(v, vel=(1.0, 0.0, 0.0), mask=VEL_ONLY)
+    v.set_mode(modes.OFFBOARD, sim.t)
+    sim.hold_setpoint(v, (0, 0, 0), 3.0, mask=VEL_ONLY, vel=(1.0, 0.0, 0.0))
+    assert v.vel[0] == pytest.approx(1.0, abs=0.05)
+    # Body frame: with the vehicle yawed 90 deg, "forward" is east.
+    v.yaw = math.pi / 2
+    for _ in range(60):
+        v.on_local_setpoint(
+            sim.t,
+            mav.MAV_FRAME_BODY_NED,
+            VEL_ONLY | 1024,
+            (0, 0, 0),
+            (1.0, 0.0, 0.0),
+            (0, 0, 0),
+            0.0,
+            0.0,
+        )
+        sim.run(0.05)
+    assert v.vel[1] == pytest.approx(1.0, abs=0.05) and abs(v.vel[0]) < 0.05
+
+
+def test_land_touchdown_then_auto_disarm_after_com_disarm_land():
+    sim = Sim(COM_DISARM_LAND=1.5)
+    v = sim.airborne()
+    assert v.disarm(sim.t) == mav.MAV_RESULT_DENIED  # in the air
+    assert v.set_mode(modes.LAND, sim.t) == mav.MAV_RESULT_ACCEPTED
+    assert v.landed_state() == mav.MAV_LANDED_STATE_LANDING
+    assert sim.run(20, lambda: v.landed)
+    assert v.armed and v.pos[2] == 0.0
+    landed_at = sim.t
+    assert sim.run(3, lambda: not v.armed)
+    assert sim.t - landed_at == pytest.approx(1.5, abs=0.05)
+    assert "Disarmed by auto disarm on land" in texts(v)
+
+
+def test_preflight_auto_disarm_after_com_disarm_prflt():
+    sim = Sim(COM_DISARM_PRFLT=2.0)
+    sim.run(1.0)
+    sim.v.arm(sim.t)
+    armed_at = sim.t
+    assert sim.run(5, lambda: not sim.v.armed)
+    assert sim.t - armed_at == pytest.approx(2.0, abs=0.05)
+    assert sim.v.landed and sim.v.pos[2] == 0.0
+
+
+def test_rtl_climbs_to_return_alt_flies_home_and_lands():
+    sim = Sim(RTL_RETURN_ALT=6.0, MPC_XY_CRUISE=3.0)
+    v = sim.airborne()
+    sim.setpoint(v, (8.0, -4.0, -2.5))
+    v.set_mode(modes.OFFBOARD, sim.t)
+    sim.hold_setpoint(v, (8.0, -4.0, -2.5), 8.0)
+    assert v.set_mode(modes.RTL, sim.t) == mav.MAV_RESULT_ACCEPTED
+    top_alt, top_speed = 0.0, 0.0
+
+    def done():
+        nonlocal top_alt, top_speed
+        top_alt = max(top_alt, -v.pos[2])
+        top_speed = max(top_speed, float(np.hypot(v.vel[0], v.vel[1])))
+        return not v.armed
+
+    assert sim.run(60, done)
+    assert top_alt == pytest.approx(6.0, abs=0.3)
+    assert top_speed <= 3.05
+    assert np.hypot(v.pos[0], v.pos[1]) < 0.3
+
+
+def test_mpc_params_change_only_that_vehicles_dynamics():
+    sim = Sim(n=2)
+    for v in sim.vehicles:
+        sim.run(1.0)
+        v.arm(sim.t)
+        v.takeoff(sim.t)
+    assert sim.run(15, lambda: all(v.mode == modes.HOLD for v in sim.vehicles))
+    slow = sim.vehicles[0]
+    slow.set_param("MPC_XY_VEL_MAX", 1.5)
+    for v in sim.vehicles:
+        sim.setpoint(v, (30.0, 0.0, -2.5))
+        v.set_mode(modes.OFFBOARD, sim.t)
+    tops = [0.0, 0.0]
+    for _ in range(200):
+        for v in sim.vehicles:
+            sim.setpoint(v, (30.0, 0.0, -2.5))
+        sim.run(0.05)
+        for i, v in enumerate(sim.vehicles):
+            tops[i] = max(tops[i], float(np.hypot(v.vel[0], v.vel[1])))
+    assert tops[0] <= 1.55
+    assert tops[1] > 5.0
+
+
+def test_failure_injection_is_gated_by_sys_failure_en():
+    sim = Sim()
+    v = sim.v
+    assert v.inject_failure(mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF) == 2  # denied
+    v.set_param("SYS_FAILURE_EN", 1)
+    assert v.inject_failure(mav.FAILURE_UNIT_SENSOR_GYRO, mav.FAILURE_TYPE_OFF) == 3
+    assert v.inject_failure(mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_STUCK) == 3
+    assert v.inject_failure(mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, mav.FAILURE_TYPE_OFF) == 0
+    assert v.failures.link_off
+    assert v.inject_failure(mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, mav.FAILURE_TYPE_OK) == 0
+    assert not v.failures.link_off
+
+
+def test_gps_loss_in_flight_lands_and_blocks_arming():
+    sim = Sim(SYS_FAILURE_EN=1)
+    v = sim.airborne()
+    assert v.inject_failure(mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF) == 0
+    sim.run(0.1)
+    assert not v.position_valid(sim.t)
+    assert v.mode == modes.LAND
+    assert sim.run(30, lambda: not v.armed)
+    assert v.arm(sim.t) == mav.MAV_RESULT_DENIED
+
+
+def test_motor_failure_in_flight_falls_and_disarms_on_impact():
+    sim = Sim(SYS_FAILURE_EN=1)
+    v = sim.airborne()
+    v.inject_failure(mav.FAILURE_UNIT_SYSTEM_MOTOR, mav.FAILURE_TYPE_OFF)
+    assert v.system_status() == mav.MAV_STATE_CRITICAL
+    assert sim.run(3, lambda: v.landed)
+    assert not v.armed
+    assert "Vehicle crashed: disarmed" in texts(v)
+    assert v.preflight_failure(sim.t) == "Arming denied: motor failure"
+
+
+def test_battery_drains_faster_in_flight():
+    sim = Sim()
+    sim.run(10.0)
+    idle = sim.v.battery.consumed_mah
+    sim.airborne()
+    before = sim.v.battery.consumed_mah
+    sim.run(10.0)
+    assert sim.v.battery.consumed_mah - before > 10 * idle
+    assert 0.0 < sim.v.battery.remaining < 1.0
