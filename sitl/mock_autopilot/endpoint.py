@@ -7,6 +7,7 @@ returns the frames to send back, :meth:`VehicleEndpoint.telemetry` the frames th
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mav
@@ -61,6 +62,7 @@ class VehicleEndpoint:
         self.enc = TelemetryEncoder(vehicle)
         self.streams = StreamSchedule(now_wall_s)
         self.unhandled = 0
+        self.rejected_setpoints = 0
         self.log = logging.getLogger(f"{__name__}.{vehicle.sysid}")
 
     @property
@@ -93,7 +95,7 @@ class VehicleEndpoint:
             )
             self._command(cmd, now_s, wall_s, out)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            self.vehicle.on_local_setpoint(
+            accepted = self.vehicle.on_local_setpoint(
                 now_s,
                 msg.coordinate_frame,
                 msg.type_mask,
@@ -103,6 +105,7 @@ class VehicleEndpoint:
                 msg.yaw,
                 msg.yaw_rate,
             )
+            self._setpoint_result(accepted)
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
             self._global_setpoint(msg, now_s)
         elif kind == "PARAM_REQUEST_LIST":
@@ -141,26 +144,24 @@ class VehicleEndpoint:
         elif c == mav.MAV_CMD_NAV_LOITER_UNLIM:
             result = v.set_mode(Px4Mode(4, 3), now_s)
         elif c == mav.MAV_CMD_DO_SET_MODE:
-            if int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if _as_int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 result = v.set_mode(Px4Mode.from_set_mode(p[1], p[2]), now_s)
             else:
                 result = mav.MAV_RESULT_UNSUPPORTED
         elif c == mav.MAV_CMD_REQUEST_MESSAGE:
-            result = self._request_message(int(p[0]) if p[0] == p[0] else -1, now_s, extra)
+            result = self._request_message(_as_int(p[0]), now_s, extra)
         elif c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result = mav.MAV_RESULT_ACCEPTED
             extra.append(self.enc.autopilot_version())
         elif c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            ok = p[0] == p[0] and self.streams.set_interval(int(p[0]), p[1], wall_s)
+            ok = math.isfinite(p[1]) and self.streams.set_interval(_as_int(p[0]), p[1], wall_s)
             result = mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED
         elif c == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msg_id = int(p[0]) if p[0] == p[0] else -1
+            msg_id = _as_int(p[0])
             extra.append(self.enc.message_interval(msg_id, self.streams.interval_us(msg_id)))
             result = mav.MAV_RESULT_ACCEPTED
         elif c == mav.MAV_CMD_INJECT_FAILURE:
-            unit = int(p[0]) if p[0] == p[0] else -1
-            ftype = int(p[1]) if p[1] == p[1] else -1
-            result = v.inject_failure(unit, ftype)
+            result = v.inject_failure(_as_int(p[0]), _as_int(p[1]))
         else:
             result = mav.MAV_RESULT_UNSUPPORTED
         self.log.debug("command %d -> result %d", c, result)
@@ -181,20 +182,29 @@ class VehicleEndpoint:
         alt_kind = _GLOBAL_FRAMES.get(msg.coordinate_frame)
         if alt_kind is None:
             return
-        alt = msg.alt
+        lat, lon, alt = msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt
+        if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt)):
+            self.rejected_setpoints += 1
+            return
         if alt_kind == "rel":
             alt += float(self.geodesy.home_alt[self.index])
-        local = self.geodesy.lla_to_local(self.index, msg.lat_int * 1e-7, msg.lon_int * 1e-7, alt)
-        self.vehicle.on_local_setpoint(
-            now_s,
-            mav.MAV_FRAME_LOCAL_NED,
-            msg.type_mask,
-            (float(local[0]), float(local[1]), float(local[2])),
-            (msg.vx, msg.vy, msg.vz),
-            (msg.afx, msg.afy, msg.afz),
-            msg.yaw,
-            msg.yaw_rate,
+        local = self.geodesy.lla_to_local(self.index, lat, lon, alt)
+        self._setpoint_result(
+            self.vehicle.on_local_setpoint(
+                now_s,
+                mav.MAV_FRAME_LOCAL_NED,
+                msg.type_mask,
+                (float(local[0]), float(local[1]), float(local[2])),
+                (msg.vx, msg.vy, msg.vz),
+                (msg.afx, msg.afy, msg.afz),
+                msg.yaw,
+                msg.yaw_rate,
+            )
         )
+
+    def _setpoint_result(self, accepted: bool) -> None:
+        if not accepted:
+            self.rejected_setpoints += 1
 
     # ------------------------------------------------------------ parameters
     def _param_read(self, msg: mav.MAVLink_message, out: Outgoing) -> None:
@@ -277,6 +287,11 @@ class VehicleEndpoint:
         out = [self.enc.statustext(st) for st in self.vehicle.outbox]
         self.vehicle.outbox.clear()
         return out
+
+
+def _as_int(x: float) -> int:
+    """A command parameter as an integer id; -1 for NaN or infinity."""
+    return int(x) if math.isfinite(x) else -1
 
 
 def _param_name(raw: bytes | str) -> str:

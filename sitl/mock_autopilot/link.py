@@ -38,6 +38,7 @@ class LinkCounters:
     bad_crc: int = 0
     unknown_msg: int = 0
     unhandled_msg: int = 0
+    rejected_setpoints: int = 0
     other_system: int = 0
     tx_datagrams: int = 0
     tx_errors: int = 0

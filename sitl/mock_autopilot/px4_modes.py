@@ -8,6 +8,7 @@ and, when armed, MAV_MODE_FLAG_SAFETY_ARMED.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -61,8 +62,8 @@ class Px4Mode:
     @classmethod
     def from_set_mode(cls, main: float, sub: float) -> Px4Mode:
         """The mode requested by DO_SET_MODE's param2 (main) and param3 (sub)."""
-        main_i = int(main) if main == main else 0  # NaN -> 0
-        sub_i = int(sub) if sub == sub else 0
+        main_i = int(main) if math.isfinite(main) else 0
+        sub_i = int(sub) if math.isfinite(sub) else 0
         return cls(main_i, sub_i if main_i == MainMode.AUTO else 0)
 
     @property

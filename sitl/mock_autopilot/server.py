@@ -120,6 +120,7 @@ class MockAutopilotServer:
         for ep, link in zip(self.endpoints, self.links, strict=True):
             c = link.counters
             c.unhandled_msg = ep.unhandled
+            c.rejected_setpoints = ep.rejected_setpoints
             lines.append(f"vehicle {ep.sysid} link: {c.summary()}")
         return lines
 
@@ -173,7 +174,13 @@ class MockAutopilotServer:
                     link.counters.other_system += 1
                     continue
                 link.note_peer(addr, wall)
-                out = ep.handle(msg, self.sim_time_s, wall)
+                try:
+                    out = ep.handle(msg, self.sim_time_s, wall)
+                except (ValueError, OverflowError, ArithmeticError) as exc:
+                    # A well-formed message with contents the vehicle cannot use.
+                    link.counters.malformed += 1
+                    log.debug("vehicle %d: %s dropped: %s", ep.sysid, msg.get_type(), exc)
+                    continue
                 if ep.vehicle.failures.link_off:
                     continue
                 if out.reply:

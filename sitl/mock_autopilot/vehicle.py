@@ -212,6 +212,9 @@ class Vehicle:
             self.say(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: no valid global position")
             return mav.MAV_RESULT_DENIED
         alt = self.params["MIS_TAKEOFF_ALT"] if math.isnan(alt_amsl_m) else alt_amsl_m - home_alt_m
+        if not 0.0 <= alt <= 1000.0:
+            self.say(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: invalid altitude")
+            return mav.MAV_RESULT_DENIED
         alt = max(alt, 0.5)
         self._target = np.array([self.pos[0], self.pos[1], -alt])
         self._enter(modes.TAKEOFF, now_s)
@@ -309,6 +312,10 @@ class Vehicle:
         v = _masked(vel, type_mask, _IGNORE_VEL)
         a = _masked(acc, type_mask, _IGNORE_ACC)
         if np.isnan(p).all() and np.isnan(v).all() and np.isnan(a).all():
+            return False
+        if np.isinf(p).any() or np.isinf(v).any() or np.isinf(a).any():
+            return False
+        if math.isinf(yaw) or math.isinf(yaw_rate):
             return False
         if frame in _BODY_FRAMES:
             c, s = math.cos(self.yaw), math.sin(self.yaw)

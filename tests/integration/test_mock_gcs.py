@@ -112,12 +112,36 @@ def test_gcs_parameter_list_modes_in_heartbeat_and_addressing(start_mock, ports)
         )
         assert decode_bytewise(MAV_PARAM_TYPE_INT32, echo.param_value) == 4
 
+        # AUTOPILOT_VERSION on request, and a message interval that is honoured.
+        ack = gcs.command(1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        ver = gcs.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 3, "AUTOPILOT_VERSION")
+        assert ver.capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        assert ver.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        ack = gcs.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, 200_000)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        gcs.command(1, mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE)
+        interval = gcs.wait(lambda m: m.get_type() == "MESSAGE_INTERVAL", 3, "MESSAGE_INTERVAL")
+        assert interval.interval_us == 200_000
+        gcs.forget()
+        first = gcs.wait(lambda m: m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1, 2, "att")
+        for _ in range(10):
+            last = gcs.wait(lambda m: m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1, 2, "a")
+        rate = 10 / ((last.time_boot_ms - first.time_boot_ms) / 1000)
+        assert rate == pytest.approx(5.0, rel=0.1)
+
         # Mode changes show in the next heartbeats; the other vehicle is untouched.
         for mode in (POSCTL, RTL, HOLD):
             ack = gcs.command(1, mav.MAV_CMD_DO_SET_MODE, 1, mode.main, mode.sub)
             assert ack.result == mav.MAV_RESULT_ACCEPTED, mode
             hb = _heartbeat(gcs, 1, lambda hb, mode=mode: hb.custom_mode == mode.custom_mode)
             assert Px4Mode.from_custom_mode(hb.custom_mode) == mode
+        # COMMAND_INT carries commands too.
+        gcs.send(1, gcs.mav.command_int_encode(1, 1, 0, 176, 0, 0, 1, POSCTL.main, 0, 0, 0, 0, 0))
+        ack = gcs.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176, 3, "ack")
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        _heartbeat(gcs, 1, lambda hb: hb.custom_mode == POSCTL.custom_mode)
+        assert gcs.command(1, mav.MAV_CMD_DO_SET_MODE, 1, HOLD.main, HOLD.sub).result == 0
         ack = gcs.command(1, mav.MAV_CMD_DO_SET_MODE, 1, MainMode.ALTCTL, 0)
         assert ack.result == mav.MAV_RESULT_UNSUPPORTED
         assert Px4Mode.from_custom_mode(_heartbeat(gcs, 1).custom_mode) == HOLD
@@ -166,6 +190,7 @@ def _garbled_frames(gcs: RawGcs, rng: random.Random) -> dict[str, list[bytes]]:
         "truncated": [],
         "unknown": [],
         "other": [],
+        "nonsense": [],
     }
     for _ in range(300):
         kinds["random"].append(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 280))))
@@ -184,6 +209,26 @@ def _garbled_frames(gcs: RawGcs, rng: random.Random) -> dict[str, list[bytes]]:
             "<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 255, 190, msgid & 0xFFFF, msgid >> 16
         )
         kinds["unknown"].append(header + payload + b"\x00\x00")
+    nan, inf = float("nan"), float("inf")
+    for _ in range(20):  # valid frames whose contents make no sense: refused, never applied
+        kinds["nonsense"].extend(
+            msg.pack(m)
+            for msg in (
+                m.command_long_encode(1, 1, 176, 0, nan, inf, nan, 0, 0, 0, 0),
+                m.command_long_encode(1, 1, 512, 0, inf, 0, 0, 0, 0, 0, 0),
+                m.command_long_encode(1, 1, 511, 0, 32, -inf, 0, 0, 0, 0, 0),
+                m.command_long_encode(1, 1, 420, 0, inf, nan, 0, 0, 0, 0, 0),
+                m.command_int_encode(1, 1, 0, 22, 0, 0, nan, 0, 0, 0, 2**31 - 1, -(2**31), inf),
+                m.set_position_target_local_ned_encode(
+                    0, 1, 1, 1, 0, inf, 0, -2, 0, 0, 0, 0, 0, 0, 0, 0
+                ),
+                m.set_position_target_global_int_encode(
+                    0, 1, 1, 6, 0, 2_000_000_000, 0, 10, 0, 0, 0, 0, 0, 0, 0, 0
+                ),
+                m.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", nan, 9),
+                m.param_set_encode(1, 1, b"MPC_XY_VEL_MAX", inf, 9),
+            )
+        )
     for _ in range(100):
         target = rng.choice([2, 3, 7, 42, 200])
         kinds["other"].append(
@@ -238,3 +283,4 @@ def test_fuzzed_link_vehicle_keeps_flying_and_counts_drops(start_mock, ports):
     assert c["unknown_msg"] >= len(kinds["unknown"])
     assert c["other_system"] >= len(kinds["other"])
     assert c["rx_datagrams"] >= sum(len(v) for v in kinds.values())
+    assert c["rejected_setpoints"] >= 40

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import signal
 import threading
 import time
 
@@ -165,22 +166,35 @@ def _latest_truth(samples, vid: int):
     return None
 
 
-def test_truth_listener_waits_for_samples_not_time(start_mock, ports):
-    """Truth arrives within seconds of start on the endpoint given by flag."""
+def test_truth_on_flagged_endpoint_sim_time_speedup_and_sigterm(start_mock, ports):
+    """Truth arrives on the endpoint given by flag, its clock runs ``--speedup`` times the
+    wall clock, and SIGTERM stops the process cleanly."""
     endpoint = f"tcp/127.0.0.1:{ports['zenoh']}"
-    mock = start_mock(*mock_args(ports, 2, "--zenoh-listen", endpoint, "--spawn", "0,0;5,5"))
+    mock = start_mock(
+        *mock_args(ports, 2, "--zenoh-listen", endpoint, "--spawn", "0,0;5,5", "--speedup", "3")
+    )
     truth = TruthListener(endpoint, truth_key("mock", "*"))
 
     async def got_both() -> bool:
         ids = {decode_truth(p).id for _, _, p in truth.snapshot()}
         return ids == {1, 2}
 
+    async def two_seconds_of_truth() -> bool:
+        samples = truth.snapshot()
+        return samples[-1][0] - samples[0][0] >= 2.0
+
     try:
         asyncio.run(wait_for(got_both, 10, "truth of vehicles 1 and 2"))
-        msgs = [decode_truth(p) for _, _, p in truth.snapshot()]
+        asyncio.run(wait_for(two_seconds_of_truth, 10, "2 s of truth samples"))
+        samples = truth.snapshot()
     finally:
         truth.close()
-    assert mock.stop() == 0
+    assert mock.stop(signal.SIGTERM) == 0
+    assert "stopping" in mock.log_text()
+    msgs = [decode_truth(p) for _, _, p in samples]
+    ones = [(t, decode_truth(p)) for t, _, p in samples if decode_truth(p).id == 1]
+    (wall0, m0), (wall1, m1) = ones[0], ones[-1]
+    assert (m1.t_s - m0.t_s) / (wall1 - wall0) == pytest.approx(3.0, rel=0.15)
     second = [m for m in msgs if m.id == 2][-1]
     assert second.pos_ned_m == pytest.approx((5.0, 5.0, 0.0), abs=0.01)
     assert second.vel_ned_m_s == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)
