@@ -89,10 +89,12 @@ def _parse_params(items: list[str]) -> dict[str, float]:
             raise UsageError(f"--param: {item!r} is not NAME=VALUE")
         if name not in known:
             raise UsageError(f"--param: unknown parameter {name!r} (known: {known.names})")
+        if name == "MAV_SYS_ID":
+            raise UsageError("--param: MAV_SYS_ID is the instance number + 1, not settable")
         try:
-            out[name] = float(value)
-        except ValueError:
-            raise UsageError(f"--param: {item!r}: value is not a number") from None
+            out[name] = known.set(name, float(value))
+        except ValueError as exc:  # also ParamError: out of range
+            raise UsageError(f"--param: {item!r}: {exc}") from None
     return out
 
 

@@ -72,7 +72,7 @@ class MockAutopilotServer:
         wall = clock()
         vehicles = []
         for i in range(config.count):
-            overrides = {"MAV_SYS_ID": i + 1, **config.param_overrides}
+            overrides = {**config.param_overrides, "MAV_SYS_ID": i + 1}
             vehicles.append(
                 Vehicle(i + 1, ParamStore(overrides), gps_fix_delay_s=config.gps_fix_delay_s)
             )
