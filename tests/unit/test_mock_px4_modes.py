@@ -65,10 +65,26 @@ def test_base_mode_flags():
     )
 
 
-@given(st.integers(-(2**31), 2**31 - 1))
+def _signalling_nan_bits(value: int) -> bool:
+    bits = value & 0xFFFFFFFF
+    return (bits & 0x7F800000) == 0x7F800000 and (bits & 0x007FFFFF) and not bits & 0x00400000
+
+
+@given(st.integers(-(2**31), 2**31 - 1).filter(lambda v: not _signalling_nan_bits(v)))
 def test_int32_params_travel_bytewise(value):
+    # Bit patterns of signalling NaNs do not survive a Python float (nor pymavlink's packing);
+    # the mock's int32 parameters are small and never have such patterns.
     wire = encode_bytewise(MAV_PARAM_TYPE_INT32, value)
     assert decode_bytewise(MAV_PARAM_TYPE_INT32, wire) == value
+
+
+def test_int32_param_ranges_avoid_signalling_nan_patterns():
+    store = ParamStore()
+    for name in store.names:
+        spec = store.spec(name)
+        if spec.type == MAV_PARAM_TYPE_INT32:
+            assert not _signalling_nan_bits(int(spec.minimum))
+            assert abs(spec.minimum) < 2**22 and abs(spec.maximum) < 2**22
 
 
 def test_int32_bytewise_is_not_a_cast():
