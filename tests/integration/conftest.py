@@ -12,7 +12,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -117,9 +116,3 @@ def mock_args(ports: dict[str, int], count: int, *extra: str) -> list[str]:
         str(ports["gcs"]),
         *extra,
     ]
-
-
-@pytest.fixture
-def deadline() -> float:
-    """Wall-clock time by which a whole test must be done (a guard against hangs)."""
-    return time.monotonic() + 150.0
