@@ -266,7 +266,9 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         plan_latency_ms=plan_latency_ms,
         plan_epochs=max(executed, default=0),
         plan_disagreements=sum(len(v) > 1 for v in executed.values()),
+        plan_proposers=[min(v)[1] for _, v in sorted(executed.items())],
         highest_disturbance_s=highest_disturbance_s,
+        safety_interventions=sum(a.safety_interventions for a in agents),
         obstacle_events=[
             ObstacleEvents(
                 first_detection_s=perception.first_detection_s[j],

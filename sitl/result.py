@@ -69,7 +69,11 @@ class SimMetrics:
     """Plan epochs executed (a new epoch replaces a plan the live track showed unsafe)."""
     plan_disagreements: int
     """Epochs in which vehicles executed different plans (the target is zero)."""
+    plan_proposers: list[int]
+    """Whose plan was flown, per epoch executed."""
     highest_disturbance_s: float | None
+    safety_interventions: int
+    """Times a vehicle's safety filter started overriding its setpoint (all vehicles)."""
 
     def to_json_dict(self) -> dict:
         def clean(v):
@@ -178,6 +182,7 @@ class SimResult:
             ("first detection", fmt(m.first_detection_s, " s")),
             ("threat raised", fmt(m.threat_s, " s")),
             ("highest disturbance", fmt(m.highest_disturbance_s, " s")),
+            ("safety interventions", m.safety_interventions),
             (
                 "plans",
                 f"{m.plan_epochs} epoch(s) executed, {len(m.plan_latency_ms)} proposals, "

@@ -50,6 +50,7 @@ from flightsw.core.planner import (
     plan_setpoint,
 )
 from flightsw.core.route import RouteProfile
+from flightsw.core.safety import Neighbour, SafetyParams, commanded_velocity, safe_velocity
 from flightsw.core.threat import Threat, ThreatParams, assess
 from flightsw.core.tracking import (
     TrackerParams,
@@ -89,6 +90,7 @@ class Mission:
     tracker: TrackerParams = field(default_factory=TrackerParams)
     threat: ThreatParams = field(default_factory=ThreatParams)
     planner: PlannerParams = field(default_factory=PlannerParams)
+    safety: SafetyParams = field(default_factory=SafetyParams)
     peer_timeout_s: float = 1.0
     """A peer silent for longer is left out of the swarm's decisions."""
     go_delay_s: float = 1.0
@@ -200,6 +202,10 @@ class Diagnostics:
     plan_epoch: int = 0
     plan_proposer: int = 0
     """Epoch and proposer of the adopted plan (0: none)."""
+    safety_active: bool = False
+    """The safety filter changed this tick's setpoint."""
+    safety_interventions: int = 0
+    """Times the safety filter has started intervening, so far."""
 
 
 @dataclass(frozen=True)
@@ -226,6 +232,8 @@ class AgentState:
     tracker: TrackerState = field(default_factory=TrackerState)
     dropped: Mapping[str, int] = field(default_factory=dict)
     planning: PlanningState = field(default_factory=PlanningState)
+    safety_active: bool = False
+    safety_interventions: int = 0
 
 
 def initial_state(mission: Mission, vehicle_id: int) -> AgentState:
@@ -396,6 +404,10 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         outgoing = (repeat,)
         planning = broadcast(planning, t)
 
+    target_ne, target_vel_ne, safety_active = _safety_filter(
+        state, own_ne, target_ne, target_vel_ne, live, tracker, t
+    )
+    interventions = state.safety_interventions + (safety_active and not state.safety_active)
     down_m = -mission.altitude_m
     setpoint = Setpoint(
         pos_ned_m=np.array([target_ne[0], target_ne[1], down_m]),
@@ -426,12 +438,57 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         dropped=dropped,
         plan_epoch=adopted.epoch if adopted is not None else 0,
         plan_proposer=adopted.proposer_id if adopted is not None else 0,
+        safety_active=safety_active,
+        safety_interventions=interventions,
     )
     new_state = AgentState(
         state.mission, state.vehicle_id, phase, state.slot, go_time, peers, tracker,
-        dropped, planning,
+        dropped, planning, safety_active, interventions,
     )  # fmt: skip
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
+
+
+def _safety_filter(
+    state: AgentState,
+    own_ne: tuple[float, ...],
+    target_ne: np.ndarray,
+    target_vel_ne: np.ndarray,
+    live: Mapping[int, StateMsg],
+    tracker: TrackerState,
+    t: float,
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Pass the setpoint through the safety filter against live peers and tracks."""
+    mission = state.mission
+    params = mission.safety
+    keep_peer = mission.min_separation_m + params.margin_m
+    neighbours = []
+    for m in live.values():
+        dt = t - m.t_s
+        neighbours.append(
+            Neighbour(
+                (m.pos_ned_m[0] + m.vel_ned_m_s[0] * dt, m.pos_ned_m[1] + m.vel_ned_m_s[1] * dt),
+                (m.vel_ned_m_s[0], m.vel_ned_m_s[1]),
+                keep_peer,
+            )
+        )
+    for track in tracker.tracks:
+        if track.confirmed:
+            now = predict_track(track, t, mission.tracker)
+            neighbours.append(
+                Neighbour(
+                    (float(now.x[0]), float(now.x[1])),
+                    (float(now.x[2]), float(now.x[3])),
+                    track.radius_m + keep_peer,
+                )
+            )
+    if not neighbours:
+        return target_ne, target_vel_ne, False
+    own = np.array(own_ne[:2])
+    desired = commanded_velocity(own, target_ne, target_vel_ne, params.position_gain)
+    safe, _ = safe_velocity(own, desired, neighbours, mission.max_speed_m_s, params)
+    if float(np.hypot(*(safe - desired))) <= params.tolerance_m_s:
+        return target_ne, target_vel_ne, False
+    return own, safe, True
 
 
 def _plan_request(

@@ -15,13 +15,17 @@ its deviation from the formation then, and penalties for any conflict:
 - a drone inside the inflated obstacle (radius + safety distance + uncertainty margin), at a
   step or half-way between two, the obstacle moving with its track's prediction;
 - two drones in one cell; two drones whose moves share a midpoint (they swap cells or cross
-  diagonals in one step);
+  diagonals in one step); a drone moving into the cell another leaves in the same step along
+  a different direction (they pass 1/√5 cell apart mid-step);
 - a move faster than the vehicles' maximum speed, a drone leaving the grid.
 
 Cell size. Drones sit on cell centres at each step and move in straight lines between them.
-Two drones in different cells whose moves share no midpoint can still come as close as
-``cell/√2`` mid-step (a diagonal move past a drone on the corner), so the cell is
-``√2 · min_separation_m``: any two conflict-free rules keep ``min_separation_m`` throughout.
+Over every pair of moves that makes none of the conflicts above (enumerated exhaustively in
+the tests), two drones come no closer than ``cell/√2`` mid-step (a diagonal move past a drone
+on the corner), so the cell is
+``√2 · (min_separation_m + tracking margin)``: any two conflict-free rules keep
+``min_separation_m`` throughout, with room for the vehicles' tracking error (1 m by default;
+a multicopter turning a corner of its plan lags by about that at 2 m/s²).
 
 Everything here is pure and vectorised over a population of candidates.
 """
@@ -105,8 +109,10 @@ class GridFrame:
         return np.stack([u, w], axis=-1)
 
 
-def cell_size_m(min_separation_m: float) -> float:
-    return math.sqrt(2.0) * min_separation_m
+def cell_size_m(min_separation_m: float, tracking_margin_m: float = 1.0) -> float:
+    """Cell edge: √2 (separation + margin), so that two conflict-free rules keep the
+    separation even when the vehicles track their waypoints ``tracking_margin_m`` off."""
+    return math.sqrt(2.0) * (min_separation_m + tracking_margin_m)
 
 
 def build_problem(
@@ -178,6 +184,25 @@ def _duplicates(keys: np.ndarray) -> np.ndarray:
     return equal.sum(axis=1)  # (P, T)
 
 
+def _into_vacated(cell_key: np.ndarray, genes: np.ndarray) -> np.ndarray:
+    """Per candidate and move ``(P, H)``: drones entering a cell another drone leaves in that
+    step along a different direction (following it straight is fine)."""
+    n = cell_key.shape[1]
+    start, end = cell_key[:, :, :-1], cell_key[:, :, 1:]  # (P, n, H)
+    keys = np.concatenate([start, end], axis=1)  # (P, 2n, H)
+    is_end = np.concatenate([np.zeros(n, bool), np.ones(n, bool)])[None, :, None]
+    drone = np.concatenate([np.arange(n), np.arange(n)])[None, :, None]
+    move = np.concatenate([genes, genes], axis=1)
+    order = np.argsort(keys, axis=1, kind="stable")
+    k = np.take_along_axis(keys, order, axis=1)
+    e = np.take_along_axis(np.broadcast_to(is_end, keys.shape), order, axis=1)
+    d = np.take_along_axis(np.broadcast_to(drone, keys.shape), order, axis=1)
+    m = np.take_along_axis(move, order, axis=1)
+    hit = (k[:, 1:] == k[:, :-1]) & (e[:, 1:] != e[:, :-1]) & (d[:, 1:] != d[:, :-1])
+    hit &= m[:, 1:] != m[:, :-1]
+    return hit.sum(axis=1)
+
+
 def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     """Score candidates ``genes`` ``(P, n, H)`` of move indices, all at once."""
     P = genes.shape[0]
@@ -218,6 +243,7 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
         # A stationary drone's "midpoint" is its cell, already covered above.
         mid_key = np.where(moving, mid_key, -np.arange(problem.n)[None, :, None] - 1 - 10**12)
         conflicts += (_duplicates(mid_key) * active_moves).sum(axis=1)
+        conflicts += (_into_vacated(cell_key, genes) * active_moves).sum(axis=1)
     outside = np.abs(pos[..., 1]) > problem.half_width_cells
     conflicts += (outside & active_steps[:, None, :]).sum(axis=(1, 2))
     if not problem.diagonal_allowed:

@@ -94,6 +94,10 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
                 both = moving[:, a] & moving[:, b]
                 same_mid = (twice_mid[:, :, a] == twice_mid[:, :, b]).all(axis=2)
                 ok &= ~(same_mid & both[None, :])
+                turned = (joint[:, a] != joint[:, b])[None, :]
+                a_into_b = (nxt[:, :, a] == states[:, None, b]).all(axis=2)
+                b_into_a = (nxt[:, :, b] == states[:, None, a]).all(axis=2)
+                ok &= ~((a_into_b | b_into_a) & turned)
         local, move = np.nonzero(ok)
         cand = nxt[local, move]
         cand_e = energy[local] + je[move]

@@ -1,0 +1,52 @@
+"""Avoidance in whole missions: one plan, no collisions, under loss and with a vehicle lost."""
+
+import msgspec
+import pytest
+
+from flightsw.scenario_file import load_scenario
+from sitl.fastsim import FastSimOptions, run_fast
+from tests.conftest import SCENARIOS
+
+
+def scenario(name, **bus):
+    s = load_scenario(SCENARIOS / f"{name}.toml")
+    if bus:
+        b = msgspec.structs.replace(s.sim.bus, **bus)
+        s = msgspec.structs.replace(s, sim=msgspec.structs.replace(s.sim, bus=b))
+    return s
+
+
+def assert_safe(m, s):
+    assert m.completed
+    assert m.collisions == 0
+    assert m.min_separation_m >= s.swarm.min_separation_m
+    assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
+
+
+@pytest.mark.parametrize("name", ["paper_v3", "paper_v8"])
+def test_paper_scenarios_avoid_with_one_plan(name):
+    s = scenario(name)
+    m = run_fast(s).metrics
+    assert_safe(m, s)
+    assert m.plan_epochs >= 1 and m.plan_disagreements == 0
+    assert len(m.plan_latency_ms) >= s.swarm.size  # every vehicle proposed
+    assert m.threat_s < m.highest_disturbance_s
+
+
+@pytest.mark.parametrize("name", ["paper_v3", "paper_v8"])
+def test_lossy_late_bus_still_one_plan_and_safe(name):
+    s = scenario(name, loss=0.2, latency_s=0.1)
+    m = run_fast(s).metrics
+    assert m.messages_lost > 0
+    assert_safe(m, s)
+    assert m.plan_disagreements == 0
+
+
+def test_the_others_still_avoid_when_the_proposer_is_lost():
+    s = scenario("paper_v3")
+    proposer = run_fast(s).metrics.plan_proposers[0]
+    m = run_fast(s, FastSimOptions(remove_at_threat=proposer)).metrics
+    assert m.collisions == 0
+    assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
+    assert m.plan_epochs >= 1 and m.plan_disagreements == 0
+    assert proposer not in m.plan_proposers, "the plan flown is another vehicle's"

@@ -1,0 +1,185 @@
+"""The avoidance grid and the genetic algorithm: plans are conflict-free, deterministic,
+and no busier than they need to be."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flightsw.core.avoidance import (
+    FORWARD,
+    FitnessWeights,
+    GridFrame,
+    build_problem,
+    cell_size_m,
+    evaluate,
+)
+from flightsw.core.avoidance_exact import solve_exact
+from flightsw.core.formation import line_slots_fr_m, v2_slots_fr_m, v_slots_fr_m
+from flightsw.core.ga import GAParams, evolve
+from flightsw.core.planner import PlannerParams, PlanRequest, make_plan, plan_setpoint
+from flightsw.core.tshape import fr_to_ne
+
+MIN_SEP = 2.0
+
+
+def request(slots_fr, heading, obstacle_fr, obstacle_vel_fr, radius, seed=1, ref=(0.0, 0.0)):
+    ref = np.asarray(ref, float)
+    drones = ref + fr_to_ne(np.asarray(slots_fr, float), heading)
+    obs = ref + fr_to_ne(np.asarray(obstacle_fr, float), heading)
+    vel = fr_to_ne(np.asarray(obstacle_vel_fr, float), heading)
+    return PlanRequest(
+        proposer_id=1, epoch=1, t0_s=10.0, heading_rad=heading,
+        reference_ne_m=(float(ref[0]), float(ref[1])),
+        vehicle_ids=tuple(range(1, len(drones) + 1)),
+        vehicles_ne_m=tuple((float(p[0]), float(p[1])) for p in drones),
+        obstacle_ne_m=(float(obs[0]), float(obs[1])),
+        obstacle_vel_ne_m_s=(float(vel[0]), float(vel[1])),
+        obstacle_radius_m=radius, uncertainty_margin_m=0.5, min_separation_m=MIN_SEP,
+        cruise_speed_m_s=2.0, max_speed_m_s=4.0, seed=seed,
+    )  # fmt: skip
+
+
+def continuous_check(plan, req, samples_per_step=10):
+    """Independent of the grid: sample the plan in time and measure real distances."""
+    n_wp = len(plan.waypoints_ne_m[0])
+    ts = plan.t0_s + np.linspace(0, (n_wp - 1) * plan.step_s, (n_wp - 1) * samples_per_step + 1)
+    obs0, vel = np.asarray(req.obstacle_ne_m), np.asarray(req.obstacle_vel_ne_m_s)
+    min_pair, min_obs = math.inf, math.inf
+    for t in ts:
+        pos = np.array([plan_setpoint(plan, i, t)[0] for i in plan.vehicle_ids])
+        obs = obs0 + vel * (t - plan.t0_s)
+        min_obs = min(
+            min_obs, float(np.linalg.norm(pos - obs, axis=1).min()) - req.obstacle_radius_m
+        )
+        if len(pos) > 1:
+            d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(len(pos)) * 1e9
+            min_pair = min(min_pair, float(d.min()))
+    return min_pair, min_obs
+
+
+FORMATIONS = {"v": v_slots_fr_m, "v2": v2_slots_fr_m, "line": line_slots_fr_m}
+
+
+@settings(max_examples=30)
+@given(
+    formation=st.sampled_from(sorted(FORMATIONS)),
+    n=st.integers(1, 8),
+    heading=st.floats(-math.pi, math.pi),
+    ahead=st.floats(25.0, 45.0),
+    offset=st.floats(-8.0, 8.0),
+    speed=st.floats(0.0, 2.0),
+    course=st.floats(-math.pi, math.pi),
+    radius=st.floats(1.0, 5.0),
+    seed=st.integers(0, 1000),
+)
+def test_a_returned_plan_never_has_a_conflict(
+    formation, n, heading, ahead, offset, speed, course, radius, seed
+):
+    slots = FORMATIONS[formation](n, 8.0)
+    slots = slots - slots.mean(axis=0)
+    obstacle = (slots[:, 0].max() + ahead + radius, offset)
+    vel = (speed * math.cos(course), speed * math.sin(course))
+    req = request(slots, heading, obstacle, vel, radius, seed=seed)
+    plan = make_plan(req, PlannerParams())
+    min_pair, min_obs = continuous_check(plan, req)
+    assert min_pair >= MIN_SEP - 1e-6
+    assert min_obs >= MIN_SEP - 1e-6
+
+
+def test_same_inputs_and_seed_give_the_same_plan():
+    slots = v_slots_fr_m(3, 8.0)
+    req = request(slots - slots.mean(0), 0.3, (30.0, -1.0), (-1.0, 0.0), 3.0, seed=7)
+    assert make_plan(req, PlannerParams()) == make_plan(req, PlannerParams())
+    other = make_plan(request(slots - slots.mean(0), 0.3, (30.0, -1.0), (-1.0, 0.0), 3.0,
+                              seed=8), PlannerParams())  # fmt: skip
+    assert other.epoch == 1  # a different seed is allowed to find a different plan
+
+
+def test_a_drone_far_from_the_obstacle_keeps_going_straight():
+    slots = line_slots_fr_m(5, 10.0)  # abreast, 40 m wide
+    heading = 1.0
+    # A small obstacle straight ahead of the rightmost drone.
+    right = slots[:, 1].argmax()
+    req = request(slots, heading, (30.0, slots[right, 1]), (-1.0, 0.0), 1.5)
+    plan = make_plan(req, PlannerParams())
+    far = slots[:, 1].argmin()  # 40 m to the left of it
+    wps = np.asarray(plan.waypoints_ne_m[far])
+    lateral = (wps - wps[0]) @ np.array([-math.sin(heading), math.cos(heading)])
+    assert np.abs(lateral).max() < 1e-9
+    moved = np.asarray(plan.waypoints_ne_m[right])
+    lateral_r = (moved - moved[0]) @ np.array([-math.sin(heading), math.cos(heading)])
+    assert np.abs(lateral_r).max() > 1.0, "the drone in the way steps aside"
+
+
+def small_problem(seed):
+    rng = np.random.default_rng(seed)
+    n = 2
+    frame = GridFrame(np.zeros(2), 0.0, cell_size_m(MIN_SEP), cell_size_m(MIN_SEP) / 2.0, 0.0)
+    drones = np.array([[0.0, 0.0], [-5.0, 5.0]])[:n] + rng.normal(0, 0.3, (n, 2))
+    obs = np.array([rng.uniform(16, 22), rng.uniform(-3, 3)])
+    vel = np.array([rng.uniform(-2, 0), 0.0])
+    return build_problem(drones, obs, vel, rng.uniform(1, 2.5), 0.3, frame, MIN_SEP, 4.0,
+                         max_horizon=9)  # fmt: skip
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ga_is_close_to_the_exact_optimum_on_small_problems(seed):
+    problem = small_problem(seed)
+    ga = evolve(problem, GAParams(), seed)
+    exact = solve_exact(problem)
+    assert exact.rule is not None
+    # The exact rule scores the same under the GA's own fitness, and is no worse than it.
+    padded = np.pad(exact.rule, ((0, 0), (0, problem.horizon - exact.rule.shape[1])),
+                    constant_values=FORWARD)  # fmt: skip
+    check = evaluate(problem, padded[None])
+    assert check.conflicts[0] == 0
+    assert check.fitness[0] == pytest.approx(exact.fitness)
+    assert exact.fitness <= ga.evaluation.fitness[0] + 1e-9
+    assert ga.evaluation.fitness[0] <= 1.05 * exact.fitness
+
+
+def test_exact_solver_straight_on_without_obstacle_in_the_way():
+    frame = GridFrame(np.zeros(2), 0.0, cell_size_m(MIN_SEP), 1.0, 0.0)
+    problem = build_problem(np.array([[0.0, 0.0]]), np.array([12.0, 40.0]), np.zeros(2), 1.0,
+                            0.0, frame, MIN_SEP, 4.0, max_horizon=12)  # fmt: skip
+    exact = solve_exact(problem)
+    w = FitnessWeights()
+    # One drone, 40 m to the side: it passes the line after K straight steps, energy K.
+    assert (exact.rule == FORWARD).all()
+    assert exact.fitness == pytest.approx((w.time + w.energy) * exact.steps)
+
+
+def test_fitness_history_never_gets_worse():
+    res = evolve(small_problem(9), GAParams(), 3)
+    assert all(b <= a + 1e-12 for a, b in zip(res.best_fitness, res.best_fitness[1:], strict=False))
+
+
+def test_conflict_rules_guarantee_the_cell_spacing_for_every_pair_of_moves():
+    """Exhaustive: two drones in distinct cells up to two apart, every pair of moves. When
+    the fitness sees no conflict, they stay at least cell/√2 apart throughout the step."""
+    import itertools
+
+    from flightsw.core.avoidance import MOVES, AvoidanceProblem
+
+    checked = 0
+    for d in itertools.product(range(-2, 3), repeat=2):
+        if d == (0, 0):
+            continue
+        problem = AvoidanceProblem(
+            start_cells=np.array([[0, 0], d]), obstacle_cells=np.array([[99.0, 99.0]] * 2),
+            inflated_radius_cells=0.5, pass_margin_cells=0.0, horizon=1, half_width_cells=9,
+            diagonal_allowed=True,
+        )  # fmt: skip
+        genes = np.array(list(itertools.product(range(9), repeat=2)))[:, :, None]
+        ok = evaluate(problem, genes).conflicts == 0
+        for (ia, ib), fine in zip(genes[:, :, 0], ok, strict=True):
+            dm = MOVES[ib] - MOVES[ia]
+            s = np.linspace(0.0, 1.0, 101)[:, None]
+            gap = np.linalg.norm(np.asarray(d) + s * dm, axis=1).min()
+            if fine:
+                assert gap >= 1 / math.sqrt(2) - 1e-9, (d, ia, ib)
+                checked += 1
+    assert checked > 1000

@@ -1,0 +1,59 @@
+"""Plan agreement: the deterministic adoption rule."""
+
+import msgspec
+
+from flightsw.core.coordination import PlanningState, absorb, choose, may_request, requested
+from flightsw.core.messages import PlanMsg
+
+
+def plan(epoch=1, score=10.0, proposer=1, t0=5.0):
+    return PlanMsg(
+        sender_id=proposer, proposer_id=proposer, epoch=epoch, score=score, t0_s=t0, step_s=1.0,
+        vehicle_ids=(1, 2), waypoints_ne_m=(((0.0, 0.0), (1.0, 0.0)), ((0.0, 5.0), (1.0, 5.0))),
+        obstacle_ne_m=(10.0, 0.0), obstacle_vel_ne_m_s=(0.0, 0.0), obstacle_radius_m=1.0,
+    )  # fmt: skip
+
+
+def adopt(plans, t=0.0, state=None):
+    return choose(absorb(state or PlanningState(), plans), t)
+
+
+def test_best_score_then_lowest_proposer():
+    s = adopt([plan(score=12.0, proposer=1), plan(score=10.0, proposer=3)])
+    assert s.adopted.proposer_id == 3
+    s = adopt([plan(score=10.0, proposer=3), plan(score=10.0, proposer=2)])
+    assert s.adopted.proposer_id == 2
+
+
+def test_arrival_order_does_not_matter():
+    a, b, c = plan(score=11.0, proposer=1), plan(score=9.0, proposer=2), plan(score=9.0, proposer=3)
+    first = adopt([c]), adopt([a])
+    assert adopt([a, b], state=first[0]).adopted == adopt([b, c], state=first[1]).adopted == b
+
+
+def test_a_newer_epoch_wins_even_after_the_start():
+    s = adopt([plan(epoch=1, score=1.0)], t=0.0)
+    s = adopt([plan(epoch=2, score=50.0, proposer=2, t0=9.0)], t=6.0, state=s)
+    assert s.adopted.epoch == 2
+
+
+def test_no_switch_within_an_epoch_once_the_plan_has_started():
+    s = adopt([plan(score=10.0, proposer=1, t0=5.0)], t=0.0)
+    before = adopt([plan(score=5.0, proposer=2, t0=5.0)], t=4.9, state=s)
+    after = adopt([plan(score=5.0, proposer=2, t0=5.0)], t=5.1, state=s)
+    assert before.adopted.proposer_id == 2
+    assert after.adopted.proposer_id == 1
+
+
+def test_relayed_copies_are_the_same_candidate():
+    p = plan(proposer=2)
+    relayed = msgspec.structs.replace(p, sender_id=3)
+    s = absorb(PlanningState(), [p, relayed])
+    assert len(s.candidates) == 1
+
+
+def test_requests_wait_for_an_answer_or_time_out():
+    s = requested(PlanningState(), 1, 10.0)
+    assert not may_request(s, 11.0)
+    assert may_request(absorb(s, [plan(epoch=1)]), 11.0)
+    assert may_request(s, 14.0)
