@@ -275,6 +275,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
                 confirmed_s=perception.first_confirmed_s[j],
                 threat_s=perception.first_threat_s[j],
                 threat_danger_radius_m=perception.threat_danger_radius_m[j],
+                threat_time_to_impact_s=perception.threat_time_to_impact_s[j],
                 seen_by=sorted(i + 1 for i in perception.first_seen_by[j]),
                 held_by=sorted(i + 1 for i in perception.first_held_by[j]),
             )

@@ -27,6 +27,8 @@ class PerceptionReferee:
     first_threat_s: list[float | None] = field(default_factory=list)
     threat_danger_radius_m: list[float | None] = field(default_factory=list)
     """Per obstacle: the danger-zone radius when its threat was first raised."""
+    threat_time_to_impact_s: list[float | None] = field(default_factory=list)
+    """Per obstacle: the predicted time to impact when its threat was first raised."""
     first_held_by: list[dict[int, float]] = field(default_factory=list)
     """Per obstacle: vehicle index -> first time its tracker held the obstacle."""
     first_seen_by: list[dict[int, float]] = field(default_factory=list)
@@ -48,6 +50,7 @@ class PerceptionReferee:
         self.first_confirmed_s = [None] * self.k
         self.first_threat_s = [None] * self.k
         self.threat_danger_radius_m = [None] * self.k
+        self.threat_time_to_impact_s = [None] * self.k
         self.first_held_by = [{} for _ in range(self.k)]
         self.first_seen_by = [{} for _ in range(self.k)]
 
@@ -102,6 +105,7 @@ class PerceptionReferee:
                 elif self.first_threat_s[j] is None:
                     self.first_threat_s[j] = t_s
                     self.threat_danger_radius_m[j] = threat.danger_radius_m
+                    self.threat_time_to_impact_s[j] = threat.time_to_impact_s
         self.pos_err_series.append([float(np.mean(e)) if e else math.nan for e in pos_err])
         self.vel_err_series.append([float(np.mean(e)) if e else math.nan for e in vel_err])
         self.held_series.append([len(e) for e in pos_err])

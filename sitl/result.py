@@ -18,6 +18,7 @@ class ObstacleEvents:
     confirmed_s: float | None
     threat_s: float | None
     threat_danger_radius_m: float | None
+    threat_time_to_impact_s: float | None
     seen_by: list[int]
     """Vehicle ids whose own sensor returned it."""
     held_by: list[int]

@@ -485,8 +485,12 @@ def _safety_filter(
         return target_ne, target_vel_ne, False
     own = np.array(own_ne[:2])
     desired = commanded_velocity(own, target_ne, target_vel_ne, params.position_gain)
-    safe, _ = safe_velocity(own, desired, neighbours, mission.max_speed_m_s, params)
-    if float(np.hypot(*(safe - desired))) <= params.tolerance_m_s:
+    safe, active = safe_velocity(own, desired, neighbours, mission.max_speed_m_s, params)
+    if not active:
+        return target_ne, target_vel_ne, False
+    speed = float(np.hypot(*desired))
+    limited = desired * min(1.0, mission.max_speed_m_s / speed) if speed > 0 else desired
+    if float(np.hypot(*(safe - limited))) <= params.tolerance_m_s:
         return target_ne, target_vel_ne, False
     return own, safe, True
 

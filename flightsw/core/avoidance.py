@@ -186,20 +186,20 @@ def _duplicates(keys: np.ndarray) -> np.ndarray:
 
 def _into_vacated(cell_key: np.ndarray, genes: np.ndarray) -> np.ndarray:
     """Per candidate and move ``(P, H)``: drones entering a cell another drone leaves in that
-    step along a different direction (following it straight is fine)."""
-    n = cell_key.shape[1]
+    step along a different direction (following it straight is fine).
+
+    Each drone contributes its start cell and its end cell, packed with a start/end flag and
+    its move into one integer; after one sort, a start and an end of the same cell sit side
+    by side, and differing moves mark the conflict. (A drone that stays has the same move in
+    both entries, so it never matches itself.)"""
     start, end = cell_key[:, :, :-1], cell_key[:, :, 1:]  # (P, n, H)
-    keys = np.concatenate([start, end], axis=1)  # (P, 2n, H)
-    is_end = np.concatenate([np.zeros(n, bool), np.ones(n, bool)])[None, :, None]
-    drone = np.concatenate([np.arange(n), np.arange(n)])[None, :, None]
-    move = np.concatenate([genes, genes], axis=1)
-    order = np.argsort(keys, axis=1, kind="stable")
-    k = np.take_along_axis(keys, order, axis=1)
-    e = np.take_along_axis(np.broadcast_to(is_end, keys.shape), order, axis=1)
-    d = np.take_along_axis(np.broadcast_to(drone, keys.shape), order, axis=1)
-    m = np.take_along_axis(move, order, axis=1)
-    hit = (k[:, 1:] == k[:, :-1]) & (e[:, 1:] != e[:, :-1]) & (d[:, 1:] != d[:, :-1])
-    hit &= m[:, 1:] != m[:, :-1]
+    codes = np.concatenate([(start * 2) * 9 + genes, (end * 2 + 1) * 9 + genes], axis=1)
+    codes.sort(axis=1)
+    cell = codes // 18
+    flag = (codes // 9) % 2
+    move = codes % 9
+    hit = (cell[:, 1:] == cell[:, :-1]) & (flag[:, 1:] != flag[:, :-1])
+    hit &= move[:, 1:] != move[:, :-1]
     return hit.sum(axis=1)
 
 

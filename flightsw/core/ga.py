@@ -35,7 +35,7 @@ from flightsw.core.avoidance import (
 
 @dataclass(frozen=True)
 class GAParams:
-    population: int = 48
+    population: int = 40
     generations: int = 40
     patience: int = 10
     elite: int = 4

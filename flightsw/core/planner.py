@@ -50,15 +50,31 @@ class PlannerParams:
     """A plan starts this long after it is requested, so that every proposal reaches every
     vehicle (and is repeated) before anyone acts on it."""
     rebroadcast_s: float = 0.25
-    max_horizon: int = 60
+    wall_budget_s: float = 0.04
+    """Planning stops after this much wall time (when the caller passes a clock): the GA
+    then returns its best so far. The fast simulator passes no clock, so its runs stay
+    deterministic; the agent runtime does."""
+    max_horizon: int = 24
+    """Steps in a plan at most (about 50 s at 2 m/s): an obstacle the swarm cannot pass within
+    it (one drifting ahead of it) is planned for that far, then planned for again."""
 
 
 def make_plan(
     request: PlanRequest,
     params: PlannerParams,
-    keep_going: Callable[[int], bool] | None = None,
+    clock: Callable[[], float] | None = None,
 ) -> PlanMsg:
-    """Lay the grid, evolve the rules, and express the best as timed waypoints."""
+    """Lay the grid, evolve the rules, and express the best as timed waypoints.
+
+    ``clock`` (seconds, e.g. ``time.perf_counter``) bounds the planning time by
+    ``params.wall_budget_s``; without it only the generation budget applies."""
+    keep_going = None
+    if clock is not None:
+        deadline = clock() + params.wall_budget_s
+
+        def keep_going(_generation: int) -> bool:
+            return clock() < deadline
+
     cell = cell_size_m(request.min_separation_m)
     frame = GridFrame(
         origin_ne_m=np.asarray(request.reference_ne_m, dtype=float),
