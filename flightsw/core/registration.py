@@ -19,7 +19,8 @@ a slot past the front ``n``) and is replaced at once, whatever the dwell time.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -65,24 +66,33 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ReassignParams:
-    """Hysteresis. A new assignment replaces the held one only if it lowers the motion cost
-    ``Σ_i ‖x_i − v_π(i)‖²`` by more than ``relative_margin`` of the held cost *and* by more
-    than ``absolute_margin_m2_per_drone`` per drone, and only once the held one has been
-    kept ``min_dwell_s``. Defaults: 10 %, 1 m² per drone (a drone 1 m off its slot is
-    noise, not a reason to reshuffle), 2 s."""
+    """Hysteresis. A new assignment (the *challenger*) replaces the held one only if
+
+    - it lowers the motion cost ``Σ_i ‖x_i − v_π(i)‖²`` by more than ``relative_margin`` of
+      the held cost *and* by more than ``absolute_margin_m2_per_drone`` per drone,
+    - it has done so on every call for ``confirm_s`` (the same challenger throughout: a
+      one-tick excursion of noise does not count), and
+    - the held one has been kept ``min_dwell_s``.
+
+    Defaults: 10 %, 1 m² per drone (a drone 1 m off its slot is noise, not a reason to
+    reshuffle), 0.5 s, 2 s."""
 
     relative_margin: float = 0.10
     absolute_margin_m2_per_drone: float = 1.0
+    confirm_s: float = 0.5
     min_dwell_s: float = 2.0
     subset: SubsetRule = "front"
 
 
 @dataclass(frozen=True)
 class Assignment:
-    """A held assignment: ``slot_of_drone`` ``(n,)`` and the time it was adopted."""
+    """A held assignment: ``slot_of_drone`` ``(n,)``, the time it was adopted, and the
+    challenger that currently beats it (``(n,)`` or ``None``) with the time it started to."""
 
     slot_of_drone: np.ndarray
     adopted_s: float
+    challenger: np.ndarray | None = None
+    challenger_since_s: float = math.nan
 
     @property
     def leader(self) -> int | None:
@@ -118,7 +128,8 @@ def reassign(
     frame). ``candidate`` ``(n,)`` is a proposed assignment (e.g. from :func:`tps_rpm`);
     by default the optimal one of :func:`assign_slots`. An invalid or missing ``prev`` is
     replaced by the candidate at once; otherwise the rules of :class:`ReassignParams`.
-    Pure: the caller keeps the returned state.
+    Pure: the caller keeps the returned state (it also carries the challenger, so keep it
+    even when ``changed`` is False).
     """
     params = params if params is not None else ReassignParams()
     pos = np.asarray(positions_ne_m, dtype=float)
@@ -132,13 +143,24 @@ def reassign(
     if prev is None or not assignment_is_valid(prev.slot_of_drone, n, m, params.subset):
         return Assignment(slot_of_drone=new, adopted_s=t_s), True
     if np.array_equal(new, prev.slot_of_drone):
-        return prev, False
-    if t_s - prev.adopted_s < params.min_dwell_s:
-        return prev, False
+        return _without_challenger(prev), False
     held_cost = assignment_cost_m2(pos, slots, prev.slot_of_drone)
     gain = held_cost - new_cost
-    if gain > params.relative_margin * held_cost and gain > (
+    beats = gain > params.relative_margin * held_cost and gain > (
         params.absolute_margin_m2_per_drone * n
-    ):
+    )
+    if not beats:
+        return _without_challenger(prev), False
+    same = prev.challenger is not None and np.array_equal(prev.challenger, new)
+    since = prev.challenger_since_s if same else t_s
+    if t_s - since >= params.confirm_s and t_s - prev.adopted_s >= params.min_dwell_s:
         return Assignment(slot_of_drone=new, adopted_s=t_s), True
-    return prev, False
+    if same:
+        return prev, False
+    return replace(prev, challenger=new, challenger_since_s=t_s), False
+
+
+def _without_challenger(state: Assignment) -> Assignment:
+    if state.challenger is None:
+        return state
+    return replace(state, challenger=None, challenger_since_s=math.nan)
