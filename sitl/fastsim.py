@@ -195,7 +195,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
                 mission, scenario.swarm.min_separation_m,
             )  # fmt: skip
 
-        perception.observe(t, diags, obstacles_now, world.velocity_ne_m_s)
+        perception.observe(t, diags, obstacles_now, world.velocities_ne_m_s(t))
         leader = _consensus_leader(leaders)
         departed = any(p != Phase.FORM_UP.value for p in phases)
         d_rms = referee.observe(

@@ -1,4 +1,5 @@
-"""The true obstacles: discs moving at constant velocity in the swarm frame."""
+"""The true obstacles: discs moving at constant velocity in the swarm frame, each possibly
+changing its velocity once."""
 
 from __future__ import annotations
 
@@ -13,15 +14,23 @@ from flightsw.core.config import ObstacleConfig
 @dataclass(frozen=True)
 class ObstacleWorld:
     start_ne_m: np.ndarray  # (k, 2)
-    velocity_ne_m_s: np.ndarray  # (k, 2)
+    initial_velocity_ne_m_s: np.ndarray  # (k, 2)
     radii_m: np.ndarray  # (k,)
+    change_at_s: np.ndarray  # (k,) inf when the velocity never changes
+    velocity_after_ne_m_s: np.ndarray  # (k, 2)
 
     @classmethod
     def from_config(cls, obstacles: Sequence[ObstacleConfig]) -> ObstacleWorld:
+        v0 = np.asarray([o.velocity_ne_m_s for o in obstacles], dtype=float).reshape(-1, 2)
+        after = [o.velocity_after_ne_m_s or o.velocity_ne_m_s for o in obstacles]
         return cls(
             np.asarray([o.start_ne_m for o in obstacles], dtype=float).reshape(-1, 2),
-            np.asarray([o.velocity_ne_m_s for o in obstacles], dtype=float).reshape(-1, 2),
+            v0,
             np.asarray([o.radius_m for o in obstacles], dtype=float),
+            np.asarray(
+                [np.inf if o.change_at_s is None else o.change_at_s for o in obstacles], float
+            ),
+            np.asarray(after, dtype=float).reshape(-1, 2),
         )
 
     def __len__(self) -> int:
@@ -29,4 +38,14 @@ class ObstacleWorld:
 
     def positions_ne_m(self, t_s: float) -> np.ndarray:
         """Centres at time ``t_s``, ``(k, 2)``."""
-        return self.start_ne_m + self.velocity_ne_m_s * t_s
+        before = np.minimum(t_s, self.change_at_s)[:, None]
+        after = np.maximum(0.0, t_s - self.change_at_s)[:, None]
+        return (
+            self.start_ne_m + self.initial_velocity_ne_m_s * before
+            + self.velocity_after_ne_m_s * after
+        )  # fmt: skip
+
+    def velocities_ne_m_s(self, t_s: float) -> np.ndarray:
+        """Velocities at time ``t_s``, ``(k, 2)``."""
+        changed = (t_s >= self.change_at_s)[:, None]
+        return np.where(changed, self.velocity_after_ne_m_s, self.initial_velocity_ne_m_s)

@@ -117,14 +117,23 @@ class SensorConfig(_Section):
 
 
 class ObstacleConfig(_Section):
-    """A disc obstacle moving at constant velocity in the swarm frame."""
+    """A disc obstacle moving at constant velocity in the swarm frame; optionally it changes
+    to ``velocity_after_ne_m_s`` at ``change_at_s`` (it turns, speeds up or stops)."""
 
     start_ne_m: Pair
     velocity_ne_m_s: Pair = msgspec.field(default_factory=lambda: [0.0, 0.0])
     radius_m: PositiveFloat = 3.0
+    change_at_s: NonNegativeFloat | None = None
+    velocity_after_ne_m_s: Pair | None = None
 
     def __post_init__(self) -> None:
         _check_finite("obstacles", start_ne_m=self.start_ne_m, velocity_ne_m_s=self.velocity_ne_m_s)
+        if (self.change_at_s is None) != (self.velocity_after_ne_m_s is None):
+            raise ValueError(
+                "`obstacles.change_at_s` needs obstacles.velocity_after_ne_m_s (both or neither)"
+            )
+        if self.velocity_after_ne_m_s is not None:
+            _check_finite("obstacles", velocity_after_ne_m_s=self.velocity_after_ne_m_s)
 
 
 class MethodConfig(_Section):

@@ -50,3 +50,17 @@ def test_the_others_still_avoid_when_the_proposer_is_lost():
     assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
     assert m.plan_epochs >= 1 and m.plan_disagreements == 0
     assert proposer not in m.plan_proposers, "the plan flown is another vehicle's"
+
+
+def test_an_obstacle_that_turns_mid_plan_triggers_a_new_plan():
+    s = scenario("paper_v3")
+    # The plan is made by about 32 s; at 34 s the obstacle turns north at 3 m/s, into the
+    # path the swarm chose.
+    turning = msgspec.structs.replace(
+        s.obstacles[0], change_at_s=34.0, velocity_after_ne_m_s=[3.0, 0.0]
+    )
+    s = msgspec.structs.replace(s, obstacles=[turning])
+    m = run_fast(s).metrics
+    assert m.plan_epochs >= 2
+    assert m.plan_disagreements == 0
+    assert_safe(m, s)

@@ -115,6 +115,11 @@ MISTAKES = {
         "goal_ne_m = [0.0, 100.0, 3.0]",
         "mission.goal_ne_m: expected `array` of length <= 2",
     ),
+    "half of a velocity change": (
+        "radius_m = 3.0",
+        "radius_m = 3.0\nchange_at_s = 10.0",
+        "obstacles[0].change_at_s: needs obstacles.velocity_after_ne_m_s (both or neither)",
+    ),
     "unknown section": (
         "[method]",
         "[methods]\nx=1\n[method]",
