@@ -3,11 +3,12 @@
     python tools/bench_perception.py [--variants 50] [--json FILE]
 
 Cases: the paper scenarios and ``--variants`` seeded random encounters (obstacle speed 0-3 m/s
-from any direction, crossing the route where the swarm will be, up to 10 m to either side),
-each at the scenario's sensor noise and at 3x that. The agents do not avoid yet, so an
-obstacle "would collide" when the referee sees a drone closer than the safety distance to
-its surface; a threat is missed if it was not raised before that moment. False threats are
-counted on missions with clutter on (0.5 false returns per scan and vehicle) and no obstacle.
+from any direction, crossing the route where the swarm will be, up to 20 m to either side),
+each at the scenario's sensor noise and at 3x that. An obstacle "would collide" when, had the
+swarm flown its formation straight along the route (no avoidance), a drone would have come
+closer than the safety distance to its surface; the threat is missed if it was not raised
+before that moment. False threats are counted on missions with clutter on (0.5 false
+returns per scan and vehicle) and no obstacle.
 """
 
 from __future__ import annotations
@@ -26,9 +27,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from flightsw.core.agent import Mission  # noqa: E402
 from flightsw.core.config import ObstacleConfig, Scenario  # noqa: E402
 from flightsw.scenario_file import load_scenario  # noqa: E402
 from sitl.fastsim import run_fast  # noqa: E402
+from sitl.obstacles import ObstacleWorld  # noqa: E402
 
 replace = msgspec.structs.replace
 
@@ -64,11 +67,28 @@ def random_encounter(base: Scenario, rng: np.random.Generator, route_m: float) -
     return replace(base, mission=mission, obstacles=[obstacle])
 
 
+def nominal_collision_s(s: Scenario, depart_s: float) -> float | None:
+    """When the first drone would have violated the obstacle's safety distance, flying the
+    formation straight along the route from ``depart_s`` (None: never)."""
+    if not s.obstacles:
+        return None
+    mission = Mission.from_scenario(s)
+    world = ObstacleWorld.from_config(s.obstacles)
+    offsets = mission.slot_offsets_ne_m[: s.swarm.size]
+    for t in np.arange(0.0, s.mission.time_limit_s, 0.1):
+        ref, _ = mission.route.reference(t - depart_s)
+        gap = np.linalg.norm(ref + offsets - world.positions_ne_m(t)[0], axis=1)
+        if gap.min() < world.radii_m[0] + s.swarm.min_separation_m:
+            return float(t)
+    return None
+
+
 def measure(s: Scenario) -> dict:
     m = run_fast(s).metrics
     ev = m.obstacle_events[0] if m.obstacle_events else None
-    would_collide = m.first_obstacle_violation_s is not None
-    missed = would_collide and (m.threat_s is None or m.threat_s > m.first_obstacle_violation_s)
+    collide_s = nominal_collision_s(s, m.depart_time_s or 0.0)
+    would_collide = collide_s is not None
+    missed = would_collide and (m.threat_s is None or m.threat_s > collide_s)
     det_to_threat = None
     if ev is not None and ev.threat_s is not None and ev.first_detection_s is not None:
         det_to_threat = ev.threat_s - ev.first_detection_s
@@ -82,6 +102,7 @@ def measure(s: Scenario) -> dict:
         "would_collide": would_collide,
         "missed_threat": missed,
         "false_threats": m.false_threats,
+        "collisions_flown": m.collisions,
         "sim_time_s": m.sim_time_s,
         "obstacle": [o.start_ne_m + o.velocity_ne_m_s + [o.radius_m] for o in s.obstacles],
     }
@@ -109,6 +130,7 @@ def summarise(rows: list[dict]) -> dict:
         "detection_to_threat_max_s": max(d2t) if d2t else None,
         "would_collide": sum(r["would_collide"] for r in rows),
         "missed_threats": sum(r["missed_threat"] for r in rows),
+        "collisions_flown": sum(r["collisions_flown"] for r in rows),
     }
 
 
