@@ -29,6 +29,7 @@ from functools import cached_property
 
 import numpy as np
 
+from flightsw.core.assignment import active_slots_fr_m, assign_slots
 from flightsw.core.config import Scenario
 from flightsw.core.coordination import (
     PlanningState,
@@ -47,11 +48,13 @@ from flightsw.core.planner import (
     PlannerParams,
     PlanRequest,
     plan_clearance_m,
+    plan_end_s,
     plan_setpoint,
 )
 from flightsw.core.route import RouteProfile
 from flightsw.core.safety import Neighbour, SafetyParams, commanded_velocity, safe_velocity
 from flightsw.core.threat import Threat, ThreatParams, assess
+from flightsw.core.tps import TpsRpmParams, tps_rpm
 from flightsw.core.tracking import (
     TrackerParams,
     TrackerState,
@@ -93,6 +96,11 @@ class Mission:
     safety: SafetyParams = field(default_factory=SafetyParams)
     peer_timeout_s: float = 1.0
     """A peer silent for longer is left out of the swarm's decisions."""
+    reassign: bool = True
+    """Re-solve who takes which slot after an avoidance (cpsr); False keeps the slots held
+    from the start, and with them the leader (the unique-leader baseline)."""
+    lambda_: float = 0.0
+    """TPS regulariser of the registration: 0 is the optimal assignment."""
     go_delay_s: float = 1.0
     """How far ahead the departure time is set, so every peer hears it first."""
 
@@ -113,6 +121,8 @@ class Mission:
             min_separation_m=scenario.swarm.min_separation_m,
             max_speed_m_s=scenario.swarm.max_speed_m_s,
             seed=scenario.method.seed,
+            reassign=scenario.method.name == "cpsr",
+            lambda_=scenario.method.lambda_,
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
                 bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
@@ -374,9 +384,12 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         if done and slot_error <= mission.arrival_tolerance_m:
             phase = Phase.ARRIVED
 
+    slot = state.slot
+    if phase is Phase.REFORM and state.phase is Phase.AVOID and mission.reassign:
+        slot = _slot_after_plan(state, planning.adopted, go_time)
     if phase is not state.phase:  # the reference of the new phase applies at once
         ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t)
-        slot_ne = ref_ne + mission.slot_offsets_ne_m[state.slot]
+        slot_ne = ref_ne + mission.slot_offsets_ne_m[slot]
 
     request = None
     if (
@@ -420,15 +433,15 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         pos_ned_m=pos,
         vel_ned_m_s=vel,
         phase=phase.value,
-        slot=state.slot,
+        slot=slot,
         ready=ready,
         go_time_s=go_time,
     )
     adopted = planning.adopted
     diagnostics = Diagnostics(
         phase=phase,
-        leader_id=_leader_id(state.vehicle_id, state.slot, live),
-        slot=state.slot,
+        leader_id=_leader_id(state.vehicle_id, slot, live),
+        slot=slot,
         slot_error_m=slot_error,
         reference_ne_m=(float(ref_ne[0]), float(ref_ne[1])),
         d_rms_m=_d_rms_known(mission, state, own_ne, live),
@@ -442,10 +455,31 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         safety_interventions=interventions,
     )
     new_state = AgentState(
-        state.mission, state.vehicle_id, phase, state.slot, go_time, peers, tracker,
+        state.mission, state.vehicle_id, phase, slot, go_time, peers, tracker,
         dropped, planning, safety_active, interventions,
     )  # fmt: skip
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
+
+
+def _slot_after_plan(state: AgentState, plan: PlanMsg | None, go_time: float | None) -> int:
+    """Centroid-based registration at the highest disturbance: the slots of the formation
+    on the reference at the plan's end, assigned to where the plan leaves each vehicle.
+
+    Every vehicle that flew the same plan computes this from the same numbers (the plan's
+    last waypoints), so all reach the same assignment without another message; the vehicle
+    that ends nearest the apex leads from here on (the paper's leader change)."""
+    mission = state.mission
+    if plan is None or go_time is None or state.vehicle_id not in plan.vehicle_ids:
+        return state.slot
+    scene = np.array([wps[-1] for wps in plan.waypoints_ne_m])
+    ref, _ = mission.route.reference(plan_end_s(plan) - go_time)
+    model = active_slots_fr_m(mission.slots_fr_m, len(scene))
+    slots_ne = ref + fr_to_ne(model, mission.heading_rad)
+    if mission.lambda_ > 0.0:
+        slot_of = tps_rpm(scene, slots_ne, TpsRpmParams(lam=mission.lambda_)).slot_of_drone
+    else:
+        slot_of, _ = assign_slots(scene, slots_ne)
+    return int(slot_of[plan.vehicle_ids.index(state.vehicle_id)])
 
 
 def _safety_filter(
@@ -464,35 +498,31 @@ def _safety_filter(
     neighbours = []
     for m in live.values():
         dt = t - m.t_s
-        neighbours.append(
-            Neighbour(
-                (m.pos_ned_m[0] + m.vel_ned_m_s[0] * dt, m.pos_ned_m[1] + m.vel_ned_m_s[1] * dt),
-                (m.vel_ned_m_s[0], m.vel_ned_m_s[1]),
-                keep_peer,
-            )
-        )
+        (pn, pe, _), (vn, ve, _) = m.pos_ned_m, m.vel_ned_m_s
+        neighbours.append(Neighbour((pn + vn * dt, pe + ve * dt), (vn, ve), keep_peer))
     for track in tracker.tracks:
         if track.confirmed:
-            now = predict_track(track, t, mission.tracker)
-            neighbours.append(
-                Neighbour(
-                    (float(now.x[0]), float(now.x[1])),
-                    (float(now.x[2]), float(now.x[3])),
-                    track.radius_m + keep_peer,
-                )
-            )
+            x = predict_track(track, t, mission.tracker).x.tolist()
+            neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), track.radius_m + keep_peer))
     if not neighbours:
         return target_ne, target_vel_ne, False
-    own = np.array(own_ne[:2])
-    desired = commanded_velocity(own, target_ne, target_vel_ne, params.position_gain)
+    own = (own_ne[0], own_ne[1])
+    target = (float(target_ne[0]), float(target_ne[1]))
+    target_vel = (float(target_vel_ne[0]), float(target_vel_ne[1]))
+    desired = commanded_velocity(own, target, target_vel, params.position_gain)
     safe, active = safe_velocity(own, desired, neighbours, mission.max_speed_m_s, params)
     if not active:
         return target_ne, target_vel_ne, False
-    speed = float(np.hypot(*desired))
-    limited = desired * min(1.0, mission.max_speed_m_s / speed) if speed > 0 else desired
-    if float(np.hypot(*(safe - limited))) <= params.tolerance_m_s:
+    limited = _limited(desired, mission.max_speed_m_s)
+    if math.hypot(safe[0] - limited[0], safe[1] - limited[1]) <= params.tolerance_m_s:
         return target_ne, target_vel_ne, False
-    return own, safe, True
+    return np.array(own), np.array(safe), True
+
+
+def _limited(v: tuple[float, float], max_speed_m_s: float) -> tuple[float, float]:
+    speed = math.hypot(v[0], v[1])
+    k = min(1.0, max_speed_m_s / speed) if speed > 0.0 else 1.0
+    return v[0] * k, v[1] * k
 
 
 def _plan_request(

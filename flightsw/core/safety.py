@@ -23,8 +23,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class SafetyParams:
@@ -48,51 +46,61 @@ class Neighbour:
 
 
 def commanded_velocity(
-    pos_ne_m: np.ndarray, sp_pos_ne_m: np.ndarray, sp_vel_ne_m_s: np.ndarray, gain: float
-) -> np.ndarray:
+    pos_ne_m: tuple[float, float],
+    sp_pos_ne_m: tuple[float, float],
+    sp_vel_ne_m_s: tuple[float, float],
+    gain: float,
+) -> tuple[float, float]:
     """The horizontal velocity a position setpoint with feed-forward asks the autopilot for."""
-    return np.asarray(sp_vel_ne_m_s, float) + gain * (
-        np.asarray(sp_pos_ne_m, float) - np.asarray(pos_ne_m, float)
+    return (
+        sp_vel_ne_m_s[0] + gain * (sp_pos_ne_m[0] - pos_ne_m[0]),
+        sp_vel_ne_m_s[1] + gain * (sp_pos_ne_m[1] - pos_ne_m[1]),
     )
 
 
+def _limit(vn: float, ve: float, max_speed_m_s: float) -> tuple[float, float]:
+    speed = math.hypot(vn, ve)
+    if speed > max_speed_m_s:
+        k = max_speed_m_s / speed
+        return vn * k, ve * k
+    return vn, ve
+
+
 def safe_velocity(
-    pos_ne_m: np.ndarray,
-    desired_ne_m_s: np.ndarray,
+    pos_ne_m: tuple[float, float],
+    desired_ne_m_s: tuple[float, float],
     neighbours: list[Neighbour],
     max_speed_m_s: float,
     params: SafetyParams,
-) -> tuple[np.ndarray, int]:
+) -> tuple[tuple[float, float], int]:
     """The velocity nearest ``desired`` that keeps every barrier; and how many barriers
-    were active (0: the desired velocity was already safe)."""
-    v = np.asarray(desired_ne_m_s, dtype=float).copy()
-    speed = math.hypot(v[0], v[1])
-    if speed > max_speed_m_s:
-        v *= max_speed_m_s / speed
+    were active (0: the desired velocity, speed-limited, was already safe).
+
+    Plain floats on purpose: a handful of 2-vectors per tick on every vehicle, where NumPy's
+    per-call overhead would be most of the cost."""
+    vn, ve = _limit(desired_ne_m_s[0], desired_ne_m_s[1], max_speed_m_s)
     planes = []
+    active = 0
     for nb in neighbours:
-        d = np.asarray(nb.pos_ne_m, float) - pos_ne_m
-        dist = math.hypot(d[0], d[1])
+        dn, de = nb.pos_ne_m[0] - pos_ne_m[0], nb.pos_ne_m[1] - pos_ne_m[1]
+        dist = math.hypot(dn, de)
         if dist < 1e-6:
             continue
-        n = d / dist
-        h = dist - nb.required_m
-        # n·v <= n·v_j + h/T
-        bound = float(n @ np.asarray(nb.vel_ne_m_s, float)) + h / params.time_constant_s
-        planes.append((n, bound))
-    active = [(n, b) for n, b in planes if float(n @ v) > b + 1e-9]
+        nn, ne = dn / dist, de / dist
+        # n·v <= n·v_j + h/T, with h the spare distance
+        bound = nn * nb.vel_ne_m_s[0] + ne * nb.vel_ne_m_s[1]
+        bound += (dist - nb.required_m) / params.time_constant_s
+        planes.append((nn, ne, bound))
+        active += nn * vn + ne * ve > bound + 1e-9
     if not active:
-        return v, 0
+        return (vn, ve), 0
     for _ in range(params.iterations):
         moved = False
-        for n, b in planes:
-            excess = float(n @ v) - b
+        for nn, ne, bound in planes:
+            excess = nn * vn + ne * ve - bound
             if excess > 1e-9:
-                v = v - excess * n
+                vn, ve = vn - excess * nn, ve - excess * ne
                 moved = True
         if not moved:
             break
-    speed = math.hypot(v[0], v[1])
-    if speed > max_speed_m_s:
-        v *= max_speed_m_s / speed
-    return v, len(active)
+    return _limit(vn, ve, max_speed_m_s), active
