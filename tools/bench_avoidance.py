@@ -14,7 +14,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import sys
@@ -22,18 +21,16 @@ import time
 from pathlib import Path
 
 import numpy as np
+from benchlib import ROOT, write_report
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from flightsw.core.avoidance import GridFrame, build_problem, cell_size_m  # noqa: E402
-from flightsw.core.avoidance_exact import solve_exact  # noqa: E402
-from flightsw.core.formation import v2_slots_fr_m, v_slots_fr_m  # noqa: E402
-from flightsw.core.ga import GAParams, evolve  # noqa: E402
-from flightsw.core.planner import PlannerParams, PlanRequest, make_plan  # noqa: E402
-from flightsw.core.tshape import fr_to_ne  # noqa: E402
-from flightsw.scenario_file import load_scenario  # noqa: E402
-from sitl.fastsim import run_fast  # noqa: E402
+from flightsw.core.avoidance import GridFrame, build_problem, cell_size_m
+from flightsw.core.avoidance_exact import solve_exact
+from flightsw.core.formation import v2_slots_fr_m, v_slots_fr_m
+from flightsw.core.ga import GAParams, evolve
+from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
+from flightsw.core.tshape import fr_to_ne
+from flightsw.scenario_file import load_scenario
+from sitl.fastsim import run_fast
 
 MIN_SEP = 2.0
 
@@ -188,9 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in report["paper_margins"]:
         print(f"{r['scenario']:>9} {r['threat_s']:>9.2f} {r['time_to_impact_at_threat_s']:>12.2f} "
               f"{r['planner_max_ms']:>11.1f} {r['margin_s']:>9.2f}")  # fmt: skip
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"\nwrote {args.json}")
+    write_report(args.json, report)
     return 0
 
 

@@ -11,18 +11,14 @@ ratios are comparable even when absolute times on a shared machine are not.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import sys
 from pathlib import Path
 
 import msgspec
+from benchlib import ROOT, write_report
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from flightsw.scenario_file import load_scenario  # noqa: E402
-from sitl.fastsim import run_fast  # noqa: E402
+from flightsw.scenario_file import load_scenario
+from sitl.fastsim import run_fast
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,8 +60,6 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['wall_ms_per_sim_s']:>9.1f} {r['realtime_factor']:>7.1f} "
               f"{r['cost_ratio_to_first']:>10.2f}")  # fmt: skip
     report = {
-        "machine": platform.platform(),
-        "python": platform.python_version(),
         "paper_v8": {
             "realtime_factor_best": best.realtime_factor,
             "realtime_factors": [m.realtime_factor for m in full],
@@ -73,9 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "scaling": rows,
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"\nwrote {args.json}")
+    write_report(args.json, report)
     return 0
 
 

@@ -14,7 +14,6 @@ returns per scan and vehicle) and no obstacle.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import sys
@@ -23,15 +22,13 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+from benchlib import ROOT, write_report
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from flightsw.core.agent import Mission  # noqa: E402
-from flightsw.core.config import ObstacleConfig, Scenario  # noqa: E402
-from flightsw.scenario_file import load_scenario  # noqa: E402
-from sitl.fastsim import run_fast  # noqa: E402
-from sitl.obstacles import ObstacleWorld  # noqa: E402
+from flightsw.core.agent import Mission
+from flightsw.core.config import ObstacleConfig, Scenario
+from flightsw.scenario_file import load_scenario
+from sitl.fastsim import run_fast
+from sitl.obstacles import ObstacleWorld
 
 replace = msgspec.structs.replace
 
@@ -190,9 +187,7 @@ def main(argv: list[str] | None = None) -> int:
         f"of flight ({c['missions']} missions) = {c['false_threats_per_hour']:.2f} per hour"
     )
     results["wall_s"] = time.perf_counter() - wall0
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(results, indent=2) + "\n")
-    print(f"wrote {args.json} ({results['wall_s']:.0f} s)")
+    write_report(args.json, results)
     return 0
 
 
