@@ -412,10 +412,10 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     repeat = to_broadcast(planning, t, mission.planner.rebroadcast_s, state.vehicle_id)
     if inputs.own_plan is not None:
         outgoing = (inputs.own_plan,)
-        planning = broadcast(planning, t)
+        planning = broadcast(planning, t, inputs.own_plan, state.vehicle_id)
     elif repeat is not None:
         outgoing = (repeat,)
-        planning = broadcast(planning, t)
+        planning = broadcast(planning, t, repeat, state.vehicle_id)
 
     target_ne, target_vel_ne, safety_active = _safety_filter(
         state, own_ne, target_ne, target_vel_ne, live, tracker, t
@@ -495,11 +495,18 @@ def _safety_filter(
     mission = state.mission
     params = mission.safety
     keep_peer = mission.min_separation_m + params.margin_m
+    # A peer farther than this cannot make its barrier active: even closing at twice the top
+    # speed it keeps more than T seconds of spare distance. Leave it out (large swarms have
+    # many).
+    reach = keep_peer + 2.0 * mission.max_speed_m_s * params.time_constant_s
+    on, oe = own_ne[0], own_ne[1]
     neighbours = []
     for m in live.values():
         dt = t - m.t_s
         (pn, pe, _), (vn, ve, _) = m.pos_ned_m, m.vel_ned_m_s
-        neighbours.append(Neighbour((pn + vn * dt, pe + ve * dt), (vn, ve), keep_peer))
+        pn, pe = pn + vn * dt, pe + ve * dt
+        if abs(pn - on) < reach and abs(pe - oe) < reach:
+            neighbours.append(Neighbour((pn, pe), (vn, ve), keep_peer))
     for track in tracker.tracks:
         if track.confirmed:
             x = predict_track(track, t, mission.tracker).x.tolist()

@@ -34,6 +34,8 @@ class PlanningState:
     requested_epoch: int | None = None
     requested_at_s: float = -1e9
     last_broadcast_s: float = -1e9
+    relayed: tuple[int, int] | None = None
+    """(epoch, proposer) of the last plan of another vehicle we passed on."""
     adopted_count: int = 0
 
     @property
@@ -92,12 +94,21 @@ def requested(state: PlanningState, epoch: int, t_s: float) -> PlanningState:
 
 
 def to_broadcast(state: PlanningState, t_s: float, every_s: float, own_id: int) -> PlanMsg | None:
-    """The adopted plan, repeated every ``every_s`` until it starts, sent as ours."""
+    """What to send before the adopted plan starts: our own proposal, repeated every
+    ``every_s``; another vehicle's plan, passed on once when we adopt it (so a vehicle that
+    missed the proposer's copies still hears it, without every vehicle flooding the bus)."""
     plan = state.adopted
-    if plan is None or t_s >= plan.t0_s or t_s - state.last_broadcast_s < every_s:
+    if plan is None or t_s >= plan.t0_s:
+        return None
+    if plan.proposer_id == own_id:
+        return plan if t_s - state.last_broadcast_s >= every_s else None
+    if state.relayed == (plan.epoch, plan.proposer_id):
         return None
     return msgspec.structs.replace(plan, sender_id=own_id)
 
 
-def broadcast(state: PlanningState, t_s: float) -> PlanningState:
-    return replace(state, last_broadcast_s=t_s)
+def broadcast(state: PlanningState, t_s: float, plan: PlanMsg, own_id: int) -> PlanningState:
+    """Note that ``plan`` was sent."""
+    if plan.proposer_id == own_id:
+        return replace(state, last_broadcast_s=t_s)
+    return replace(state, relayed=(plan.epoch, plan.proposer_id))

@@ -162,20 +162,55 @@ def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
     )  # fmt: skip
 
 
+def measurements(dets: list[DetectionMsg], params: TrackerParams) -> tuple[np.ndarray, np.ndarray]:
+    """Converted Cartesian positions ``(m, 2)`` of detections and their covariances
+    ``(m, 2, 2)``: ``R = J diag(σ_r², σ_b²) Jᵀ`` with J the Jacobian of the conversion."""
+    r = np.array([d.range_m for d in dets])
+    b = np.array([d.bearing_rad for d in dets])
+    obs = np.array([d.observer_ne_m for d in dets])
+    c, s = np.cos(b), np.sin(b)
+    z = obs + np.stack([r * c, r * s], axis=1)
+    vr, vb = params.range_sigma_m**2, params.bearing_sigma_rad**2
+    rr = (r * r) * vb
+    R = np.empty((len(dets), 2, 2))
+    R[:, 0, 0] = c * c * vr + s * s * rr
+    R[:, 1, 1] = s * s * vr + c * c * rr
+    R[:, 0, 1] = R[:, 1, 0] = c * s * (vr - rr)
+    return z, R
+
+
 def measurement(det: DetectionMsg, params: TrackerParams) -> tuple[np.ndarray, np.ndarray]:
-    """Converted Cartesian position ``(2,)`` of a detection and its covariance ``(2, 2)``."""
-    r, b = det.range_m, det.bearing_rad
-    c, s = math.cos(b), math.sin(b)
-    z = np.array([det.observer_ne_m[0] + r * c, det.observer_ne_m[1] + r * s])
-    J = np.array([[c, -r * s], [s, r * c]])
-    R = J @ np.diag([params.range_sigma_m**2, params.bearing_sigma_rad**2]) @ J.T
-    return z, 0.5 * (R + R.T)
+    """One detection's converted position ``(2,)`` and covariance ``(2, 2)``."""
+    z, R = measurements([det], params)
+    return z[0], R[0]
+
+
+def _inv2(S: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of 2x2 symmetric matrices ``(..., 2, 2)``."""
+    det = S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+    inv = np.empty_like(S)
+    inv[..., 0, 0] = S[..., 1, 1] / det
+    inv[..., 1, 1] = S[..., 0, 0] / det
+    inv[..., 0, 1] = -S[..., 0, 1] / det
+    inv[..., 1, 0] = -S[..., 1, 0] / det
+    return inv
 
 
 def radius_from_edges_m(det: DetectionMsg) -> float:
     """Obstacle radius from the angle its edges subtend: ``D sin(half-angle)``."""
     half = 0.5 * math.remainder(det.right_edge_rad - det.left_edge_rad, 2.0 * math.pi)
     return det.range_m * math.sin(min(abs(half), 0.5 * math.pi))
+
+
+def mahalanobis_costs(tracks: list[Track], z: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis distances ``(m, T)`` of measurements ``z`` ``(m, 2)`` (covariances
+    ``R`` ``(m, 2, 2)``) to each track's predicted position."""
+    cost = np.empty((len(z), len(tracks)))
+    for j, tr in enumerate(tracks):
+        y = z - tr.x[:2]
+        S_inv = _inv2(tr.P[:2, :2][None] + R)
+        cost[:, j] = np.einsum("mi,mij,mj->m", y, S_inv, y)
+    return cost
 
 
 def mahalanobis_sq(track: Track, z: np.ndarray, R: np.ndarray) -> float:
@@ -207,7 +242,8 @@ def _new_track(det: DetectionMsg, track_id: int, params: TrackerParams) -> Track
 def _update(
     track: Track,
     dets: list[DetectionMsg],
-    meas: list[tuple[np.ndarray, np.ndarray]],
+    z_all: np.ndarray,
+    R_all: np.ndarray,
     params: TrackerParams,
 ) -> Track:
     """Update a track with every return given to it at one time (one per observer).
@@ -216,12 +252,12 @@ def _update(
     one measurement, ``R = (Σ R_i⁻¹)⁻¹``, ``z = R Σ R_i⁻¹ z_i``: for a linear filter this equals
     updating with each in turn, at a fraction of the cost.
     """
-    if len(meas) == 1:
-        z, R = meas[0]
+    if len(dets) == 1:
+        z, R = z_all[0], R_all[0]
     else:
-        infos = [np.linalg.inv(R_i) for _, R_i in meas]
-        R = np.linalg.inv(sum(infos))
-        z = R @ sum(info @ z_i for info, (z_i, _) in zip(infos, meas, strict=True))
+        infos = _inv2(R_all)
+        R = _inv2(infos.sum(axis=0))
+        z = R @ np.einsum("mij,mj->i", infos, z_all)
         R = 0.5 * (R + R.T)
     x, P = kf_update(track.x, track.P, z, R, H)
     t = dets[0].t_s
@@ -247,18 +283,17 @@ def _update(
     )
 
 
-def _associate(
-    tracks: list[Track], meas: list[tuple[np.ndarray, np.ndarray]], gate: float
-) -> tuple[dict[int, int], np.ndarray]:
-    """Optimal one-to-one assignment of one observer's returns to tracks under the gate.
-
-    Returns ``{return index: track index}`` and the cost matrix (squared Mahalanobis)."""
-    if not tracks:
-        return {}, np.full((len(meas), 0), np.inf)
-    cost = np.array([[mahalanobis_sq(tr, z, R) for tr in tracks] for z, R in meas])
+def _associate(cost: np.ndarray, gate: float) -> dict[int, int]:
+    """Optimal one-to-one assignment of one observer's returns (rows) to tracks (columns)
+    under the gate: ``{row: column}``."""
+    if cost.shape[1] == 0:
+        return {}
+    if cost.shape[0] == 1:  # the common case: one return per observer and scan
+        j = int(np.argmin(cost[0]))
+        return {0: j} if cost[0, j] <= gate else {}
     rows, cols = linear_sum_assignment(np.where(cost <= gate, cost, 1e9))
     pairs = zip(rows, cols, strict=True)
-    return {int(r): int(c) for r, c in pairs if cost[r, c] <= gate}, cost
+    return {int(r): int(c) for r, c in pairs if cost[r, c] <= gate}
 
 
 def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) -> TrackerState:
@@ -266,7 +301,8 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
     t = scan[0].t_s
     tracks = [predict_track(tr, t, params) for tr in state.tracks]
     gate = params.gate_chi2
-    meas_all = [measurement(d, params) for d in scan]
+    z_all, R_all = measurements(scan, params)
+    cost_all = mahalanobis_costs(tracks, z_all, R_all)
     by_observer: dict[int, list[int]] = {}
     for i, det in enumerate(scan):
         by_observer.setdefault(det.sender_id, []).append(i)
@@ -274,7 +310,8 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
     next_id, gated_out = state.next_id, state.gated_out
     new_tracks: list[Track] = []
     for indices in by_observer.values():
-        assigned, cost = _associate(tracks, [meas_all[i] for i in indices], gate)
+        cost = cost_all[indices]
+        assigned = _associate(cost, gate)
         for k, i in enumerate(indices):
             if k in assigned:
                 given.setdefault(assigned[k], []).append(i)
@@ -289,7 +326,7 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
     kept = list(state.tracks)
     for j, indices in given.items():
         dets = [scan[i] for i in indices]
-        kept[j] = _update(tracks[j], dets, [meas_all[i] for i in indices], params)
+        kept[j] = _update(tracks[j], dets, z_all[indices], R_all[indices], params)
     return replace(
         state,
         tracks=_merge_duplicates(kept + new_tracks, t, params),

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from flightsw.core.messages import WIRE_VERSION, DetectionMsg, PlanMsg, StateMsg
 
 MAX_RANGE_M = 10_000.0
@@ -76,13 +78,14 @@ def _check_plan(msg: PlanMsg, swarm_size: int) -> str | None:
         or len(msg.waypoints_ne_m) != len(ids)
     ):
         return "bad_plan"
-    lengths = {len(w) for w in msg.waypoints_ne_m}
-    if len(lengths) != 1 or not 1 <= lengths.pop() <= MAX_PLAN_WAYPOINTS:
+    try:
+        wps = np.asarray(msg.waypoints_ne_m, dtype=float)
+    except (ValueError, TypeError):  # ragged: vehicles with different numbers of waypoints
         return "bad_plan"
-    total = sum(x + y for wps in msg.waypoints_ne_m for x, y in wps)
-    if not math.isfinite(total):
+    if wps.ndim != 3 or wps.shape[2] != 2 or not 1 <= wps.shape[1] <= MAX_PLAN_WAYPOINTS:
+        return "bad_plan"
+    if not np.isfinite(wps).all():
         return "non_finite"
-    if any(abs(x) > MAX_ABS_POSITION_M or abs(y) > MAX_ABS_POSITION_M
-           for wps in msg.waypoints_ne_m for x, y in wps):  # fmt: skip
+    if np.abs(wps).max() > MAX_ABS_POSITION_M:
         return "out_of_range"
     return None
