@@ -36,7 +36,6 @@ class PlanningState:
     last_broadcast_s: float = -1e9
     relayed: tuple[int, int] | None = None
     """(epoch, proposer) of the last plan of another vehicle we passed on."""
-    adopted_count: int = 0
 
     @property
     def latest_epoch(self) -> int:
@@ -77,7 +76,7 @@ def choose(state: PlanningState, t_s: float) -> PlanningState:
             return state
         if best.epoch == current.epoch and t_s >= current.t0_s:
             return state
-    return replace(state, adopted=best, adopted_count=state.adopted_count + 1)
+    return replace(state, adopted=best)
 
 
 def may_request(state: PlanningState, t_s: float) -> bool:

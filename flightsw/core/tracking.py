@@ -213,12 +213,6 @@ def mahalanobis_costs(tracks: list[Track], z: np.ndarray, R: np.ndarray) -> np.n
     return cost
 
 
-def mahalanobis_sq(track: Track, z: np.ndarray, R: np.ndarray) -> float:
-    y = z - track.x[:2]
-    S = track.P[:2, :2] + R
-    return float(y @ np.linalg.solve(S, y))
-
-
 def _new_track(det: DetectionMsg, track_id: int, params: TrackerParams) -> Track:
     z, R = measurement(det, params)
     P = np.zeros((4, 4))
