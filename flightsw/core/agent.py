@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
 
@@ -361,8 +361,10 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     )
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
     planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
-    if planning.in_force(t) and not _plan_still_safe(state, planning, tracker, t):
-        planning = replace(planning, adopted=None)  # replan: a new epoch is asked for below
+    # A plan the live track shows unsafe stays in force until the next epoch's plan comes
+    # (it is asked for below): flying on beats dropping to the slot, and the safety filter
+    # guards the gap.
+    unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, tracker, t)
 
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
     if phase is Phase.FORM_UP:
@@ -392,11 +394,11 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         slot_ne = ref_ne + mission.slot_offsets_ne_m[slot]
 
     request = None
+    needs_plan = unsafe or (threat is not None and threat.raised and not planning.in_force(t))
     if (
-        threat is not None
-        and threat.raised
+        needs_plan
+        and threat is not None
         and phase not in (Phase.FORM_UP, Phase.ARRIVED)
-        and not planning.in_force(t)
         and may_request(planning, t)
     ):
         request = _plan_request(state, planning, threat, tracker, live, pos, vel, go_time, t)
