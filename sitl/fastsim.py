@@ -74,6 +74,10 @@ def _disturbance_reached(
     return t_s if ahead and bool(((drones_ne_m @ u) > line).all()) else None
 
 
+def _since(t_s: float | None, t0_s: float | None) -> float | None:
+    return None if t_s is None or t0_s is None else t_s - t0_s
+
+
 def _earliest(times: list[float | None]) -> float | None:
     known = [t for t in times if t is not None]
     return min(known) if known else None
@@ -124,6 +128,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
     plan_latency_ms: list[float] = []
     executed: dict[int, set[tuple[int, int]]] = {}
     highest_disturbance_s: float | None = None
+    reforming_seen, restored_s = False, None
 
     for k in range(max_ticks):
         t = k * dt
@@ -194,6 +199,13 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
                 t, truth.pos_ned_m[active, :2], obstacles_now[0], world.radii_m[0],
                 mission, scenario.swarm.min_separation_m,
             )  # fmt: skip
+        flying = [p for p, a in zip(phases, active, strict=True) if a]
+        if Phase.REFORM.value in flying:
+            reforming_seen = True
+        elif reforming_seen and restored_s is None and Phase.AVOID.value not in flying:
+            # Every vehicle has left re-formation: each is back within the arrival
+            # tolerance of its slot on the moving reference.
+            restored_s = t
 
         perception.observe(t, diags, obstacles_now, world.velocities_ne_m_s(t))
         leader = _consensus_leader(leaders)
@@ -240,7 +252,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         mission_time_s=referee.completed_s,
         ideal_time_s=ideal,
         depart_time_s=depart,
-        reform_time_s=None,
+        reform_time_s=_since(restored_s, _earliest(perception.first_detection_s)),
         min_separation_m=referee.min_separation_seen_m if n > 1 else None,
         min_obstacle_clearance_m=referee.min_obstacle_clearance_m if len(world) else None,
         collisions=referee.collisions,

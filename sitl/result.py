@@ -39,6 +39,8 @@ class SimMetrics:
     ideal_time_s: float
     depart_time_s: float | None
     reform_time_s: float | None
+    """From the first detection until every vehicle is back in its slot (None: no
+    re-formation happened)."""
     min_separation_m: float | None
     min_obstacle_clearance_m: float | None
     collisions: int

@@ -31,6 +31,9 @@ def test_paper_scenarios_avoid_with_one_plan(name):
     assert m.plan_epochs >= 1 and m.plan_disagreements == 0
     assert len(m.plan_latency_ms) >= s.swarm.size  # every vehicle proposed
     assert m.threat_s < m.highest_disturbance_s
+    # Back in formation sooner after detection than the paper's 56 s (3 drones) / 85 s (8).
+    assert m.reform_time_s is not None
+    assert m.reform_time_s < {"paper_v3": 56.0, "paper_v8": 85.0}[name]
 
 
 @pytest.mark.parametrize("name", ["paper_v3", "paper_v8"])
