@@ -56,6 +56,7 @@ from flightsw.core.safety import Neighbour, SafetyParams, commanded_velocity, sa
 from flightsw.core.threat import Threat, ThreatParams, assess
 from flightsw.core.tps import TpsRpmParams, tps_rpm
 from flightsw.core.tracking import (
+    Track,
     TrackerParams,
     TrackerState,
     ingest,
@@ -284,24 +285,26 @@ def _perceive(
     own_ne: tuple[float, ...],
     reference_ne: np.ndarray,
     phase: Phase,
-) -> tuple[TrackerState, tuple[TrackView, ...], Threat | None]:
-    """Fuse own and peers' detections; assess every confirmed track against the plan."""
+) -> tuple[TrackerState, list[Track], tuple[TrackView, ...], Threat | None]:
+    """Fuse own and peers' detections; predict every confirmed track to now (returned for
+    the rest of the step to share) and assess it against the plan."""
     mission = state.mission
     params = mission.tracker
     tracker = state.tracker
     if detections or tracker.tracks or tracker.pending:
         tracker = ingest(tracker, detections, t_s, params)
     if not tracker.tracks:
-        return tracker, (), None
+        return tracker, [], (), None
     planned_vel = np.zeros(2) if phase is Phase.ARRIVED else mission.cruise_vel_ne_m_s
     offsets = mission.slot_offsets_ne_m[: mission.size]
-    views, threats = [], []
+    views, threats, confirmed = [], [], []
     for track in tracker.tracks:
         if not track.confirmed:
             continue
         now = predict_track(track, t_s, params)
+        confirmed.append(now)
         threats.append(
-            assess(track, t_s, reference_ne, planned_vel, offsets,
+            assess(now, t_s, reference_ne, planned_vel, offsets,
                    mission.min_separation_m, params, mission.threat)
         )  # fmt: skip
         pos, vel = now.pos_ne_m.tolist(), now.vel_ne_m_s.tolist()
@@ -326,7 +329,7 @@ def _perceive(
         threat = min(raised, key=lambda th: th.time_to_impact_s)
     else:
         threat = min(threats, key=lambda th: th.miss_distance_m - th.danger_radius_m, default=None)
-    return tracker, tuple(views), threat
+    return tracker, confirmed, tuple(views), threat
 
 
 def _reference(mission: Mission, phase: Phase, go_time_s: float | None, t_s: float):
@@ -356,7 +359,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     slot_error = math.hypot(own_ne[0] - slot_ne[0], own_ne[1] - slot_ne[1])
     speed = math.hypot(vel[0], vel[1])
 
-    tracker, tracks, threat = _perceive(
+    tracker, confirmed, tracks, threat = _perceive(
         state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase
     )
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
@@ -364,7 +367,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     # A plan the live track shows unsafe stays in force until the next epoch's plan comes
     # (it is asked for below): flying on beats dropping to the slot, and the safety filter
     # guards the gap.
-    unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, tracker, t)
+    unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, confirmed, t)
 
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
     if phase is Phase.FORM_UP:
@@ -420,7 +423,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         planning = broadcast(planning, t, repeat, state.vehicle_id)
 
     target_ne, target_vel_ne, safety_active = _safety_filter(
-        state, own_ne, target_ne, target_vel_ne, live, tracker, t
+        state, own_ne, target_ne, target_vel_ne, live, confirmed, t
     )
     interventions = state.safety_interventions + (safety_active and not state.safety_active)
     down_m = -mission.altitude_m
@@ -490,10 +493,11 @@ def _safety_filter(
     target_ne: np.ndarray,
     target_vel_ne: np.ndarray,
     live: Mapping[int, StateMsg],
-    tracker: TrackerState,
+    confirmed: list[Track],
     t: float,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Pass the setpoint through the safety filter against live peers and tracks."""
+    """Pass the setpoint through the safety filter against live peers and the confirmed
+    tracks (predicted to ``t``)."""
     mission = state.mission
     params = mission.safety
     keep_peer = mission.min_separation_m + params.margin_m
@@ -509,10 +513,9 @@ def _safety_filter(
         pn, pe = pn + vn * dt, pe + ve * dt
         if abs(pn - on) < reach and abs(pe - oe) < reach:
             neighbours.append(Neighbour((pn, pe), (vn, ve), keep_peer))
-    for track in tracker.tracks:
-        if track.confirmed:
-            x = predict_track(track, t, mission.tracker).x.tolist()
-            neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), track.radius_m + keep_peer))
+    for track in confirmed:
+        x = track.x.tolist()
+        neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), track.radius_m + keep_peer))
     if not neighbours:
         return target_ne, target_vel_ne, False
     own = (own_ne[0], own_ne[1])
@@ -583,20 +586,17 @@ def _plan_request(
 
 
 def _plan_still_safe(
-    state: AgentState, planning: PlanningState, tracker: TrackerState, t: float
+    state: AgentState, planning: PlanningState, confirmed: list[Track], t: float
 ) -> bool:
-    """Does the rest of this vehicle's plan keep clear of every obstacle as tracked now?"""
+    """Does the rest of this vehicle's plan keep clear of every obstacle as tracked now?
+    ``confirmed``: the confirmed tracks predicted to ``t``."""
     plan = planning.adopted
     assert plan is not None
-    mission = state.mission
-    for track in tracker.tracks:
-        if not track.confirmed:
-            continue
-        now = predict_track(track, t, mission.tracker)
+    for track in confirmed:
         clearance = plan_clearance_m(
-            plan, state.vehicle_id, t, now.x[:2], now.x[2:], track.radius_m
+            plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m
         )
-        if clearance < mission.min_separation_m:
+        if clearance < state.mission.min_separation_m:
             return False
     return True
 
