@@ -43,8 +43,6 @@ def vehicle_params(scenario: Scenario) -> MulticopterParams:
 class FastSimOptions:
     """Run-time choices that are not part of the scenario."""
 
-    linger_s: float = 0.0
-    """Keep simulating this long after the mission is complete (for plots)."""
     remove_at_threat: int | None = None
     """Vehicle id taken out of the flight (its agent silenced, the vehicle landed out of the
     way) the moment the first threat is raised: the fault test of plan agreement."""
@@ -118,15 +116,14 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
     headings = np.full(n, mission.heading_rad)
 
     max_ticks = math.ceil(scenario.mission.time_limit_s / dt) + 1
-    linger_ticks = round(options.linger_s / dt)
     rec_t, rec_pos, rec_vel, rec_obs, rec_phase, rec_leader, rec_drms = ([] for _ in range(7))
     pos_sp = np.empty((n, 3))
     vel_sp = np.empty((n, 3))
-    end_tick: int | None = None
     active = np.ones(n, dtype=bool)
     ready_plans: dict[int, PlanMsg] = {}
     plan_latency_ms: list[float] = []
-    executed: dict[int, set[tuple[int, int]]] = {}
+    executed: dict[int, set[int]] = {}
+    """Per plan epoch: the proposers whose plans vehicles flew (one, when they agree)."""
     highest_disturbance_s: float | None = None
     reforming_seen, restored_s = False, None
 
@@ -182,7 +179,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
             slots.append(d.slot)
             diags.append(d)
             if d.phase is Phase.AVOID:
-                executed.setdefault(d.plan_epoch, set()).add((d.plan_epoch, d.plan_proposer))
+                executed.setdefault(d.plan_epoch, set()).add(d.plan_proposer)
 
         if (
             options.remove_at_threat is not None
@@ -230,9 +227,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         rec_leader.append(leader)
         rec_drms.append(d_rms)
 
-        if end_tick is None and referee.completed_s is not None:
-            end_tick = k + linger_ticks
-        if end_tick is not None and k >= end_tick:
+        if referee.completed_s is not None:
             break
         for _ in range(cfg.physics_substeps):
             truth = vehicles.step(truth, sub_dt, pos_sp, vel_sp)
@@ -278,7 +273,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
         plan_latency_ms=plan_latency_ms,
         plan_epochs=max(executed, default=0),
         plan_disagreements=sum(len(v) > 1 for v in executed.values()),
-        plan_proposers=[min(v)[1] for _, v in sorted(executed.items())],
+        plan_proposers=[min(v) for _, v in sorted(executed.items())],
         highest_disturbance_s=highest_disturbance_s,
         safety_interventions=sum(a.safety_interventions for a in agents),
         obstacle_events=[

@@ -52,7 +52,13 @@ from flightsw.core.planner import (
     plan_setpoint,
 )
 from flightsw.core.route import RouteProfile
-from flightsw.core.safety import Neighbour, SafetyParams, commanded_velocity, safe_velocity
+from flightsw.core.safety import (
+    Neighbour,
+    SafetyParams,
+    commanded_velocity,
+    limit_speed,
+    safe_velocity,
+)
 from flightsw.core.threat import Threat, ThreatParams, assess
 from flightsw.core.tps import TpsRpmParams, tps_rpm
 from flightsw.core.tracking import (
@@ -525,16 +531,10 @@ def _safety_filter(
     safe, active = safe_velocity(own, desired, neighbours, mission.max_speed_m_s, params)
     if not active:
         return target_ne, target_vel_ne, False
-    limited = _limited(desired, mission.max_speed_m_s)
+    limited = limit_speed(*desired, mission.max_speed_m_s)
     if math.hypot(safe[0] - limited[0], safe[1] - limited[1]) <= params.tolerance_m_s:
         return target_ne, target_vel_ne, False
     return np.array(own), np.array(safe), True
-
-
-def _limited(v: tuple[float, float], max_speed_m_s: float) -> tuple[float, float]:
-    speed = math.hypot(v[0], v[1])
-    k = min(1.0, max_speed_m_s / speed) if speed > 0.0 else 1.0
-    return v[0] * k, v[1] * k
 
 
 def _plan_request(

@@ -58,7 +58,8 @@ def commanded_velocity(
     )
 
 
-def _limit(vn: float, ve: float, max_speed_m_s: float) -> tuple[float, float]:
+def limit_speed(vn: float, ve: float, max_speed_m_s: float) -> tuple[float, float]:
+    """The velocity scaled down to ``max_speed_m_s`` if it is faster."""
     speed = math.hypot(vn, ve)
     if speed > max_speed_m_s:
         k = max_speed_m_s / speed
@@ -78,7 +79,7 @@ def safe_velocity(
 
     Plain floats on purpose: a handful of 2-vectors per tick on every vehicle, where NumPy's
     per-call overhead would be most of the cost."""
-    vn, ve = _limit(desired_ne_m_s[0], desired_ne_m_s[1], max_speed_m_s)
+    vn, ve = limit_speed(desired_ne_m_s[0], desired_ne_m_s[1], max_speed_m_s)
     planes = []
     active = 0
     for nb in neighbours:
@@ -103,4 +104,4 @@ def safe_velocity(
                 moved = True
         if not moved:
             break
-    return _limit(vn, ve, max_speed_m_s), active
+    return limit_speed(vn, ve, max_speed_m_s), active

@@ -144,6 +144,15 @@ class Drone:
         await wait_for(probe, timeout_s, f"takeoff to {alt} m and Hold")
         return alt
 
+    async def start_offboard_here(self) -> tuple[float, float, float]:
+        """Stream a setpoint at the current position, switch to Offboard, wait for the mode;
+        returns that position (PX4's rule: a setpoint must flow before offboard starts)."""
+        n, e, d = await self.ned()
+        await self.offboard.set_position_ned(PositionNedYaw(n, e, d, 0.0))
+        await self.offboard.start()
+        await self.wait_mode(FlightMode.OFFBOARD)
+        return n, e, d
+
     async def fly_square(self, side_m: float, tol_m: float = 0.5, timeout_s: float = 20.0):
         """Offboard position setpoints around a square from the current position."""
         n0, e0, d0 = await self.ned()

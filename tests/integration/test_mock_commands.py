@@ -14,7 +14,6 @@ from mavsdk.asyncio.plugins.failure import (
     FailureUnit,
 )
 from mavsdk.asyncio.plugins.offboard import PositionNedYaw
-from mavsdk.asyncio.plugins.telemetry import FlightMode
 from pymavlink.dialects.v20 import common as mav
 
 from tests.integration.conftest import mock_args
@@ -70,10 +69,7 @@ def test_arming_refused_unsupported_command_and_speed_limit_param(start_mock, po
 
             await drone.wait_healthy(timeout_s=15)
             await drone.arm_and_takeoff()
-            n, e, d = await drone.ned()
-            await drone.offboard.set_position_ned(PositionNedYaw(n, e, d, 0.0))
-            await drone.offboard.start()
-            await drone.wait_mode(FlightMode.OFFBOARD)
+            n, e, d = await drone.start_offboard_here()
 
             fast = await _max_speed_to(drone, (n + 12.0, e, d), 20)
             await drone.param.set_param_float("MPC_XY_VEL_MAX", 2.0)

@@ -30,12 +30,10 @@ def test_takeoff_offboard_square_hold_land_disarm(start_mock, ports):
             assert health.is_armable and health.is_global_position_ok and health.is_home_position_ok
 
             alt = await drone.arm_and_takeoff()
-            n, e, d = await drone.ned()
+            d = (await drone.ned())[2]
             assert abs(-d - alt) <= 0.5
 
-            await drone.offboard.set_position_ned(PositionNedYaw(n, e, d, 0.0))
-            await drone.offboard.start()
-            await drone.wait_mode(FlightMode.OFFBOARD)
+            await drone.start_offboard_here()
             corners, reached = await drone.fly_square(4.0, tol_m=0.5)
             for corner, pos in zip(corners, reached, strict=True):
                 assert math.dist(corner, pos) <= 0.5
@@ -78,10 +76,7 @@ def test_offboard_refused_without_setpoints_and_loss_failsafe(start_mock, ports)
 
             await drone.arm_and_takeoff()
             loss_t = await drone.param.get_param_float("COM_OF_LOSS_T")
-            n, e, d = await drone.ned()
-            await drone.offboard.set_position_ned(PositionNedYaw(n, e, d, 0.0))
-            await drone.offboard.start()
-            await drone.wait_mode(FlightMode.OFFBOARD)
+            n, e, d = await drone.start_offboard_here()
             await drone.offboard.set_position_ned(PositionNedYaw(n + 2.0, e, d, 0.0))
             await drone.wait_at((n + 2.0, e, d), 0.3, 10)
 

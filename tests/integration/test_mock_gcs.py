@@ -9,7 +9,6 @@ import re
 import struct
 
 import pytest
-from mavsdk.asyncio.plugins.offboard import PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode
 from pymavlink.dialects.v20 import common as mav
 
@@ -247,10 +246,7 @@ def test_fuzzed_link_vehicle_keeps_flying_and_counts_drops(start_mock, ports):
         try:
             await drone.wait_healthy()
             await drone.arm_and_takeoff()
-            n, e, d = await drone.ned()
-            await drone.offboard.set_position_ned(PositionNedYaw(n, e, d, 0.0))
-            await drone.offboard.start()
-            await drone.wait_mode(FlightMode.OFFBOARD)
+            await drone.start_offboard_here()
 
             gcs.wait_vehicle(1)
             kinds = _garbled_frames(gcs, rng)

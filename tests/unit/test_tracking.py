@@ -158,3 +158,18 @@ def test_several_observers_share_one_track_and_noise_is_filtered():
 def test_radius_from_edges():
     det = detection((0.0, 0.0), (10.0, 0.0), 0.0, radius_m=3.0)
     assert radius_from_edges_m(det) == pytest.approx(3.0)
+
+
+def test_a_second_return_inside_a_tracks_gate_does_not_seed_a_track():
+    state, t = fly([((30.0, 0.0), (0.0, 0.0))], 2.0)
+    (track,) = confirmed_tracks(state, t, PARAMS)
+    t1 = t + 0.1
+    # One observer reports the obstacle twice in one scan (e.g. two edges resolved apart).
+    twice = [
+        detection((0.0, 0.0), (30.0, 0.0), t1, seq=900),
+        detection((0.0, 0.0), (30.0, 0.15), t1, seq=901),
+    ]
+    after = ingest(state, twice, t1 + PARAMS.reorder_lag_s, PARAMS)
+    assert after.gated_out == state.gated_out + 1
+    assert after.next_id == state.next_id, "no tentative track was started"
+    assert [tr.track_id for tr in after.tracks] == [track.track_id]
