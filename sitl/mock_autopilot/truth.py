@@ -15,6 +15,8 @@ from typing import Protocol
 
 import msgspec
 
+from flightsw.keys import truth_key
+
 log = logging.getLogger(__name__)
 
 TRUTH_SCHEMA_VERSION = 1
@@ -30,10 +32,6 @@ class TruthMsg(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 _encoder = msgspec.json.Encoder()
 _decoder = msgspec.json.Decoder(TruthMsg)
-
-
-def truth_key(swarm: str, vehicle_id: int | str) -> str:
-    return f"sim/{swarm}/truth/{vehicle_id}"
 
 
 def encode_truth(msg: TruthMsg) -> bytes:

@@ -17,8 +17,9 @@ import zenoh
 from mavsdk.asyncio.plugins.offboard import PositionNedYaw
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState
 
+from flightsw.keys import truth_key
 from flightsw.scenario_file import load_scenario
-from sitl.mock_autopilot.truth import TRUTH_SCHEMA_VERSION, decode_truth, truth_key
+from sitl.mock_autopilot.truth import TRUTH_SCHEMA_VERSION, decode_truth
 from sitl.spawn import scenario_spawn_ne_m
 from tests.conftest import SCENARIOS
 from tests.integration.conftest import mock_args

@@ -1,0 +1,98 @@
+"""The bytes on the wire: encoding and decoding of every swarm message.
+
+Peer messages (:mod:`flightsw.core.messages`) travel as msgspec JSON, tagged by type. The
+ground station's commands and the agents' status reports are defined here: they are for
+operators, not for the decision code. Decoding never raises: a payload that is not a valid
+message comes back as a :class:`Rejected` with the reason, for the receiver to count.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import msgspec
+
+from flightsw.core.messages import WIRE_VERSION, DetectionMsg, PlanMsg, StateMsg
+
+MAX_PAYLOAD_BYTES = 64 * 1024
+"""Larger payloads are dropped unread (a plan for 256 drones is about 40 kB)."""
+
+Command = Literal["start", "hold", "resume", "land", "return"]
+
+
+class CommandMsg(msgspec.Struct, frozen=True, kw_only=True, tag="command"):
+    """A ground-station command for one vehicle (``target_id``) or all (0).
+
+    ``start`` carries the mission epoch: the wall-clock time (Unix seconds) that is mission
+    time 0 for every agent and for the simulated world, so that their clocks agree.
+    """
+
+    v: int = WIRE_VERSION
+    seq: int
+    command: Command
+    target_id: int = 0
+    epoch_unix_s: float | None = None
+
+
+Stage = Literal[
+    "connecting", "arming", "takeoff", "airborne", "mission", "hold", "landing", "landed",
+    "returning", "failed",
+]  # fmt: skip
+
+
+class AgentStatusMsg(msgspec.Struct, frozen=True, kw_only=True, tag="status"):
+    """What an agent reports to the ground station about itself, about twice a second."""
+
+    v: int = WIRE_VERSION
+    sender_id: int
+    t_unix_s: float
+    stage: Stage
+    phase: str = ""
+    leader_id: int = 0
+    slot: int = -1
+    d_rms_m: float | None = None
+    detail: str = ""
+
+
+PeerMsg = StateMsg | DetectionMsg | PlanMsg
+
+
+@dataclass(frozen=True)
+class Rejected:
+    reason: str
+    """``oversized``, ``malformed`` (not JSON of a known type) or ``wrong_type``."""
+
+
+_encoder = msgspec.json.Encoder()
+_peer_decoder = msgspec.json.Decoder(PeerMsg)
+_command_decoder = msgspec.json.Decoder(CommandMsg)
+_status_decoder = msgspec.json.Decoder(AgentStatusMsg)
+
+
+def encode(msg: msgspec.Struct) -> bytes:
+    return _encoder.encode(msg)
+
+
+def _decode(payload: bytes, decoder: msgspec.json.Decoder):
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        return Rejected("oversized")
+    try:
+        return decoder.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError):
+        return Rejected("malformed")
+    except (ValueError, RecursionError, OverflowError):
+        return Rejected("malformed")
+
+
+def decode_peer(payload: bytes) -> PeerMsg | Rejected:
+    """A peer message (its content is checked later, by the decision code)."""
+    return _decode(payload, _peer_decoder)
+
+
+def decode_command(payload: bytes) -> CommandMsg | Rejected:
+    return _decode(payload, _command_decoder)
+
+
+def decode_status(payload: bytes) -> AgentStatusMsg | Rejected:
+    return _decode(payload, _status_decoder)
