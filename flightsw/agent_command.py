@@ -1,0 +1,139 @@
+"""``flightsw agent --id N``: the onboard agent of vehicle N (see :mod:`flightsw.agent_runtime`).
+
+Defaults follow PX4 multi-vehicle SITL: vehicle N talks MAVLink on UDP 14540 + N - 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from flightsw.errors import UsageError
+from flightsw.scenario_file import load_scenario
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SCENARIO = Path("configs/scenarios/paper_v3.toml")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--id", type=int, required=True, help="vehicle id, 1-based")
+    parser.add_argument(
+        "--config", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--connect", help="MAVSDK connection URL (default: udpin://0.0.0.0:<14540 + id - 1>)"
+    )
+    add_zenoh_arguments(parser)
+    parser.add_argument(
+        "--log-dir", type=Path, default=Path("logs"), help="flight log and text log directory"
+    )
+    parser.add_argument("--log-format", choices=["text", "json"], default="text")
+    parser.add_argument(
+        "--on-stop",
+        choices=["hold", "land"],
+        default="hold",
+        help="what the vehicle does when the agent is stopped by SIGINT/SIGTERM",
+    )
+    parser.add_argument(
+        "--connect-timeout", type=float, default=20.0, help="seconds to wait for the autopilot"
+    )
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """Zenoh flags shared by every command that joins the swarm's bus."""
+    parser.add_argument(
+        "--zenoh-config", type=Path, help="Zenoh JSON5 config (default: peers on loopback)"
+    )
+    parser.add_argument(
+        "--zenoh-port",
+        type=int,
+        default=7447,
+        help="base TCP port of the default loopback peers (default: %(default)s)",
+    )
+
+
+class JsonFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        entry = {
+            "t": record.created,
+            "level": record.levelname,
+            "logger": record.name,
+            "msg": record.getMessage(),
+        }
+        if record.exc_info:
+            entry["exc"] = self.formatException(record.exc_info)
+        return json.dumps(entry)
+
+
+def setup_logging(log_file: Path, fmt: str) -> None:
+    """Log to ``log_file`` (one line per record, flushed at once, so a killed agent's log
+    is complete) and to stderr."""
+    formatter: logging.Formatter = (
+        JsonFormatter()
+        if fmt == "json"
+        else logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
+    )
+    root = logging.getLogger()
+    for handler in (logging.FileHandler(log_file), logging.StreamHandler(sys.stderr)):
+        handler.setFormatter(formatter)
+        root.addHandler(handler)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.config)
+    n = scenario.swarm.size
+    if not 1 <= args.id <= n:
+        raise UsageError(f"--id {args.id}: the scenario {args.config} has vehicles 1..{n}")
+    if args.connect_timeout <= 0:
+        raise UsageError("--connect-timeout must be > 0")
+    url = args.connect or f"udpin://0.0.0.0:{14540 + args.id - 1}"
+    args.log_dir.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    stem = args.log_dir / f"agent{args.id}-{stamp}"
+    logging.getLogger().handlers.clear()
+    setup_logging(stem.with_suffix(".log"), args.log_format)
+    return asyncio.run(_run(args, scenario, url, stem.with_suffix(".mcap")))
+
+
+async def _run(args: argparse.Namespace, scenario, url: str, mcap_path: Path) -> int:
+    from flightsw.agent_runtime import AgentOptions, AgentRuntime
+    from flightsw.autopilot import MavsdkAutopilot
+    from flightsw.flightlog import FlightLogWriter
+    from flightsw.peer_bus import ZenohPeerBus
+    from flightsw.zenoh_config import open_session
+
+    options = AgentOptions(
+        vehicle_id=args.id,
+        scenario=scenario,
+        connect_timeout_s=args.connect_timeout,
+        on_stop=args.on_stop,
+    )
+    session = open_session(
+        participant=args.id,
+        swarm_size=scenario.swarm.size,
+        base_port=args.zenoh_port,
+        config_file=args.zenoh_config,
+    )
+    bus = ZenohPeerBus(session, scenario.name, args.id, scenario.swarm.size)
+    autopilot = MavsdkAutopilot(url)
+    toml_text = args.config.read_text()
+    log.info("vehicle %d: autopilot %s, flight log %s", args.id, url, mcap_path)
+    try:
+        with FlightLogWriter(
+            mcap_path, scenario=scenario, vehicle_id=args.id, scenario_toml=toml_text
+        ) as flight_log:
+            runtime = AgentRuntime(options, autopilot, bus, flight_log)
+            try:
+                return await runtime.run()
+            finally:
+                flight_log.event("bus", "dropped", **bus.dropped)
+    finally:
+        await autopilot.close()
+        bus.close()
+        session.close()

@@ -1,0 +1,416 @@
+"""The onboard agent: one vehicle's real-time shell around :func:`flightsw.core.agent.step`.
+
+The runtime connects to the autopilot, takes off, switches to offboard and waits for the
+ground station's ``start``, whose epoch makes mission time the same on every vehicle. Then,
+at the scenario's control rate, each tick:
+
+1. drains the peer bus (peers' states, detections and plans; own sensor returns; commands),
+2. reads the latest own telemetry (already in the swarm frame),
+3. takes a finished plan from the planner process, if there is one,
+4. calls ``step`` and sends its setpoint (position + velocity feed-forward) to the autopilot,
+5. publishes the state (at the state rate), plans and own detections to the peers,
+6. hands a plan request, if any, to the planner process,
+7. writes inputs, outputs and diagnostics to the flight log.
+
+The planner (the GA, tens of milliseconds) runs in a separate process so that the setpoint
+stream never waits for it; its plan enters ``step`` as an input of a later tick, which is why
+a logged flight replays exactly. Everything the agent owns runs as tasks of one TaskGroup and
+is cancelled and awaited on the way out: after a ``land``/``return`` command or arrival it
+lands and exits; on SIGINT/SIGTERM it holds (or lands, if asked) and closes its log.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import multiprocessing
+import signal
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+from flightsw.autopilot import Autopilot, AutopilotError
+from flightsw.core.agent import (
+    AgentState,
+    Mission,
+    Phase,
+    StepInputs,
+    StepOutputs,
+    VehicleState,
+    initial_state,
+    step,
+)
+from flightsw.core.config import Scenario
+from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
+from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
+from flightsw.wire import AgentStatusMsg, CommandMsg, Stage
+
+log = logging.getLogger(__name__)
+
+StopAction = Literal["hold", "land"]
+
+
+class Inbox(Protocol):
+    messages: tuple[object, ...]
+    own_detections: tuple[DetectionMsg, ...]
+    commands: tuple[CommandMsg, ...]
+    joined: tuple[int, ...]
+    left: tuple[int, ...]
+
+
+class PeerBus(Protocol):
+    def publish(self, msg: StateMsg | DetectionMsg | PlanMsg) -> None: ...
+
+    def publish_status(self, msg: AgentStatusMsg) -> None: ...
+
+    def drain(self) -> Inbox: ...
+
+    def close(self) -> None: ...
+
+
+class FlightLog(Protocol):
+    def tick(self, inputs: StepInputs, outputs: StepOutputs) -> None: ...
+
+    def event(self, kind: str, text: str, **fields: object) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    vehicle_id: int
+    scenario: Scenario
+    connect_timeout_s: float = 20.0
+    ready_timeout_s: float = 30.0
+    takeoff_timeout_s: float = 60.0
+    on_stop: StopAction = "hold"
+    """What the vehicle does when the agent is stopped by a signal."""
+    status_period_s: float = 0.5
+    clock: Callable[[], float] = time.time
+    """Wall clock shared by the swarm (Unix seconds): mission time is ``clock() - epoch``."""
+
+
+@dataclass
+class LoopStats:
+    """Timing of the control loop, for the flight log and the benchmarks."""
+
+    setpoint_times_s: list[float] = field(default_factory=list)
+    step_ms: list[float] = field(default_factory=list)
+    late_ticks: int = 0
+    stale_telemetry_ticks: int = 0
+
+    def summary(self) -> dict[str, float]:
+        gaps = np.diff(self.setpoint_times_s) * 1000.0 if len(self.setpoint_times_s) > 1 else []
+        if len(gaps) == 0:
+            return {"setpoints": len(self.setpoint_times_s)}
+        return {
+            "setpoints": len(self.setpoint_times_s),
+            "setpoint_interval_p50_ms": float(np.percentile(gaps, 50)),
+            "setpoint_interval_p99_ms": float(np.percentile(gaps, 99)),
+            "setpoint_interval_max_ms": float(np.max(gaps)),
+            "step_p50_ms": float(np.percentile(self.step_ms, 50)),
+            "step_p99_ms": float(np.percentile(self.step_ms, 99)),
+            "late_ticks": self.late_ticks,
+            "stale_telemetry_ticks": self.stale_telemetry_ticks,
+        }
+
+
+def _plan_in_worker(request: PlanRequest, params: PlannerParams) -> PlanMsg:
+    return make_plan(request, params, clock=time.perf_counter)
+
+
+def _warm_up() -> None:
+    """Run in the planner process at start: imports done before the first plan is needed."""
+
+
+class Planner:
+    """The GA in its own process: one plan at a time, the newest request wins."""
+
+    def __init__(self, params: PlannerParams) -> None:
+        self.params = params
+        # spawn, not fork: the parent holds MAVSDK's and Zenoh's native threads.
+        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        self._pending: Future | None = None
+        self._queued: PlanRequest | None = None
+        self.latency_ms: list[float] = []
+        self._submitted_s = 0.0
+
+    async def warm_up(self) -> None:
+        """Start the process and import the planner there before the first plan is needed."""
+        await asyncio.wrap_future(self._pool.submit(_warm_up))
+
+    def request(self, req: PlanRequest) -> None:
+        if self._pending is None:
+            self._submit(req)
+        else:
+            self._queued = req
+
+    def _submit(self, req: PlanRequest) -> None:
+        self._submitted_s = time.perf_counter()
+        self._pending = self._pool.submit(_plan_in_worker, req, self.params)
+
+    def ready(self) -> PlanMsg | None:
+        """The finished plan, once (then the queued request, if any, starts)."""
+        if self._pending is None or not self._pending.done():
+            return None
+        future, self._pending = self._pending, None
+        self.latency_ms.append(1000.0 * (time.perf_counter() - self._submitted_s))
+        if self._queued is not None:
+            queued, self._queued = self._queued, None
+            self._submit(queued)
+        try:
+            return future.result()
+        except Exception:
+            log.exception("planner failed; the swarm's other plans still apply")
+            return None
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+class AgentRuntime:
+    """One agent's flight, from connection to landing."""
+
+    def __init__(
+        self,
+        options: AgentOptions,
+        autopilot: Autopilot,
+        bus: PeerBus,
+        flight_log: FlightLog,
+    ) -> None:
+        self.options = options
+        self.autopilot = autopilot
+        self.bus = bus
+        self.flight_log = flight_log
+        self.mission = Mission.from_scenario(options.scenario)
+        self.state: AgentState = initial_state(self.mission, options.vehicle_id)
+        self.stats = LoopStats()
+        self.stage: Stage = "connecting"
+        self.epoch_s: float | None = None
+        self._stop = asyncio.Event()
+        self._last_out: StepOutputs | None = None
+        self._hold_setpoint: np.ndarray | None = None
+        self._exit_action: str | None = None
+        self._detail = ""
+        self._planner = Planner(self.mission.planner)
+
+    # ----------------------------------------------------------------- life cycle
+    async def run(self) -> int:
+        """Fly the mission; 0 when it ended as planned or was stopped on request."""
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self._on_signal, sig)
+        try:
+            async with asyncio.TaskGroup() as tasks:
+                status = tasks.create_task(self._report_status(), name="status")
+                flight = tasks.create_task(self._fly(), name="flight")
+                stop = tasks.create_task(self._stop.wait(), name="stop")
+                try:
+                    await asyncio.wait({flight, stop}, return_when=asyncio.FIRST_COMPLETED)
+                finally:
+                    for task in (status, flight, stop):
+                        task.cancel()
+        except* AutopilotError as group:
+            exc = group.exceptions[0]
+            self.stage, self._detail = "failed", str(exc)
+            self.flight_log.event("error", str(exc))
+            self._publish_status()
+            raise exc from None
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.remove_signal_handler(sig)
+        if self._exit_action is None and self.stage in ("airborne", "mission", "takeoff"):
+            self._exit_action = self.options.on_stop
+        await self._finish()
+        return 0
+
+    def _on_signal(self, sig: int) -> None:
+        log.info("%s: stopping (%s)", signal.Signals(sig).name, self.options.on_stop)
+        self.flight_log.event("signal", signal.Signals(sig).name, action=self.options.on_stop)
+        self._stop.set()
+
+    async def _finish(self) -> None:
+        self._planner.close()
+        action = self._exit_action
+        try:
+            if action == "hold":
+                await asyncio.wait_for(self.autopilot.hold(), 5.0)
+                self.stage = "hold"
+            elif action in ("land", "return"):
+                await self._land(action)
+        except Exception as exc:  # the log must close whatever the autopilot does
+            log.error("could not %s on the way out: %s", action, exc)
+        self._publish_status()
+        self.flight_log.event("stopped", self.stage, **self.stats.summary())
+        log.info("loop timing: %s", self.stats.summary())
+
+    async def _land(self, how: str) -> None:
+        self.stage = "landing" if how == "land" else "returning"
+        self._publish_status()
+        await asyncio.wait_for(
+            self.autopilot.land() if how == "land" else self.autopilot.return_to_launch(), 5.0
+        )
+        landed = await self.autopilot.wait_landed(self.options.takeoff_timeout_s * 2)
+        self.stage = "landed" if landed else self.stage
+        self.flight_log.event("landed" if landed else "landing_timeout", how)
+
+    async def _fly(self) -> None:
+        opts, mission = self.options, self.mission
+        await self.autopilot.connect(opts.connect_timeout_s)
+        self.flight_log.event("connected", "autopilot found")
+        await self.autopilot.prepare(tuple(opts.scenario.mission.origin_lla), opts.ready_timeout_s)
+        self.stage = "takeoff"
+        self._publish_status()
+        await self.autopilot.take_off(mission.altitude_m, opts.takeoff_timeout_s)
+        await self.autopilot.start_offboard(5.0)
+        self.flight_log.event("offboard", "offboard started")
+        await self._planner.warm_up()
+        self.stage = "airborne"
+        log.info("airborne in offboard; waiting for the ground station's start")
+        try:
+            await self._await_start()
+        except _Abort as abort:
+            self._exit_action = abort.action
+            return
+        self.stage = "mission"
+        self.flight_log.event("start", "mission started", epoch_unix_s=self.epoch_s)
+        log.info("mission started")
+        action = await self._control_loop()
+        self._exit_action = action
+
+    async def _await_start(self) -> None:
+        """Hold the take-off point (streaming setpoints) until ``start`` arrives."""
+        telemetry = self.autopilot.telemetry()
+        assert telemetry is not None
+        hold = telemetry.pos_ned_m.copy()
+        period = 1.0 / self.options.scenario.sim.control_rate_hz
+        while self.epoch_s is None or self.options.clock() < self.epoch_s:
+            inbox = self.bus.drain()
+            for cmd in inbox.commands:
+                if cmd.command == "start" and cmd.epoch_unix_s is not None:
+                    if math.isfinite(cmd.epoch_unix_s):
+                        self.epoch_s = cmd.epoch_unix_s
+                elif cmd.command in ("land", "return"):
+                    raise _Abort(cmd.command)
+            await self._send(hold, np.zeros(3), self.mission.heading_rad)
+            await asyncio.sleep(period)
+
+    # ----------------------------------------------------------------- the loop
+    async def _control_loop(self) -> str:
+        """Run ``step`` at the control rate until arrival or a command ends the flight;
+        returns what the vehicle does next (land, hold or return)."""
+        opts = self.options
+        assert self.epoch_s is not None
+        cfg = opts.scenario.sim
+        period = 1.0 / cfg.control_rate_hz
+        publish_every = max(1, round(cfg.control_rate_hz / cfg.bus.state_rate_hz))
+        planner = self._planner
+        holding = False
+        try:
+            k = 0
+            next_tick = time.monotonic()
+            while not self._stop.is_set():
+                t_s = opts.clock() - self.epoch_s
+                inbox = self.bus.drain()
+                for cmd in inbox.commands:
+                    action = self._command(cmd)
+                    if action in ("land", "return"):
+                        return action
+                    if action == "hold" and not holding:
+                        holding = True
+                        await self.autopilot.hold()
+                    elif action == "resume" and holding:
+                        holding = False
+                        await self.autopilot.start_offboard(5.0)
+                for pid in inbox.left:
+                    self.flight_log.event("peer_lost", f"vehicle {pid} left", peer=pid)
+                    log.warning("peer %d lost", pid)
+                telemetry = self.autopilot.telemetry()
+                if telemetry is None:
+                    raise AutopilotError("telemetry stopped")
+                if time.monotonic() - telemetry.received_s > 0.5:
+                    self.stats.stale_telemetry_ticks += 1
+                inputs = StepInputs(
+                    t_s=t_s,
+                    own=VehicleState(telemetry.pos_ned_m, telemetry.vel_ned_m_s),
+                    messages=inbox.messages,
+                    detections=inbox.own_detections,
+                    own_plan=planner.ready(),
+                )
+                t0 = time.perf_counter()
+                self.state, out = step(self.state, inputs)
+                self.stats.step_ms.append(1000.0 * (time.perf_counter() - t0))
+                self._last_out = out
+                if not holding:
+                    sp = out.setpoint
+                    await self._send(sp.pos_ned_m, sp.vel_ned_m_s, sp.yaw_rad)
+                if k % publish_every == 0:
+                    self.bus.publish(out.state_msg)
+                for det in inbox.own_detections:
+                    self.bus.publish(det)
+                for plan in out.plans:
+                    self.bus.publish(plan)
+                if out.plan_request is not None:
+                    planner.request(out.plan_request)
+                self.flight_log.tick(inputs, out)
+                if out.diagnostics.phase is Phase.ARRIVED:
+                    log.info("arrived at t=%.1f s", t_s)
+                    return opts.scenario.mission.on_arrival
+                k += 1
+                next_tick += period
+                delay = next_tick - time.monotonic()
+                if delay < 0.0:
+                    self.stats.late_ticks += 1
+                    next_tick = time.monotonic()  # do not try to catch up with a burst
+                await asyncio.sleep(max(0.0, delay))
+        finally:
+            self.flight_log.event("planner", "plans made", plan_latency_ms=planner.latency_ms)
+        return self.options.on_stop
+
+    def _command(self, cmd: CommandMsg) -> str | None:
+        if cmd.target_id not in (0, self.options.vehicle_id):
+            return None
+        self.flight_log.event("command", cmd.command, seq=cmd.seq)
+        log.info("ground station: %s", cmd.command)
+        return cmd.command
+
+    async def _send(self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float) -> None:
+        await self.autopilot.send_setpoint(pos_ned_m, vel_ned_m_s, yaw_rad)
+        self.stats.setpoint_times_s.append(time.monotonic())
+
+    # ----------------------------------------------------------------- status
+    async def _report_status(self) -> None:
+        while True:
+            self._publish_status()
+            await asyncio.sleep(self.options.status_period_s)
+
+    def _publish_status(self) -> None:
+        d = self._last_out.diagnostics if self._last_out is not None else None
+        msg = AgentStatusMsg(
+            sender_id=self.options.vehicle_id,
+            t_unix_s=self.options.clock(),
+            stage=self.stage,
+            phase=d.phase.value if d else "",
+            leader_id=d.leader_id if d else 0,
+            slot=d.slot if d else -1,
+            d_rms_m=d.d_rms_m if d is not None and math.isfinite(d.d_rms_m) else None,
+            detail=self._detail,
+        )
+        try:
+            self.bus.publish_status(msg)
+        except Exception as exc:  # status is best effort; the flight goes on
+            log.debug("status not published: %s", exc)
+
+
+class _Abort(Exception):
+    def __init__(self, action: str) -> None:
+        super().__init__(action)
+        self.action = action

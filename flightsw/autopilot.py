@@ -1,0 +1,267 @@
+"""The link to the vehicle's autopilot: MAVSDK 4 (``mavsdk.asyncio``), in the swarm frame.
+
+Everything MAVSDK-specific stays in this file: connecting, waiting for health, arming,
+taking off, the offboard stream and the mode commands. Positions go in and come out in the
+swarm frame; the conversion to the vehicle's own local frame uses its home position
+(:mod:`flightsw.frames`). Telemetry arrives by subscription and is cached, so the control
+loop reads the latest sample without waiting on the autopilot.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from flightsw.errors import UsageError
+from flightsw.frames import VehicleFrame
+
+log = logging.getLogger(__name__)
+
+
+class AutopilotError(UsageError):
+    """The autopilot is absent, unhealthy or refused a command: the agent cannot fly."""
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """The latest own state, swarm frame."""
+
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    received_s: float
+    """Monotonic time the sample arrived."""
+
+
+class Autopilot(Protocol):
+    """What the agent runtime needs from an autopilot."""
+
+    async def connect(self, timeout_s: float) -> None: ...
+
+    async def prepare(self, origin_lla: tuple[float, float, float], timeout_s: float) -> None: ...
+
+    async def take_off(self, altitude_m: float, timeout_s: float) -> None: ...
+
+    async def start_offboard(self, timeout_s: float) -> None: ...
+
+    async def send_setpoint(
+        self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float
+    ) -> None: ...
+
+    def telemetry(self) -> Telemetry | None: ...
+
+    async def hold(self) -> None: ...
+
+    async def land(self) -> None: ...
+
+    async def return_to_launch(self) -> None: ...
+
+    async def wait_landed(self, timeout_s: float) -> bool: ...
+
+    async def close(self) -> None: ...
+
+
+def _route_mavsdk_logs() -> None:
+    """Send MAVSDK's own log lines through :mod:`logging` (logger ``mavsdk``), where the
+    agent's log format and level apply, instead of raw to stderr."""
+    from mavsdk.logging import LogLevel, log_subscribe
+
+    mavsdk_log = logging.getLogger("mavsdk")
+    levels = {
+        LogLevel.DEBUG: logging.DEBUG,
+        LogLevel.INFO: logging.INFO,
+        LogLevel.WARN: logging.WARNING,
+        LogLevel.ERROR: logging.ERROR,
+    }
+
+    def forward(level, message: str, _file, _line) -> bool:
+        mavsdk_log.log(levels.get(level, logging.INFO), "%s", message)
+        return True
+
+    log_subscribe(forward)
+
+
+class MavsdkAutopilot:
+    """One PX4 vehicle through MAVSDK 4 (native binding, no mavsdk_server)."""
+
+    def __init__(self, url: str) -> None:
+        self.url = url
+        self.frame: VehicleFrame | None = None
+        self._mavsdk = None
+        self._system = None
+        self._plugins: list = []
+        self._tasks: list[asyncio.Task] = []
+        self._latest: Telemetry | None = None
+        self._in_air = False
+        self._armed = False
+
+    async def connect(self, timeout_s: float) -> None:
+        """Find the autopilot on ``url``; raise :class:`AutopilotError` if none answers."""
+        from mavsdk.asyncio import Configuration, Mavsdk
+        from mavsdk.asyncio.component_type import ComponentType
+
+        _route_mavsdk_logs()
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self._mavsdk = Mavsdk(cfg)
+        await self._mavsdk.add_any_connection(self.url)
+        self._system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+        if self._system is None:
+            raise AutopilotError(
+                f"no autopilot answered on {self.url} within {timeout_s:g} s "
+                "(is PX4 SITL or `flightsw mock-autopilot` running on that port?)"
+            )
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+        self._action = ActionAsync(self._system)
+        self._offboard = OffboardAsync(self._system)
+        self._telemetry = TelemetryAsync(self._system)
+        self._plugins = [self._offboard, self._action, self._telemetry]
+        log.info("autopilot found on %s", self.url)
+
+    async def prepare(self, origin_lla: tuple[float, float, float], timeout_s: float) -> None:
+        """Wait for a healthy autopilot with a home position; subscribe to telemetry."""
+        deadline = time.monotonic() + timeout_s
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for ok in self._telemetry.subscribe_health_all_ok():
+                    if ok:
+                        break
+                async for home in self._telemetry.subscribe_home():
+                    if math.isfinite(home.latitude_deg) and math.isfinite(home.longitude_deg):
+                        break
+        except TimeoutError:
+            health = await self._safe(self._telemetry.health())
+            raise AutopilotError(
+                f"autopilot on {self.url} not ready within {timeout_s:g} s "
+                f"(health: {health}); check its pre-flight checks"
+            ) from None
+        self.frame = VehicleFrame.from_home(
+            origin_lla, home.latitude_deg, home.longitude_deg, home.absolute_altitude_m
+        )
+        log.info(
+            "home at %s m in the swarm frame (%.1f s to healthy)",
+            np.round(self.frame.home_in_swarm_ned_m, 2).tolist(),
+            timeout_s - (deadline - time.monotonic()),
+        )
+        self._tasks = [
+            asyncio.create_task(self._follow_position(), name="telemetry"),
+            asyncio.create_task(self._follow_flags(), name="flags"),
+        ]
+        with contextlib.suppress(Exception):
+            await self._telemetry.set_rate_position_velocity_ned(50.0)
+
+    async def _safe(self, awaitable):
+        try:
+            return await asyncio.wait_for(awaitable, 2.0)
+        except Exception as exc:  # a diagnostic only: report what went wrong instead
+            return f"unknown ({type(exc).__name__})"
+
+    async def _follow_position(self) -> None:
+        assert self.frame is not None
+        async for pv in self._telemetry.subscribe_position_velocity_ned():
+            p, v = pv.position, pv.velocity
+            self._latest = Telemetry(
+                pos_ned_m=self.frame.to_swarm(np.array([p.north_m, p.east_m, p.down_m])),
+                vel_ned_m_s=np.array([v.north_m_s, v.east_m_s, v.down_m_s]),
+                received_s=time.monotonic(),
+            )
+
+    async def _follow_flags(self) -> None:
+        async for in_air in self._telemetry.subscribe_in_air():
+            self._in_air = bool(in_air)
+
+    def telemetry(self) -> Telemetry | None:
+        return self._latest
+
+    async def _await_telemetry(self, what: str, timeout_s: float, done) -> None:
+        try:
+            async with asyncio.timeout(timeout_s):
+                while True:
+                    t = self._latest
+                    if t is not None and done(t):
+                        return
+                    await asyncio.sleep(0.05)  # telemetry arrives at 50 Hz; poll its cache
+        except TimeoutError:
+            raise AutopilotError(f"{what}: not done within {timeout_s:g} s") from None
+
+    async def take_off(self, altitude_m: float, timeout_s: float) -> None:
+        """Arm and climb straight up to ``altitude_m`` above the swarm origin."""
+        from mavsdk.asyncio.plugins.action import ActionError
+
+        assert self.frame is not None
+        above_home_m = altitude_m + float(self.frame.home_in_swarm_ned_m[2])
+        try:
+            await self._action.set_takeoff_altitude(above_home_m)
+            await self._action.arm()
+            await self._action.takeoff()
+        except ActionError as exc:
+            raise AutopilotError(f"autopilot refused to take off: {exc}") from None
+        await self._await_telemetry(
+            f"take-off to {altitude_m:g} m",
+            timeout_s,
+            lambda t: abs(-t.pos_ned_m[2] - altitude_m) <= 0.5,
+        )
+
+    async def start_offboard(self, timeout_s: float) -> None:
+        """Stream a setpoint where the vehicle is, then switch to offboard (PX4's entry rule)."""
+        from mavsdk.asyncio.plugins.offboard import OffboardError
+
+        t = self._latest
+        assert t is not None
+        await self.send_setpoint(t.pos_ned_m, np.zeros(3), 0.0)
+        try:
+            async with asyncio.timeout(timeout_s):
+                await self._offboard.start()
+        except (OffboardError, TimeoutError) as exc:
+            raise AutopilotError(f"autopilot refused offboard: {exc}") from None
+
+    async def send_setpoint(
+        self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float
+    ) -> None:
+        from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
+
+        assert self.frame is not None
+        n, e, d = self.frame.to_local(pos_ned_m).tolist()
+        vn, ve, vd = np.asarray(vel_ned_m_s, float).tolist()
+        yaw_deg = math.degrees(yaw_rad)
+        await self._offboard.set_position_velocity_ned(
+            PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
+        )
+
+    async def hold(self) -> None:
+        await self._action.hold()
+
+    async def land(self) -> None:
+        await self._action.land()
+
+    async def return_to_launch(self) -> None:
+        await self._action.return_to_launch()
+
+    async def wait_landed(self, timeout_s: float) -> bool:
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for armed in self._telemetry.subscribe_armed():
+                    if not armed:
+                        return True
+        except TimeoutError:
+            return False
+        return False
+
+    async def close(self) -> None:
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        for plugin in self._plugins:
+            plugin.destroy()
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
