@@ -104,21 +104,42 @@ class LoopStats:
     step_ms: list[float] = field(default_factory=list)
     late_ticks: int = 0
     stale_telemetry_ticks: int = 0
+    state_age_ms: list[float] = field(default_factory=list)
+    """Age of each peer state when the loop used it: transport plus waiting for the tick."""
+    planning_ticks: list[bool] = field(default_factory=list)
+    """Per setpoint: was a plan being made (or a plan in force) at that moment."""
+    cpu_start_s: float = field(default_factory=time.process_time)
+    wall_start_s: float = field(default_factory=time.monotonic)
 
     def summary(self) -> dict[str, float]:
-        gaps = np.diff(self.setpoint_times_s) * 1000.0 if len(self.setpoint_times_s) > 1 else []
-        if len(gaps) == 0:
-            return {"setpoints": len(self.setpoint_times_s)}
-        return {
+        """Loop timing; ``*_planning_*``: only the setpoints sent while avoiding."""
+        wall = time.monotonic() - self.wall_start_s
+        out: dict[str, float] = {
             "setpoints": len(self.setpoint_times_s),
-            "setpoint_interval_p50_ms": float(np.percentile(gaps, 50)),
-            "setpoint_interval_p99_ms": float(np.percentile(gaps, 99)),
-            "setpoint_interval_max_ms": float(np.max(gaps)),
-            "step_p50_ms": float(np.percentile(self.step_ms, 50)),
-            "step_p99_ms": float(np.percentile(self.step_ms, 99)),
             "late_ticks": self.late_ticks,
             "stale_telemetry_ticks": self.stale_telemetry_ticks,
+            "cpu_percent": 100.0 * (time.process_time() - self.cpu_start_s) / max(wall, 1e-9),
         }
+        times = np.asarray(self.setpoint_times_s)
+        if len(times) > 1:
+            gaps = np.diff(times) * 1000.0
+            out |= _percentiles("setpoint_interval", gaps)
+            busy = np.asarray(self.planning_ticks[1 : len(times)], dtype=bool)
+            if busy.any():
+                out |= _percentiles("setpoint_interval_planning", gaps[busy[: len(gaps)]])
+        if self.step_ms:
+            out |= _percentiles("step", np.asarray(self.step_ms))
+        if self.state_age_ms:
+            out |= _percentiles("peer_state_age", np.asarray(self.state_age_ms))
+        return out
+
+
+def _percentiles(name: str, values_ms: np.ndarray) -> dict[str, float]:
+    return {
+        f"{name}_p50_ms": float(np.percentile(values_ms, 50)),
+        f"{name}_p99_ms": float(np.percentile(values_ms, 99)),
+        f"{name}_max_ms": float(np.max(values_ms)),
+    }
 
 
 def _plan_in_worker(request: PlanRequest, params: PlannerParams) -> PlanMsg:
@@ -144,6 +165,10 @@ class Planner:
     async def warm_up(self) -> None:
         """Start the process and import the planner there before the first plan is needed."""
         await asyncio.wrap_future(self._pool.submit(_warm_up))
+
+    @property
+    def busy(self) -> bool:
+        return self._pending is not None
 
     def request(self, req: PlanRequest) -> None:
         if self._pending is None:
@@ -300,7 +325,7 @@ class AgentRuntime:
                         self.epoch_s = cmd.epoch_unix_s
                 elif cmd.command in ("land", "return"):
                     raise _Abort(cmd.command)
-            await self._send(hold, np.zeros(3), self.mission.heading_rad)
+            await self.autopilot.send_setpoint(hold, np.zeros(3), self.mission.heading_rad)
             await asyncio.sleep(period)
 
     # ----------------------------------------------------------------- the loop
@@ -345,6 +370,9 @@ class AgentRuntime:
                     detections=inbox.own_detections,
                     own_plan=planner.ready(),
                 )
+                for msg in inbox.messages:
+                    if isinstance(msg, StateMsg) and isinstance(msg.t_s, float):
+                        self.stats.state_age_ms.append(1000.0 * (t_s - msg.t_s))
                 t0 = time.perf_counter()
                 self.state, out = step(self.state, inputs)
                 self.stats.step_ms.append(1000.0 * (time.perf_counter() - t0))
@@ -352,6 +380,9 @@ class AgentRuntime:
                 if not holding:
                     sp = out.setpoint
                     await self._send(sp.pos_ned_m, sp.vel_ned_m_s, sp.yaw_rad)
+                    self.stats.planning_ticks.append(
+                        planner.busy or out.diagnostics.phase is Phase.AVOID
+                    )
                 if k % publish_every == 0:
                     self.bus.publish(out.state_msg)
                 for det in inbox.own_detections:

@@ -6,6 +6,7 @@ Every mistake becomes one :class:`~flightsw.errors.ConfigError` line of the form
 
 from __future__ import annotations
 
+import json
 import re
 import tomllib
 import typing
@@ -29,7 +30,21 @@ def load_scenario(path: str | Path) -> Scenario:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read scenario file: {exc.strerror}") from None
+    if path.suffix == ".json":
+        try:
+            raw = json.loads(text)
+        except ValueError as exc:
+            raise ConfigError(f"{path}: not valid JSON: {exc}") from None
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{path}: (top level): expected an object")
+        return _convert(raw, str(path), path.stem)
     return parse_scenario(text, source=str(path), default_name=path.stem)
+
+
+def write_scenario_json(scenario: Scenario, path: Path) -> None:
+    """Write ``scenario`` (overrides applied) so that :func:`load_scenario` reads it back
+    equal: every process of a run flies the same file."""
+    path.write_bytes(msgspec.json.format(msgspec.json.encode(scenario)))
 
 
 def parse_scenario(text: str, source: str = "<string>", default_name: str = "") -> Scenario:
@@ -37,6 +52,10 @@ def parse_scenario(text: str, source: str = "<string>", default_name: str = "") 
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+    return _convert(raw, source, default_name)
+
+
+def _convert(raw: dict[str, Any], source: str, default_name: str) -> Scenario:
     raw.setdefault("name", default_name)
     try:
         return msgspec.convert(raw, Scenario)

@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+import time
 from pathlib import Path
+
+import msgspec
 
 from flightsw.errors import UsageError
 from flightsw.scenario_file import load_scenario
@@ -23,6 +28,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, metavar="DIR", help="write result, time series and plots here"
     )
+    stack = parser.add_argument_group("full stack (without --fast)")
+    stack.add_argument(
+        "--backend",
+        choices=["mock", "px4"],
+        default="mock",
+        help="mock: start the mock PX4 autopilot; px4: fly PX4 SITL instances already running",
+    )
+    stack.add_argument(
+        "--mavlink-port", type=int, default=14540, help="MAVLink UDP port of vehicle 1"
+    )
+    stack.add_argument("--gcs-port", type=int, default=14550, help="the mock's GCS UDP port")
+    from flightsw.agent_command import add_zenoh_arguments
+
+    add_zenoh_arguments(stack)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_obstacle:
         scenario = scenario.without_obstacles()
     if not args.fast:
-        raise UsageError("only the fast simulator is available in this build: add --fast")
+        return _run_stack(args, scenario)
     from sitl.fastsim import run_fast
 
     result = run_fast(scenario)
@@ -45,3 +64,34 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         print(f"results in {args.out}/")
     return 0 if result.metrics.completed else 1
+
+
+def _run_stack(args: argparse.Namespace, scenario) -> int:
+    from sitl.launcher import StackOptions, run_stack
+
+    out = args.out or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%dT%H%M%S')}"
+    result = run_stack(
+        StackOptions(
+            scenario=scenario,
+            out_dir=out,
+            backend=args.backend,
+            mavlink_base_port=args.mavlink_port,
+            gcs_port=args.gcs_port,
+            zenoh_port=args.zenoh_port,
+            zenoh_config=args.zenoh_config,
+        )
+    )
+    if result.metrics is not None:
+        from sitl.result import SimMetrics, summary_of
+
+        print(summary_of(msgspec.convert(result.metrics, SimMetrics)))
+        if args.json is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(result.metrics, indent=2))
+    if result.failure:
+        print(f"flightsw sim: {result.failure}", file=sys.stderr)
+    crashed = {n: c for n, c in result.exit_codes.items() if c not in (0, None)}
+    if crashed:
+        print(f"flightsw sim: processes failed: {crashed} (logs in {out}/logs/)", file=sys.stderr)
+    print(f"run directory: {out}/")
+    return 0 if result.ok else 1

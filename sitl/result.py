@@ -165,45 +165,49 @@ class SimResult:
         plt.close(fig)
 
     def summary(self) -> str:
-        m = self.metrics
+        return summary_of(self.metrics)
 
-        def fmt(v, unit=""):
-            return "—" if v is None else f"{v:.2f}{unit}" if isinstance(v, float) else f"{v}"
 
-        rows = [
-            ("scenario", m.scenario),
-            ("method", m.method),
-            ("drones", m.drones),
-            ("completed", m.completed),
-            ("mission time", fmt(m.mission_time_s, " s")),
-            ("ideal time", fmt(m.ideal_time_s, " s")),
-            ("re-formation time", fmt(m.reform_time_s, " s")),
-            ("min separation", fmt(m.min_separation_m, " m")),
-            ("min obstacle clearance", fmt(m.min_obstacle_clearance_m, " m")),
-            ("collisions", m.collisions),
-            ("leader changes", m.leader_changes),
-            ("first detection", fmt(m.first_detection_s, " s")),
-            ("threat raised", fmt(m.threat_s, " s")),
-            ("highest disturbance", fmt(m.highest_disturbance_s, " s")),
-            ("safety interventions", m.safety_interventions),
-            (
-                "plans",
-                f"{m.plan_epochs} epoch(s) executed, {len(m.plan_latency_ms)} proposals, "
-                f"{m.plan_disagreements} disagreements, planner max "
-                f"{fmt(max(m.plan_latency_ms, default=None), ' ms')}",
-            ),
-            (
-                "track error pos / vel",
-                f"{fmt(m.track_pos_rmse_m, ' m')} / "
-                f"{fmt(m.track_vel_rmse_m_s, ' m/s')} (paper eq. 3: "
-                f"{fmt(m.paper_vel_rmse_m_s, ' m/s')})",
-            ),
-            ("path length (mean)", fmt(float(np.mean(m.path_length_m)), " m")),
-            ("energy (mean)", fmt(float(np.mean(m.energy_j)) / 1000.0, " kJ")),
-            (
-                "simulated / wall",
-                f"{m.sim_time_s:.1f} s / {m.sim_wall_s:.2f} s ({m.realtime_factor:.0f}x real time)",
-            ),
-        ]
-        width = max(len(k) for k, _ in rows)
-        return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+def summary_of(m: SimMetrics) -> str:
+    """The metrics as an aligned two-column text table."""
+
+    def fmt(v, unit=""):
+        return "—" if v is None else f"{v:.2f}{unit}" if isinstance(v, float) else f"{v}"
+
+    rows = [
+        ("scenario", m.scenario),
+        ("method", m.method),
+        ("drones", m.drones),
+        ("completed", m.completed),
+        ("mission time", fmt(m.mission_time_s, " s")),
+        ("ideal time", fmt(m.ideal_time_s, " s")),
+        ("re-formation time", fmt(m.reform_time_s, " s")),
+        ("min separation", fmt(m.min_separation_m, " m")),
+        ("min obstacle clearance", fmt(m.min_obstacle_clearance_m, " m")),
+        ("collisions", m.collisions),
+        ("leader changes", m.leader_changes),
+        ("first detection", fmt(m.first_detection_s, " s")),
+        ("threat raised", fmt(m.threat_s, " s")),
+        ("highest disturbance", fmt(m.highest_disturbance_s, " s")),
+        ("safety interventions", m.safety_interventions),
+        (
+            "plans",
+            f"{m.plan_epochs} epoch(s) executed, {len(m.plan_latency_ms)} proposals, "
+            f"{m.plan_disagreements} disagreements, planner max "
+            f"{fmt(max(m.plan_latency_ms, default=None), ' ms')}",
+        ),
+        (
+            "track error pos / vel",
+            f"{fmt(m.track_pos_rmse_m, ' m')} / "
+            f"{fmt(m.track_vel_rmse_m_s, ' m/s')} (paper eq. 3: "
+            f"{fmt(m.paper_vel_rmse_m_s, ' m/s')})",
+        ),
+        ("path length (mean)", fmt(float(np.mean(m.path_length_m)), " m")),
+        ("energy (mean)", fmt(float(np.mean(m.energy_j)) / 1000.0, " kJ")),
+        (
+            "simulated / wall",
+            f"{m.sim_time_s:.1f} s / {m.sim_wall_s:.2f} s ({m.realtime_factor:.0f}x real time)",
+        ),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)

@@ -1,0 +1,271 @@
+"""The full stack of a scenario on one machine, from one command.
+
+Starts the mock PX4 autopilot (or uses running PX4 SITL instances), the simulated world and
+one ``flightsw agent`` process per vehicle, all talking over Zenoh on loopback and MAVLink on
+PX4's ports; acts as the ground station (waits until every vehicle is airborne, then sends
+``start``); shows live progress; on Ctrl-C lands everything and stops every process. A run
+directory holds the effective scenario, each process's log, each agent's flight log, the
+result JSON and the plots.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from flightsw.core.config import Scenario
+from flightsw.errors import UsageError
+from flightsw.scenario_file import write_scenario_json
+from sitl.progress import Progress
+
+log = logging.getLogger(__name__)
+
+Backend = Literal["mock", "px4"]
+START_LEAD_S = 2.0
+"""The start command names a moment this far ahead, so every agent hears it in time."""
+
+
+@dataclass(frozen=True)
+class StackOptions:
+    scenario: Scenario
+    out_dir: Path
+    backend: Backend = "mock"
+    mavlink_base_port: int = 14540
+    gcs_port: int = 14550
+    zenoh_port: int = 7447
+    zenoh_config: Path | None = None
+    airborne_timeout_s: float = 120.0
+    kill_agent_at_s: tuple[int, float] | None = None
+    """Fault injection: SIGKILL agent ``id`` at mission time ``t`` (tests and demos)."""
+    extra_agent_args: tuple[str, ...] = ()
+
+
+@dataclass
+class Proc:
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+    expected_exit: bool = False
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = 10.0) -> int | None:
+        if self.alive():
+            with contextlib.suppress(ProcessLookupError):
+                self.popen.send_signal(sig)
+            try:
+                self.popen.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                log.warning("%s did not stop within %.0f s: killed", self.name, timeout_s)
+                self.popen.kill()
+                self.popen.wait(5.0)
+        return self.popen.returncode
+
+
+@dataclass
+class StackResult:
+    exit_codes: dict[str, int | None] = field(default_factory=dict)
+    metrics: dict | None = None
+    failure: str = ""
+
+    @property
+    def ok(self) -> bool:
+        crashed = [n for n, c in self.exit_codes.items() if c not in (0, None)]
+        return (
+            not self.failure
+            and not crashed
+            and bool(self.metrics)
+            and bool(self.metrics.get("completed"))
+        )
+
+
+class Stack:
+    def __init__(self, options: StackOptions) -> None:
+        self.options = options
+        self.scenario = options.scenario
+        self.n = options.scenario.swarm.size
+        self.out = options.out_dir
+        self.procs: dict[str, Proc] = {}
+        self.result_path = self.out / "result.json"
+        self.scenario_path = self.out / "scenario.json"
+
+    # ------------------------------------------------------------ processes
+    def _spawn(self, name: str, args: list[str]) -> Proc:
+        logs = self.out / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        log_path = logs / f"{name}.log"
+        with open(log_path, "wb") as out:
+            popen = subprocess.Popen(
+                [sys.executable, "-m", "flightsw", *args],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                start_new_session=True,  # Ctrl-C reaches the launcher only; it stops them
+            )
+        proc = Proc(name, popen, log_path)
+        self.procs[name] = proc
+        return proc
+
+    def _zenoh_args(self) -> list[str]:
+        opts = self.options
+        args = ["--zenoh-port", str(opts.zenoh_port)]
+        if opts.zenoh_config is not None:
+            args += ["--zenoh-config", str(opts.zenoh_config)]
+        return args
+
+    def start(self) -> None:
+        opts = self.options
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_scenario_json(self.scenario, self.scenario_path)
+        scenario = str(self.scenario_path)
+        if opts.backend == "mock":
+            self._spawn(
+                "mock",
+                ["mock-autopilot", "--scenario", scenario,
+                 "--base-port", str(opts.mavlink_base_port), "--gcs-port", str(opts.gcs_port),
+                 *self._zenoh_args()],
+            )  # fmt: skip
+        self._spawn(
+            "world",
+            ["world", scenario, "--backend", opts.backend, "--json", str(self.result_path),
+             "--out", str(self.out), *self._zenoh_args()],
+        )  # fmt: skip
+        for vid in range(1, self.n + 1):
+            self._spawn(
+                f"agent{vid}",
+                ["agent", "--id", str(vid), "--config", scenario,
+                 "--connect", f"udpin://0.0.0.0:{opts.mavlink_base_port + vid - 1}",
+                 "--log-dir", str(self.out / "agents"), *self._zenoh_args(),
+                 *opts.extra_agent_args],
+            )  # fmt: skip
+
+    def agents(self) -> list[Proc]:
+        return [self.procs[f"agent{vid}"] for vid in range(1, self.n + 1)]
+
+    def crashed(self) -> list[str]:
+        return [
+            p.name
+            for p in self.procs.values()
+            if not p.alive() and p.popen.returncode != 0 and not p.expected_exit
+        ]
+
+    # ------------------------------------------------------------ the run
+    def run(self, progress: Progress) -> StackResult:
+        from flightsw.peer_bus import GroundStation
+        from flightsw.zenoh_config import open_session
+
+        opts = self.options
+        result = StackResult()
+        session = open_session(
+            participant=self.n + 3,
+            swarm_size=self.n,
+            base_port=opts.zenoh_port,
+            config_file=opts.zenoh_config,
+        )
+        gcs = GroundStation(session, self.scenario.name)
+        try:
+            self.start()
+            result.failure = self._fly(gcs, progress)
+        except KeyboardInterrupt:
+            progress.say("interrupted: landing every vehicle")
+            result.failure = "interrupted"
+            self._land_all(gcs, progress)
+        finally:
+            self._stop_all()
+            gcs.close()
+            session.close()
+        result.exit_codes = {name: p.popen.returncode for name, p in self.procs.items()}
+        if self.result_path.exists():
+            result.metrics = json.loads(self.result_path.read_text())
+        return result
+
+    def _fly(self, gcs, progress: Progress) -> str:
+        opts = self.options
+        deadline = time.monotonic() + opts.airborne_timeout_s
+        while True:
+            statuses = gcs.statuses()
+            progress.update(None, statuses, "taking off")
+            if crashed := self.crashed():
+                self._land_all(gcs, progress)
+                return f"process exited early: {', '.join(crashed)} (see {self.out}/logs/)"
+            failed = [s for s in statuses.values() if s.stage == "failed"]
+            if failed:
+                self._land_all(gcs, progress)
+                return f"vehicle {failed[0].sender_id}: {failed[0].detail}"
+            if len(statuses) == self.n and all(s.stage == "airborne" for s in statuses.values()):
+                break
+            if time.monotonic() > deadline:
+                self._land_all(gcs, progress)
+                return f"not every vehicle airborne within {opts.airborne_timeout_s:g} s"
+            time.sleep(0.25)  # display refresh
+        epoch = time.time() + START_LEAD_S
+        gcs.send("start", epoch_unix_s=epoch)
+        progress.say(f"every vehicle airborne: start at {time.strftime('%H:%M:%S')}")
+        limit = self.scenario.mission.time_limit_s + 120.0
+        killed = False
+        world = self.procs["world"]
+        while world.alive() or any(a.alive() for a in self.agents()):
+            t_s = time.time() - epoch
+            if opts.kill_agent_at_s and not killed and t_s >= opts.kill_agent_at_s[1]:
+                victim = self.procs[f"agent{opts.kill_agent_at_s[0]}"]
+                victim.expected_exit = True
+                victim.popen.kill()
+                killed = True
+                progress.say(f"t={t_s:.1f} s: killed {victim.name} (SIGKILL)")
+            progress.update(gcs.world_status(), gcs.statuses())
+            if crashed := self.crashed():
+                self._land_all(gcs, progress)
+                return f"process exited early: {', '.join(crashed)} (see {self.out}/logs/)"
+            if not world.alive():
+                # The mission is over (or the world gave up): whoever still flies lands.
+                if any(a.alive() for a in self.agents()):
+                    gcs.send("land")
+                    self._wait_agents(60.0)
+                break
+            if t_s > limit:
+                self._land_all(gcs, progress)
+                return f"no result within {limit:g} s of mission time"
+            time.sleep(0.25)  # display refresh
+        return ""
+
+    def _wait_agents(self, timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        for agent in self.agents():
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                agent.popen.wait(max(0.1, end - time.monotonic()))
+
+    def _land_all(self, gcs, progress: Progress) -> None:
+        with contextlib.suppress(Exception):
+            gcs.send("land")
+        end = time.monotonic() + 60.0
+        while any(a.alive() for a in self.agents()) and time.monotonic() < end:
+            with contextlib.suppress(Exception):
+                progress.update(gcs.world_status(), gcs.statuses(), "landing")
+            time.sleep(0.25)  # display refresh
+
+    def _stop_all(self) -> None:
+        order = [
+            *(p for n, p in self.procs.items() if n.startswith("agent")),
+            *(self.procs[n] for n in ("world", "mock") if n in self.procs),
+        ]
+        for proc in order:
+            proc.stop(signal.SIGTERM if proc.name.startswith("agent") else signal.SIGINT)
+
+
+def run_stack(options: StackOptions) -> StackResult:
+    if options.backend not in ("mock", "px4"):
+        raise UsageError(f"--backend {options.backend!r}: allowed 'mock', 'px4'")
+    stack = Stack(options)
+    with Progress(f"{options.scenario.name} ({options.scenario.swarm.size} drones)",
+                  stack.n) as progress:  # fmt: skip
+        return stack.run(progress)
