@@ -58,6 +58,9 @@ def run(args: argparse.Namespace) -> int:
     result = run_fast(scenario)
     if args.out is not None:
         result.save(args.out)
+        from sitl.figures import Run, render_all
+
+        render_all([Run.load(args.out)], args.out / "figures")
     if args.json is not None:
         result.write_json(args.json)
     print(result.summary())
