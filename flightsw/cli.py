@@ -17,6 +17,7 @@ from flightsw.errors import UsageError
 COMMANDS: list[tuple[str, str, str]] = [
     ("sim", "flightsw.sim_command", "fly a scenario in the simulator"),
     ("mock-autopilot", "flightsw.mock_command", "run N mock PX4 multicopters"),
+    ("replay", "flightsw.replay_command", "replay a flight log through the decision code"),
 ]
 
 

@@ -57,6 +57,11 @@ def parse_scenario(text: str, source: str = "<string>", default_name: str = "") 
 
 def _convert(raw: dict[str, Any], source: str, default_name: str) -> Scenario:
     raw.setdefault("name", default_name)
+    return scenario_from_mapping(raw, source)
+
+
+def scenario_from_mapping(raw: dict[str, Any], source: str = "<mapping>") -> Scenario:
+    """Validate a scenario given as the TOML file's table (``lambda``, not ``lambda_``)."""
     try:
         return msgspec.convert(raw, Scenario)
     except msgspec.ValidationError as exc:

@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--out", type=Path, metavar="DIR", help="write result, time series and plots here"
     )
+    parser.add_argument(
+        "--log-dir", type=Path, metavar="DIR", help="with --fast: a flight log (MCAP) per vehicle"
+    )
     stack = parser.add_argument_group("full stack (without --fast)")
     stack.add_argument(
         "--backend",
@@ -52,10 +55,16 @@ def run(args: argparse.Namespace) -> int:
     if args.no_obstacle:
         scenario = scenario.without_obstacles()
     if not args.fast:
+        if args.log_dir is not None:
+            raise UsageError("--log-dir is for the fast simulator: add --fast")
         return _run_stack(args, scenario)
-    from sitl.fastsim import run_fast
+    from sitl.fastsim import FastSimOptions, run_fast
 
-    result = run_fast(scenario)
+    options = FastSimOptions()
+    if args.log_dir is not None:
+        toml = args.scenario.read_text(encoding="utf-8")
+        options = FastSimOptions(log_dir=args.log_dir, scenario_toml=toml)
+    result = run_fast(scenario, options)
     if args.out is not None:
         result.save(args.out)
         from sitl.figures import Run, render_all
@@ -66,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
     print(result.summary())
     if args.out is not None:
         print(f"results in {args.out}/")
+    if args.log_dir is not None:
+        print(f"flight logs in {args.log_dir}/ (flightsw replay {args.log_dir}/vehicle1.mcap)")
     return 0 if result.metrics.completed else 1
 
 

@@ -10,7 +10,9 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter
+from contextlib import ExitStack
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -46,6 +48,10 @@ class FastSimOptions:
     remove_at_threat: int | None = None
     """Vehicle id taken out of the flight (its agent silenced, the vehicle landed out of the
     way) the moment the first threat is raised: the fault test of plan agreement."""
+    log_dir: Path | None = None
+    """Write one flight log per vehicle here (``vehicle<id>.mcap``), log time = simulated."""
+    scenario_toml: str | None = None
+    """The scenario file's text, for the flight logs' header."""
 
 
 def _consensus_leader(leaders: list[int]) -> int:
@@ -93,6 +99,27 @@ def _first_times(by_obstacle: list[dict[int, float]], n: int) -> np.ndarray:
 def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimResult:
     """Fly ``scenario`` to completion (or its time limit) and return the result."""
     options = options or FastSimOptions()
+    with ExitStack() as stack:
+        logs = []
+        if options.log_dir is not None:
+            from flightsw.flightlog import FlightLogWriter
+
+            options.log_dir.mkdir(parents=True, exist_ok=True)
+            logs = [
+                stack.enter_context(
+                    FlightLogWriter(
+                        options.log_dir / f"vehicle{i + 1}.mcap",
+                        scenario=scenario,
+                        vehicle_id=i + 1,
+                        scenario_toml=options.scenario_toml,
+                    )
+                )
+                for i in range(scenario.swarm.size)
+            ]
+        return _run(scenario, options, logs)
+
+
+def _run(scenario: Scenario, options: FastSimOptions, logs: list) -> SimResult:
     wall0 = time.perf_counter()
     n = scenario.swarm.size
     mission = Mission.from_scenario(scenario)
@@ -161,6 +188,8 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
                 own_plan=ready_plans.pop(i, None),
             )
             agents[i], out = step(agents[i], inputs)
+            if logs:
+                logs[i].tick(inputs, out, log_time_ns=round(t * 1e9))
             pos_sp[i] = out.setpoint.pos_ned_m
             vel_sp[i] = out.setpoint.vel_ned_m_s
             if k % publish_every == 0:
