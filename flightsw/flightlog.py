@@ -51,7 +51,7 @@ import msgspec
 import numpy as np
 import zstandard
 from mcap.exceptions import McapError
-from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.records import Channel, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -621,6 +621,16 @@ def _finite(*xs: float) -> bool:
 # Writer
 
 
+@dataclass
+class ManualClock:
+    """A clock that shows what it is set to (ns): simulated or replayed log time."""
+
+    ns: int = 0
+
+    def __call__(self) -> int:
+        return self.ns
+
+
 def software_version() -> str:
     try:
         return importlib.metadata.version("flightsw")
@@ -635,9 +645,9 @@ class FlightLogWriter:
     for anything else worth knowing, and :meth:`close` at the end (or use it as a context
     manager). Not thread-safe: call it from one thread (the control loop).
 
-    ``clock_ns`` gives the log time (wall clock, ns since the Unix epoch) and paces the
-    flushes; :meth:`tick` takes ``log_time_ns`` to override the log time (simulated or
-    replayed flights).
+    ``clock_ns`` gives the log time (wall clock, ns since the Unix epoch; a
+    :class:`ManualClock` for simulated or replayed flights) and paces the flushes: at least
+    every ``flush_interval_s`` of log time the chunk in progress goes to the file.
     """
 
     def __init__(
@@ -728,14 +738,11 @@ class FlightLogWriter:
     def ticks_written(self) -> int:
         return self._ticks
 
-    def tick(
-        self, inputs: StepInputs, outputs: StepOutputs, *, log_time_ns: int | None = None
-    ) -> None:
+    def tick(self, inputs: StepInputs, outputs: StepOutputs) -> None:
         """Log one control tick: the inputs given to ``step`` and the outputs it returned."""
         if self._closed:
             raise ValueError("flight log is closed")
-        now = self._clock_ns()
-        log_ns = now if log_time_ns is None else log_time_ns
+        log_ns = self._clock_ns()
         k = self._ticks
         t = inputs.t_s
         stamp = {"tick": k, "t_s": _enc_float(t)}
@@ -748,7 +755,8 @@ class FlightLogWriter:
         self._write_pose_and_scene(inputs, outputs, log_ns, k)
         self._ticks = k + 1
         self._last_t_s = t
-        if now - self._last_flush_ns >= self._flush_interval_ns:
+        # Also when the clock went back (it was set to another time base).
+        if not 0 <= log_ns - self._last_flush_ns < self._flush_interval_ns:
             self.flush()
 
     def event(self, kind: str, text: str, **fields: Any) -> None:
@@ -973,10 +981,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
                     topics[record.id] = record.topic
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     metadata = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    truncated = False
-                elif isinstance(record, Schema):
-                    pass
+            truncated = False  # the records ended at the footer and the closing magic
         except _TRUNCATION_ERRORS as exc:
             if not topics and metadata is None:
                 raise FlightLogError(f"{path}: not a flight log ({exc})") from None

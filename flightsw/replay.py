@@ -36,7 +36,7 @@ from flightsw.core.config import Scenario
 from flightsw.core.messages import StateMsg
 from flightsw.core.planner import make_plan
 from flightsw.errors import UsageError
-from flightsw.flightlog import FlightLog, FlightLogWriter
+from flightsw.flightlog import FlightLog, FlightLogWriter, ManualClock
 from flightsw.scenario_file import scenario_from_mapping
 
 # ---------------------------------------------------------------------------------------------
@@ -423,14 +423,18 @@ def what_if(
     """Replay ``log`` with ``scenario``, write the result as a flight log at ``out_path``
     and summarise it beside the logged flight."""
     writer = None
+    clock = ManualClock(log.tick_log_time_ns[0] if log.ticks else 0)
     if out_path is not None:
-        writer = FlightLogWriter(out_path, scenario=scenario, vehicle_id=log.header.vehicle_id)
+        writer = FlightLogWriter(
+            out_path, scenario=scenario, vehicle_id=log.header.vehicle_id, clock_ns=clock
+        )
         writer.event("what-if", "replay of a flight log with a changed scenario",
                      overrides=list(overrides), replan=replan)  # fmt: skip
 
     def write(k: int, inputs: StepInputs, out: StepOutputs) -> None:
         if writer is not None:
-            writer.tick(inputs, out, log_time_ns=log.tick_log_time_ns[k])
+            clock.ns = log.tick_log_time_ns[k]
+            writer.tick(inputs, out)
 
     try:
         result = replay(

@@ -21,6 +21,7 @@ from flightsw.core.agent import StepInputs as AgentInputs
 from flightsw.core.config import Scenario
 from flightsw.core.messages import PlanMsg
 from flightsw.core.planner import make_plan
+from flightsw.flightlog import FlightLogWriter, ManualClock
 from sitl.bus import InMemoryBus
 from sitl.dynamics import Multicopter, MulticopterParams, MulticopterState
 from sitl.obstacles import ObstacleWorld
@@ -101,9 +102,8 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
     options = options or FastSimOptions()
     with ExitStack() as stack:
         logs = []
+        clock = ManualClock()  # the flight logs' time: simulated
         if options.log_dir is not None:
-            from flightsw.flightlog import FlightLogWriter
-
             options.log_dir.mkdir(parents=True, exist_ok=True)
             logs = [
                 stack.enter_context(
@@ -112,14 +112,17 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
                         scenario=scenario,
                         vehicle_id=i + 1,
                         scenario_toml=options.scenario_toml,
+                        clock_ns=clock,
                     )
                 )
                 for i in range(scenario.swarm.size)
             ]
-        return _run(scenario, options, logs)
+        return _run(scenario, options, logs, clock)
 
 
-def _run(scenario: Scenario, options: FastSimOptions, logs: list) -> SimResult:
+def _run(
+    scenario: Scenario, options: FastSimOptions, logs: list[FlightLogWriter], clock: ManualClock
+) -> SimResult:
     wall0 = time.perf_counter()
     n = scenario.swarm.size
     mission = Mission.from_scenario(scenario)
@@ -189,7 +192,8 @@ def _run(scenario: Scenario, options: FastSimOptions, logs: list) -> SimResult:
             )
             agents[i], out = step(agents[i], inputs)
             if logs:
-                logs[i].tick(inputs, out, log_time_ns=round(t * 1e9))
+                clock.ns = round(t * 1e9)
+                logs[i].tick(inputs, out)
             pos_sp[i] = out.setpoint.pos_ned_m
             vel_sp[i] = out.setpoint.vel_ned_m_s
             if k % publish_every == 0:
