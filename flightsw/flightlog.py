@@ -73,9 +73,6 @@ SCENE_TOPIC = "/flightsw/scene"
 SCENE_FRAME = "swarm"
 METADATA_NAME = "flightsw"
 
-_TICK_KEYS = ("tick", "t_s")
-"""Keys the log adds to each per-tick message."""
-
 
 class FlightLogError(UsageError):
     """A file that is not a flight log this version can read."""
@@ -383,7 +380,10 @@ def _dec_any(v: Any) -> Any:
         if not _TAGGED:
             _TAGGED.update(_tagged_structs())
         if isinstance(kind, str | int) and kind in _TAGGED:
-            return decoder(_TAGGED[kind])(v)
+            try:
+                return decoder(_TAGGED[kind])(v)
+            except (TypeError, KeyError, ValueError, IndexError):  # not what the tag says
+                return UnknownMessage(f"tagged {kind!r}", v)
         if kind == _OPAQUE and "class" in v:
             return UnknownMessage(str(v["class"]), v.get("value"))
         return {k: _dec_any(x) for k, x in v.items()}
@@ -424,7 +424,7 @@ def _schema(tp: Any, seen: tuple[type, ...]) -> dict[str, Any]:
         return schema
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin is typing.Literal:
-        return {"enum": list(args)}
+        return {"type": _json_type(args[0]), "enum": list(args)}
     if origin in _SEQUENCES and args:
         return {"type": "array", "items": _schema(args[0], seen)}
     if origin in _MAPPINGS and len(args) == 2:
@@ -436,13 +436,19 @@ def _schema(tp: Any, seen: tuple[type, ...]) -> dict[str, Any]:
     return {"type": "object", "description": "any value; a message carries its `type` tag"}
 
 
+def _json_type(value: Any) -> str:
+    if isinstance(value, bool):
+        return "boolean"
+    return "integer" if isinstance(value, int) else "string"
+
+
 def _record_schema(
     cls: type, seen: tuple[type, ...], exclude: frozenset[str] = frozenset()
 ) -> dict[str, Any]:
     props: dict[str, Any] = {}
     tag = _struct_tag(cls)
     if tag is not None:
-        props[tag[0]] = {"const": tag[1]}
+        props[tag[0]] = {"type": _json_type(tag[1]), "const": tag[1]}
     for f in _record_fields(cls):
         if f.name not in exclude:
             props[f.key] = _schema(f.hint, seen)
@@ -986,7 +992,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
             if not topics and metadata is None:
                 raise FlightLogError(f"{path}: not a flight log ({exc})") from None
     header = _read_header(path, by_topic.get(HEADER_TOPIC, []), metadata)
-    ticks, times = _read_ticks(by_topic)
+    ticks, times = _read_ticks(path, by_topic)
     events = [_read_event(ns, data) for ns, data in by_topic.get(EVENTS_TOPIC, [])]
     return FlightLog(header, ticks, times, events, truncated)
 
@@ -1029,7 +1035,7 @@ def _read_header(
 
 
 def _read_ticks(
-    by_topic: dict[str, list[tuple[int, bytes]]],
+    path: Path, by_topic: dict[str, list[tuple[int, bytes]]]
 ) -> tuple[list[tuple[StepInputs, StepOutputs]], list[int]]:
     """Pair each tick's inputs, outputs and diagnostics; a tick missing one (the last, torn
     one) is left out."""
@@ -1054,10 +1060,14 @@ def _read_ticks(
         if k not in outputs or k not in diags:
             continue
         ns, raw_in = inputs[k]
-        diagnostics = decode_diagnostics(diags[k][1])
-        ticks.append(
-            (decode_inputs(raw_in), decode_outputs(outputs[k][1], diagnostics=diagnostics))
-        )
+        try:
+            diagnostics = decode_diagnostics(diags[k][1])
+            tick = (decode_inputs(raw_in), decode_outputs(outputs[k][1], diagnostics=diagnostics))
+        except (TypeError, KeyError, ValueError) as exc:
+            raise FlightLogError(
+                f"{path}: tick {k} does not fit this version's step types: {exc}"
+            ) from None
+        ticks.append(tick)
         times.append(ns)
     return ticks, times
 

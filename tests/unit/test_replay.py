@@ -3,6 +3,7 @@ as a divergence at the tick it first matters; a what-if writes a log and a summa
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import msgspec
@@ -126,3 +127,25 @@ def test_first_difference_names_the_path():
     assert d.path == "['x'][1]"
     assert first_difference((1, 2), (1, 2, 3)).path == ".len()"
     assert first_difference(None, a).path == ""
+
+
+def test_changed_code_is_reported_at_the_first_divergent_tick(log_dir, monkeypatch, capsys):
+    """``step`` changed so that its plan proposals score differently: the replay stops at
+    the first tick that carries a plan and names the field."""
+    import flightsw.replay as replay_module
+
+    real_step = replay_module.step
+
+    def changed_step(state, inputs):
+        state, out = real_step(state, inputs)
+        plans = tuple(msgspec.structs.replace(p, score=p.score + 1.0) for p in out.plans)
+        return state, dataclasses.replace(out, plans=plans)
+
+    path = log_dir / "vehicle1.mcap"
+    log = read_flight_log(path)
+    first_plan = next(k for k, (_, out) in enumerate(log.ticks) if out.plans)
+    monkeypatch.setattr(replay_module, "step", changed_step)
+    assert main(["replay", str(path)]) == 1
+    out = capsys.readouterr().out
+    t = log.ticks[first_plan][0].t_s
+    assert out.startswith(f"divergence at tick {first_plan} (t_s = {t!r}): plans[0].score: ")
