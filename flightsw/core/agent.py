@@ -12,11 +12,19 @@ Phases (the paper's Global Routine, Algorithm 1):
   each vehicle tracks its slot with the reference velocity as feed-forward;
 - ``avoid``: a swarm plan (:mod:`flightsw.core.coordination`) is in force: fly its timed
   waypoints until the highest formation disturbance;
-- ``reform``: back to the slot on the reference, which never stopped advancing;
+- ``reform``: back to the slot on the reference, which never stopped advancing, until the
+  vehicle is in its slot and the d_rms it sees is small (:class:`ReformParams`);
 - ``arrived``: the reference has stopped at the goal and the vehicle is in its slot.
 
 The reference is the same function of time for every vehicle (the route's profile from the
-agreed departure time), so the swarm never waits for any one vehicle.
+agreed departure time), so the swarm never waits for any one vehicle. While a plan is flown,
+every vehicle registers the plan's waypoints onto the formation on that reference
+(:mod:`flightsw.core.reform`): slots, and with the apex the leader, move to whoever the
+registration gives them, with hysteresis.
+
+The dedicated-leader baseline (``unique``, :mod:`flightsw.core.unique`) is the exception: the
+slots never change, followers hold their slot relative to the leader's actual position, and the
+leader's route clock waits for it after an avoidance.
 """
 
 from __future__ import annotations
@@ -29,7 +37,6 @@ from functools import cached_property
 
 import numpy as np
 
-from flightsw.core.assignment import active_slots_fr_m, assign_slots
 from flightsw.core.config import Scenario
 from flightsw.core.coordination import (
     PlanningState,
@@ -48,9 +55,9 @@ from flightsw.core.planner import (
     PlannerParams,
     PlanRequest,
     plan_clearance_m,
-    plan_end_s,
     plan_setpoint,
 )
+from flightsw.core.reform import ReformParams, Registration, advance, start_registration
 from flightsw.core.route import RouteProfile
 from flightsw.core.safety import (
     Neighbour,
@@ -60,7 +67,6 @@ from flightsw.core.safety import (
     safe_velocity,
 )
 from flightsw.core.threat import Threat, ThreatParams, assess
-from flightsw.core.tps import TpsRpmParams, tps_rpm
 from flightsw.core.tracking import (
     Track,
     TrackerParams,
@@ -70,6 +76,7 @@ from flightsw.core.tracking import (
     predict_track,
 )
 from flightsw.core.tshape import TShape, fr_to_ne, heading_rad
+from flightsw.core.unique import LEADER_ID, along_and_across_m, follower_target, leader_lag_s
 from flightsw.core.validate import check_message
 
 
@@ -104,10 +111,16 @@ class Mission:
     peer_timeout_s: float = 1.0
     """A peer silent for longer is left out of the swarm's decisions."""
     reassign: bool = True
-    """Re-solve who takes which slot after an avoidance (cpsr); False keeps the slots held
-    from the start, and with them the leader (the unique-leader baseline)."""
+    """Re-solve who takes which slot while avoiding (cpsr); False keeps the slots held from
+    the start, and with them the leader."""
+    dedicated_leader: bool = False
+    """The unique-leader baseline: vehicle 1 leads throughout, followers keep their slot
+    relative to it, and its route clock waits for it after an avoidance."""
     lambda_: float = 0.0
     """TPS regulariser of the registration: 0 is the optimal assignment."""
+    reform: ReformParams = field(default_factory=ReformParams)
+    """Registration along a plan (sample period, hysteresis) and when re-formation is done
+    (slot error and d_rms thresholds, 1 m each by default)."""
     go_delay_s: float = 1.0
     """How far ahead the departure time is set, so every peer hears it first."""
 
@@ -129,6 +142,7 @@ class Mission:
             max_speed_m_s=scenario.swarm.max_speed_m_s,
             seed=scenario.method.seed,
             reassign=scenario.method.name == "cpsr",
+            dedicated_leader=scenario.method.name == "unique",
             lambda_=scenario.method.lambda_,
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
@@ -223,6 +237,11 @@ class Diagnostics:
     """The safety filter changed this tick's setpoint."""
     safety_interventions: int = 0
     """Times the safety filter has started intervening, so far."""
+    e_tps: float = 0.0
+    """E_TPS bending energy ``tr(wᵀΦw)`` of the last registration (dimensionless, TPS-RPM
+    for λ > 0; 0 for the optimal assignment of λ = 0)."""
+    temperature: float = 0.0
+    """Final annealing temperature of the last registration, m² (0 for λ = 0)."""
 
 
 @dataclass(frozen=True)
@@ -251,6 +270,11 @@ class AgentState:
     planning: PlanningState = field(default_factory=PlanningState)
     safety_active: bool = False
     safety_interventions: int = 0
+    registration: Registration | None = None
+    """The assignment held along the latest plan flown (cpsr)."""
+    lag_s: float = 0.0
+    """Route time the dedicated leader has waited (unique baseline; 0 otherwise)."""
+    last_t_s: float | None = None
 
 
 def initial_state(mission: Mission, vehicle_id: int) -> AgentState:
@@ -338,11 +362,45 @@ def _perceive(
     return tracker, confirmed, tuple(views), threat
 
 
-def _reference(mission: Mission, phase: Phase, go_time_s: float | None, t_s: float):
-    """Reference (desired centroid) position and velocity, ``(2,)`` each, north-east."""
+def _reference(
+    mission: Mission, phase: Phase, go_time_s: float | None, t_s: float, lag_s: float = 0.0
+):
+    """Reference (desired centroid) position and velocity, ``(2,)`` each, north-east.
+    ``lag_s``: route time the dedicated leader has waited (0 but in the unique baseline)."""
     if phase is Phase.FORM_UP or go_time_s is None:
         return np.asarray(mission.route.start_ne_m, float), np.zeros(2)
-    return mission.route.reference(t_s - go_time_s)
+    return mission.route.reference(t_s - go_time_s - lag_s)
+
+
+def _follows_leader(state: AgentState, phase: Phase, live: Mapping[int, StateMsg]) -> bool:
+    """A follower of the unique baseline, its leader heard, after departure."""
+    return (
+        state.mission.dedicated_leader
+        and state.vehicle_id != LEADER_ID
+        and phase is not Phase.FORM_UP
+        and LEADER_ID in live
+    )
+
+
+def _slot_target(
+    state: AgentState,
+    phase: Phase,
+    slot: int,
+    go_time: float | None,
+    t: float,
+    lag_s: float,
+    live: Mapping[int, StateMsg],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reference (desired centroid), the vehicle's slot on it and the velocity
+    feed-forward, ``(2,)`` each, north-east. A unique-baseline follower's reference is the
+    centroid the leader's actual position implies."""
+    mission = state.mission
+    offsets = mission.slot_offsets_ne_m
+    if _follows_leader(state, phase, live):
+        slot_ne, vel = follower_target(live[LEADER_ID], t, offsets[slot], offsets[0])
+        return slot_ne - offsets[slot], slot_ne, vel
+    ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t, lag_s)
+    return ref_ne, ref_ne + offsets[slot], ref_vel_ne
 
 
 def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs]:
@@ -355,15 +413,15 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     vel = tuple(inputs.own.vel_ned_m_s.tolist())
     own_ne = pos[:2]
 
-    phase, go_time = state.phase, state.go_time_s
+    phase, go_time, lag = state.phase, state.go_time_s, state.lag_s
     for msg in peers.values():
         if msg.go_time_s is not None and (go_time is None or msg.go_time_s < go_time):
             go_time = msg.go_time_s
 
-    ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t)
-    slot_ne = ref_ne + mission.slot_offsets_ne_m[state.slot]
+    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, state.slot, go_time, t, lag, live)
     slot_error = math.hypot(own_ne[0] - slot_ne[0], own_ne[1] - slot_ne[1])
     speed = math.hypot(vel[0], vel[1])
+    d_rms = _d_rms_known(mission, state, own_ne, live)
 
     tracker, confirmed, tracks, threat = _perceive(
         state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase
@@ -376,6 +434,9 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, confirmed, t)
 
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
+    reformed = slot_error <= mission.reform.done_slot_error_m and not (
+        d_rms > mission.reform.done_d_rms_m  # NaN (peers unknown): the slot error decides
+    )
     if phase is Phase.FORM_UP:
         everyone_ready = (
             ready and len(live) == mission.size - 1 and all(p.ready for p in live.values())
@@ -388,19 +449,24 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         phase = Phase.AVOID
     elif phase is Phase.AVOID and not planning.executing(t):
         phase = Phase.REFORM
-    elif phase is Phase.REFORM and slot_error <= mission.arrival_tolerance_m:
+    elif phase is Phase.REFORM and reformed:
         phase = Phase.CRUISE
-    elif phase is Phase.CRUISE and go_time is not None:
-        done = t - go_time >= mission.route.duration_s
-        if done and slot_error <= mission.arrival_tolerance_m:
-            phase = Phase.ARRIVED
+    elif (
+        phase is Phase.CRUISE
+        and go_time is not None
+        and slot_error <= mission.arrival_tolerance_m
+        and _route_done(state, live, go_time, lag, t)
+    ):
+        phase = Phase.ARRIVED
 
-    slot = state.slot
-    if phase is Phase.REFORM and state.phase is Phase.AVOID and mission.reassign:
-        slot = _slot_after_plan(state, planning.adopted, go_time)
-    if phase is not state.phase:  # the reference of the new phase applies at once
-        ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t)
-        slot_ne = ref_ne + mission.slot_offsets_ne_m[slot]
+    slot, registration = state.slot, state.registration
+    if mission.reassign and Phase.AVOID in (phase, state.phase) and go_time is not None:
+        registration = _register(state, planning.adopted, registration, live, go_time, t)
+        own = registration.slot_of(state.vehicle_id) if registration is not None else None
+        slot = own if own is not None else slot
+    if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
+        lag = _leader_lag(state, phase, lag, own_ne, go_time, t)
+    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, slot, go_time, t, lag, live)
 
     request = None
     needs_plan = unsafe or (threat is not None and threat.raised and not planning.in_force(t))
@@ -455,7 +521,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         slot=slot,
         slot_error_m=slot_error,
         reference_ne_m=(float(ref_ne[0]), float(ref_ne[1])),
-        d_rms_m=_d_rms_known(mission, state, own_ne, live),
+        d_rms_m=d_rms,
         peers_known=len(live),
         tracks=tracks,
         threat=threat,
@@ -464,33 +530,92 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         plan_proposer=adopted.proposer_id if adopted is not None else 0,
         safety_active=safety_active,
         safety_interventions=interventions,
+        e_tps=registration.e_tps if registration is not None else 0.0,
+        temperature=registration.temperature_m2 if registration is not None else 0.0,
     )
     new_state = AgentState(
-        state.mission, state.vehicle_id, phase, slot, go_time, peers, tracker,
-        dropped, planning, safety_active, interventions,
-    )  # fmt: skip
+        mission=state.mission,
+        vehicle_id=state.vehicle_id,
+        phase=phase,
+        slot=slot,
+        go_time_s=go_time,
+        peers=peers,
+        tracker=tracker,
+        dropped=dropped,
+        planning=planning,
+        safety_active=safety_active,
+        safety_interventions=interventions,
+        registration=registration,
+        lag_s=lag,
+        last_t_s=t,
+    )
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
 
 
-def _slot_after_plan(state: AgentState, plan: PlanMsg | None, go_time: float | None) -> int:
-    """Centroid-based registration at the highest disturbance: the slots of the formation
-    on the reference at the plan's end, assigned to where the plan leaves each vehicle.
+def _route_done(
+    state: AgentState, live: Mapping[int, StateMsg], go_time: float, lag_s: float, t: float
+) -> bool:
+    """Has the reference stopped at the goal? A unique-baseline follower goes by its
+    leader (it has arrived), everyone else by the route's clock."""
+    if _follows_leader(state, Phase.CRUISE, live):
+        return live[LEADER_ID].phase == Phase.ARRIVED.value
+    return t - go_time - lag_s >= state.mission.route.duration_s
 
-    Every vehicle that flew the same plan computes this from the same numbers (the plan's
-    last waypoints), so all reach the same assignment without another message; the vehicle
-    that ends nearest the apex leads from here on (the paper's leader change)."""
+
+def _register(
+    state: AgentState,
+    plan: PlanMsg | None,
+    registration: Registration | None,
+    live: Mapping[int, StateMsg],
+    go_time: float,
+    t: float,
+) -> Registration | None:
+    """Registration along the adopted plan, up to ``t`` (see :mod:`flightsw.core.reform`).
+
+    A new plan starts from the slots held when it was adopted: those of the previous
+    registration if it had the same vehicles, else the slots the vehicles broadcast (an
+    unknown one is -1, which makes the held assignment invalid and replaced at once)."""
     mission = state.mission
-    if plan is None or go_time is None or state.vehicle_id not in plan.vehicle_ids:
-        return state.slot
-    scene = np.array([wps[-1] for wps in plan.waypoints_ne_m])
-    ref, _ = mission.route.reference(plan_end_s(plan) - go_time)
-    model = active_slots_fr_m(mission.slots_fr_m, len(scene))
-    slots_ne = ref + fr_to_ne(model, mission.heading_rad)
-    if mission.lambda_ > 0.0:
-        slot_of = tps_rpm(scene, slots_ne, TpsRpmParams(lam=mission.lambda_)).slot_of_drone
-    else:
-        slot_of, _ = assign_slots(scene, slots_ne)
-    return int(slot_of[plan.vehicle_ids.index(state.vehicle_id)])
+    if plan is None or state.vehicle_id not in plan.vehicle_ids or t < plan.t0_s:
+        return registration
+    if registration is None or (registration.epoch, registration.proposer_id) != (
+        plan.epoch,
+        plan.proposer_id,
+    ):
+        if registration is not None and registration.vehicle_ids == tuple(plan.vehicle_ids):
+            held = registration.held.slot_of_drone.tolist()
+        else:
+            held = [
+                state.slot if vid == state.vehicle_id else live[vid].slot if vid in live else -1
+                for vid in plan.vehicle_ids
+            ]
+        registration = start_registration(plan, held)
+    if registration.final:
+        return registration
+    return advance(
+        registration, plan, t, go_time, mission.route, mission.slots_fr_m,
+        mission.heading_rad, mission.lambda_, mission.reform,
+    )  # fmt: skip
+
+
+def _leader_lag(
+    state: AgentState,
+    phase: Phase,
+    lag_s: float,
+    own_ne: tuple[float, ...],
+    go_time: float,
+    t: float,
+) -> float:
+    """The dedicated leader's route-clock lag after this tick (unique baseline)."""
+    mission = state.mission
+    if phase is Phase.FORM_UP or state.last_t_s is None:
+        return lag_s
+    _, across = along_and_across_m(mission.route, np.asarray(own_ne))
+    displaced = phase is Phase.REFORM and across > mission.reform.done_slot_error_m
+    return leader_lag_s(
+        lag_s, t - state.last_t_s, t, go_time, mission.route,
+        float(mission.slots_fr_m[0][0]), np.asarray(own_ne), phase is Phase.AVOID, displaced,
+    )  # fmt: skip
 
 
 def _safety_filter(
