@@ -114,7 +114,9 @@ class Referee:
             self._obstacle_violating = violating
 
         if leader_id and leader_id != self.leader_id:
-            if self.leader_id:
+            # Changes of the consensus leader after departure (before it, the slots are
+            # the initial ones and a first report is not a change).
+            if self.leader_id and departed:
                 self.leader_changes += 1
             self.leader_id = leader_id
 

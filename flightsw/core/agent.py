@@ -517,7 +517,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     adopted = planning.adopted
     diagnostics = Diagnostics(
         phase=phase,
-        leader_id=_leader_id(state.vehicle_id, slot, live),
+        leader_id=_leader_id(state.vehicle_id, slot, live, registration),
         slot=slot,
         slot_error_m=slot_error,
         reference_ne_m=(float(ref_ne[0]), float(ref_ne[1])),
@@ -726,8 +726,17 @@ def _plan_still_safe(
     return True
 
 
-def _leader_id(own_id: int, own_slot: int, peers: Mapping[int, StateMsg]) -> int:
-    """The vehicle holding the apex slot (slot 0), as far as this vehicle knows."""
+def _leader_id(
+    own_id: int,
+    own_slot: int,
+    peers: Mapping[int, StateMsg],
+    registration: Registration | None = None,
+) -> int:
+    """The vehicle holding the apex slot (slot 0), as far as this vehicle knows: by the
+    latest registration (the same on every vehicle, without waiting for the peers' states to
+    report their new slots), else by the slots the peers report."""
+    if registration is not None and registration.held.leader is not None:
+        return registration.vehicle_ids[registration.held.leader]
     if own_slot == 0:
         return own_id
     for pid, msg in peers.items():

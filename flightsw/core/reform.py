@@ -152,6 +152,7 @@ def _candidate(
     if lam > 0.0:
         result = tps_rpm(scene_ne_m, slots_ne_m, TpsRpmParams(lam=lam))
         temperature = result.temperatures_m2[-1] if result.temperatures_m2 else 0.0
-        return result.slot_of_drone, result.bending_energy, temperature
+        # tr(wᵀΦw) >= 0 in exact arithmetic; clip the rounding of an (almost) affine fit.
+        return result.slot_of_drone, max(0.0, result.bending_energy), temperature
     slot_of, _ = assign_slots(scene_ne_m, slots_ne_m)
     return slot_of, 0.0, 0.0

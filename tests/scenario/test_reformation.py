@@ -1,0 +1,131 @@
+"""Re-formation in whole missions: the dedicated-leader baseline waits for its leader; a
+leader left behind the wing hands over the apex while avoiding (the paper's §3)."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+import sitl.fastsim
+from flightsw.core.agent import Mission
+from flightsw.core.avoidance import MOVES, GridFrame, build_problem, cell_size_m, evaluate
+from flightsw.core.planner import make_plan
+from flightsw.scenario_file import load_scenario
+from sitl.fastsim import run_fast
+from tests.conftest import SCENARIOS
+
+
+def scenario(name):
+    return load_scenario(SCENARIOS / f"{name}.toml")
+
+
+def _followers_ahead_m(result, mission):
+    """``(T, n - 1)``: how far each follower is ahead (along the route) of its slot
+    relative to the leader's actual position."""
+    along = result.series.pos_ned_m[:, :, :2] @ mission.route.direction_ne
+    forward = mission.slots_fr_m[: mission.size, 0]
+    return along[:, 1:] - (along[:, :1] + (forward[1:] - forward[0]))
+
+
+@pytest.mark.parametrize(
+    "name", ["paper_v3", pytest.param("paper_v8", marks=pytest.mark.slow)]
+)
+def test_the_unique_baseline_really_waits_for_its_leader(name):
+    s = scenario(name)
+    unique = run_fast(s.with_method("unique"))
+    cpsr = run_fast(s).metrics
+    m = unique.metrics
+    assert m.completed and m.collisions == 0
+    assert m.min_separation_m >= s.swarm.min_separation_m
+    assert m.leader_changes == 0
+    assert (unique.series.leader_id[unique.series.t_s >= m.depart_time_s] == 1).all()
+    # The swarm waits for its leader: it arrives later than with re-formation ...
+    assert m.mission_time_s > cpsr.mission_time_s + 2.0
+    # ... and after the plan, while the leader makes its way back to the route line, no
+    # follower runs ahead of its slot relative to the leader (during the plan they fly the
+    # swarm's plan, which may leave one up to a grid cell off).
+    mission = Mission.from_scenario(s)
+    t, phases = unique.series.t_s, unique.series.phase
+    after_plan = (t >= m.highest_disturbance_s) & ~(phases == "avoid").any(axis=1)
+    assert after_plan.sum() > 100
+    assert _followers_ahead_m(unique, mission)[after_plan].max() < 3.0
+
+
+# --- a plan that leaves the leader behind the wing -----------------------------------------
+
+
+def _rules_to(start, end, steps):
+    """Every move sequence ``(R, steps)`` from cell ``start`` to cell ``end``."""
+    seqs = np.array(list(itertools.product(range(len(MOVES)), repeat=steps)))
+    ends = MOVES[seqs].sum(axis=1) + np.asarray(start)
+    return seqs[(ends == np.asarray(end)).all(axis=1)]
+
+
+def yielding_planner(request, params, clock=None):
+    """The GA's plan, with UAV1 and UAV2 re-planned (exhaustively, same grid, same scores)
+    so that UAV1 ends outboard of UAV2, abreast of it: the paper's picture of a leader slowed
+    down by its swerve while UAV2 keeps going. Every other vehicle keeps its GA rule."""
+    plan = make_plan(request, params, clock)
+    cell = cell_size_m(request.min_separation_m)
+    frame = GridFrame(np.asarray(request.reference_ne_m, dtype=float), request.heading_rad,
+                      cell, cell / request.cruise_speed_m_s, request.t0_s)  # fmt: skip
+    problem = build_problem(
+        np.asarray(request.vehicles_ne_m, dtype=float), np.asarray(request.obstacle_ne_m),
+        np.asarray(request.obstacle_vel_ne_m_s), request.obstacle_radius_m,
+        request.uncertainty_margin_m, frame, request.min_separation_m,
+        request.max_speed_m_s, max_horizon=params.max_horizon,
+    )  # fmt: skip
+    cells = np.rint(frame.to_cells(np.asarray(plan.waypoints_ne_m))).astype(int)
+    steps = cells.shape[1] - 1
+    ids = list(request.vehicle_ids)
+    if steps > 6 or 1 not in ids or 2 not in ids:
+        return plan
+    lead, wing = ids.index(1), ids.index(2)
+    code = {tuple(m): k for k, m in enumerate(MOVES.tolist())}
+    ga = np.full((problem.n, problem.horizon), 1)
+    for i in range(problem.n):
+        ga[i, :steps] = [code[tuple(d)] for d in np.diff(cells[i], axis=0).tolist()]
+    end = cells[wing, -1]
+    side = 1 if end[1] >= cells[lead, 0, 1] else -1
+    leads = _rules_to(cells[lead, 0], end + [0, side], steps)
+    wings = np.concatenate([_rules_to(cells[wing, 0], end - [0, k * side], steps) for k in (0, 1)])
+    genes = np.repeat(ga[None], len(leads) * len(wings), axis=0)
+    genes[:, lead, :steps] = np.repeat(leads, len(wings), axis=0)
+    genes[:, wing, :steps] = np.tile(wings, (len(leads), 1))
+    ev = evaluate(problem, genes)
+    ok = (ev.conflicts == 0) & ev.passed & (ev.steps <= steps)
+    if not ok.any():
+        return plan
+    best = int(np.flatnonzero(ok)[np.argmin(ev.fitness[ok])])
+    k = int(ev.steps[best])
+    moved = problem.start_cells[:, None, :] + np.cumsum(MOVES[genes[best, :, :k]], axis=1)
+    path = np.concatenate([problem.start_cells[:, None, :], moved], axis=1)
+    ne = frame.to_ne_m(path)
+    waypoints = tuple(tuple((float(p[0]), float(p[1])) for p in row) for row in ne)
+    import msgspec
+
+    return msgspec.structs.replace(plan, waypoints_ne_m=waypoints, score=float(ev.fitness[best]))
+
+
+@pytest.mark.slow
+def test_a_leader_left_behind_by_its_swerve_hands_over_to_uav2(monkeypatch):
+    monkeypatch.setattr(sitl.fastsim, "make_plan", yielding_planner)
+    s = scenario("paper_v3")
+    result = run_fast(s)
+    m, series = result.metrics, result.series
+    assert m.completed and m.collisions == 0
+    assert m.min_separation_m >= s.swarm.min_separation_m
+    assert m.plan_disagreements == 0
+    assert m.leader_changes == 1
+    changed = np.flatnonzero(np.diff(series.leader_id) != 0)
+    changed = changed[series.leader_id[changed] != 0]
+    t_change = series.t_s[changed[-1] + 1]
+    assert series.leader_id[-1] == 2
+    # UAV2 takes over while avoiding (before the highest disturbance) ...
+    assert m.threat_s < t_change <= m.highest_disturbance_s + 1.0
+    # ... and UAV1 flies UAV2's slot to the goal.
+    final = series.pos_ned_m[-1, :, :2]
+    nearest = np.linalg.norm(final[:, None] - series.goal_slots_ne_m[None], axis=2).argmin(axis=1)
+    assert nearest.tolist() == [1, 0, 2]
+    no_obstacle = run_fast(s.without_obstacles()).metrics
+    assert m.mission_time_s <= 1.05 * no_obstacle.mission_time_s
