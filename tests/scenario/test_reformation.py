@@ -3,6 +3,7 @@ leader left behind the wing hands over the apex while avoiding (the paper's §3)
 
 import itertools
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -27,9 +28,7 @@ def _followers_ahead_m(result, mission):
     return along[:, 1:] - (along[:, :1] + (forward[1:] - forward[0]))
 
 
-@pytest.mark.parametrize(
-    "name", ["paper_v3", pytest.param("paper_v8", marks=pytest.mark.slow)]
-)
+@pytest.mark.parametrize("name", ["paper_v3", pytest.param("paper_v8", marks=pytest.mark.slow)])
 def test_the_unique_baseline_really_waits_for_its_leader(name):
     s = scenario(name)
     unique = run_fast(s.with_method("unique"))
@@ -87,8 +86,10 @@ def yielding_planner(request, params, clock=None):
         ga[i, :steps] = [code[tuple(d)] for d in np.diff(cells[i], axis=0).tolist()]
     end = cells[wing, -1]
     side = 1 if end[1] >= cells[lead, 0, 1] else -1
-    leads = _rules_to(cells[lead, 0], end + [0, side], steps)
-    wings = np.concatenate([_rules_to(cells[wing, 0], end - [0, k * side], steps) for k in (0, 1)])
+    leads = _rules_to(cells[lead, 0], end + np.array([0, side]), steps)
+    wings = np.concatenate(
+        [_rules_to(cells[wing, 0], end - np.array([0, k * side]), steps) for k in (0, 1)]
+    )
     genes = np.repeat(ga[None], len(leads) * len(wings), axis=0)
     genes[:, lead, :steps] = np.repeat(leads, len(wings), axis=0)
     genes[:, wing, :steps] = np.tile(wings, (len(leads), 1))
@@ -102,8 +103,6 @@ def yielding_planner(request, params, clock=None):
     path = np.concatenate([problem.start_cells[:, None, :], moved], axis=1)
     ne = frame.to_ne_m(path)
     waypoints = tuple(tuple((float(p[0]), float(p[1])) for p in row) for row in ne)
-    import msgspec
-
     return msgspec.structs.replace(plan, waypoints_ne_m=waypoints, score=float(ev.fitness[best]))
 
 

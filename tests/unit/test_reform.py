@@ -1,5 +1,6 @@
 """Registration along a plan (who takes which slot while avoiding) and the unique baseline."""
 
+import itertools
 import math
 
 import numpy as np
@@ -70,7 +71,7 @@ def test_a_leader_left_behind_the_wing_hands_over_the_apex_once(mission):
     assert reg_b.held.slot_of_drone.tolist() == [1, 0, 2]
     assert reg_a.changed_at_s == reg_b.changed_at_s
     assert plan.t0_s < reg_a.changed_at_s < end, "the change happens while avoiding"
-    changes = sum(a != b for a, b in zip(hist_a, hist_a[1:], strict=False))
+    changes = sum(a != b for a, b in itertools.pairwise(hist_a))
     assert changes == 1, "no flapping"
     assert reg_a.e_tps == 0.0 and reg_a.temperature_m2 == 0.0  # λ = 0: a pure assignment
 
