@@ -733,9 +733,14 @@ def _leader_id(
     registration: Registration | None = None,
 ) -> int:
     """The vehicle holding the apex slot (slot 0), as far as this vehicle knows: by the
-    latest registration (the same on every vehicle, without waiting for the peers' states to
-    report their new slots), else by the slots the peers report."""
-    if registration is not None and registration.held.leader is not None:
+    latest registration while all its vehicles are heard (the same on every vehicle, without
+    waiting for the peers' states to report their new slots), else by the slots the peers
+    report."""
+    if (
+        registration is not None
+        and registration.held.leader is not None
+        and all(v == own_id or v in peers for v in registration.vehicle_ids)
+    ):
         return registration.vehicle_ids[registration.held.leader]
     if own_slot == 0:
         return own_id
