@@ -42,7 +42,7 @@ MOVES = np.array(
     [[0, 0], [1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.int64
 )
 MOVE_ENERGY = np.array([0, 1, 2, 1, 2, 1, 2, 1, 2], dtype=np.int64)
-STAY, FORWARD, FORWARD_RIGHT, FORWARD_LEFT = 0, 1, 2, 8
+STAY, FORWARD, FORWARD_RIGHT, RIGHT, LEFT, FORWARD_LEFT = 0, 1, 2, 3, 7, 8
 DIAGONAL = MOVE_ENERGY == 2
 
 
@@ -259,11 +259,20 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     return Evaluation(fitness.astype(float), K, energy, deviation, conflicts, passed)
 
 
+def side_moves(diagonal_allowed: bool) -> tuple[int, int]:
+    """The moves that shift a drone one lane (right, left): diagonal ones keep its forward
+    progress; when the vehicles are too slow for a diagonal step, sideways ones (the drone
+    falls back a cell, as the paper's leader slows down while it deviates)."""
+    return (FORWARD_RIGHT, FORWARD_LEFT) if diagonal_allowed else (RIGHT, LEFT)
+
+
 def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.ndarray:
     """The seeded candidates: straight on, and every shift left / right by k cells (made by
-    diagonal moves at the start) then straight on — for the whole swarm, for only the drones
-    whose straight path meets the obstacle, and parting the swarm around it. ``(S, n, H)``."""
+    :func:`side_moves` at the start) then straight on — for the whole swarm, for only the
+    drones whose straight path meets the obstacle, and parting the swarm around it.
+    ``(S, n, H)``."""
     n, H = problem.n, problem.horizon
+    right, left = side_moves(problem.diagonal_allowed)
     max_shift = max_shift or min(H, math.ceil(2 * problem.inflated_radius_cells) + 2)
     straight = np.full((n, H), FORWARD, dtype=np.int64)
     blocked = _blocked_straight(problem)
@@ -271,7 +280,7 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
     left_of = problem.start_cells[:, 1] < problem.obstacle_cells[0, 1]
     rules = [straight]
     for k in range(1, max_shift + 1):
-        for move in (FORWARD_RIGHT, FORWARD_LEFT):
+        for move in (right, left):
             all_shift = straight.copy()
             all_shift[:, :k] = move
             rules.append(all_shift)
@@ -280,8 +289,8 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
                 some[blocked, :k] = move
                 rules.append(some)
         parted = straight.copy()
-        parted[left_of, :k] = FORWARD_LEFT
-        parted[~left_of, :k] = FORWARD_RIGHT
+        parted[left_of, :k] = left
+        parted[~left_of, :k] = right
         rules.append(parted)
     return np.stack(rules)
 

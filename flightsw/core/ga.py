@@ -23,13 +23,12 @@ import numpy as np
 
 from flightsw.core.avoidance import (
     FORWARD,
-    FORWARD_LEFT,
-    FORWARD_RIGHT,
     MOVES,
     AvoidanceProblem,
     Evaluation,
     evaluate,
     seed_rules,
+    side_moves,
 )
 
 
@@ -65,12 +64,12 @@ def _random_rules(rng: np.random.Generator, count: int, n: int, horizon: int) ->
     return genes
 
 
-def _shift_bank(horizon: int, max_shift: int) -> np.ndarray:
+def _shift_bank(horizon: int, max_shift: int, diagonal_allowed: bool) -> np.ndarray:
     """Every single-drone rule "straight, shift k cells to one side, straight", ``(B, H)``."""
     bank = []
     for k in range(max_shift + 1):
         for start in range(max(1, horizon - k)):
-            for move in (FORWARD_RIGHT, FORWARD_LEFT):
+            for move in side_moves(diagonal_allowed):
                 rule = np.full(horizon, FORWARD, dtype=np.int64)
                 rule[start : start + k] = move
                 bank.append(rule)
@@ -90,7 +89,7 @@ def evolve(
     ev = evaluate(problem, pop)
     history = [float(ev.fitness.min())]
     max_shift = max(2, int(np.ceil(2 * problem.inflated_radius_cells)) + 2)
-    bank = _shift_bank(H, max_shift)
+    bank = _shift_bank(H, max_shift, problem.diagonal_allowed)
     stale = 0
     gen = 0
     for gen in range(1, params.generations + 1):

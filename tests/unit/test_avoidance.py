@@ -1,6 +1,7 @@
 """The avoidance grid and the genetic algorithm: plans are conflict-free, deterministic,
 and no busier than they need to be."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -183,3 +184,15 @@ def test_conflict_rules_guarantee_the_cell_spacing_for_every_pair_of_moves():
                 assert gap >= 1 / math.sqrt(2) - 1e-9, (d, ia, ib)
                 checked += 1
     assert checked > 1000
+
+
+def test_vehicles_too_slow_for_diagonal_steps_still_get_a_conflict_free_plan():
+    """At 2.5 m/s top speed a diagonal step (√2 × cruise) is out of reach: the seeds shift
+    drones sideways instead, and the plan keeps every conflict rule."""
+    slots = v_slots_fr_m(3, 8.0)
+    req = dataclasses.replace(request(slots, 0.3, (25.0, 0.5), (-1.0, 0.0), 3.0), max_speed_m_s=2.5)
+    plan = make_plan(req, PlannerParams())
+    assert plan.score < 1000.0  # no conflict penalty in the winning rule
+    min_pair, min_obs = continuous_check(plan, req)
+    assert min_pair >= MIN_SEP
+    assert min_obs >= MIN_SEP
