@@ -152,7 +152,8 @@ def build_config(args: argparse.Namespace):
 def _truth_publisher(args: argparse.Namespace, swarm: str, ids: list[int]):
     import zenoh
 
-    from sitl.mock_autopilot.truth import ZenohTruthPublisher, zenoh_config
+    from flightsw.zenoh_config import endpoints_config
+    from sitl.mock_autopilot.truth import ZenohTruthPublisher
 
     if args.no_truth:
         return None
@@ -160,7 +161,7 @@ def _truth_publisher(args: argparse.Namespace, swarm: str, ids: list[int]):
     if args.zenoh_config is None and not listen and not args.zenoh_connect:
         listen = ["tcp/127.0.0.1:7447"]
     try:
-        conf = zenoh_config(args.zenoh_config, listen, args.zenoh_connect)
+        conf = endpoints_config(args.zenoh_config, listen, args.zenoh_connect)
         return ZenohTruthPublisher(swarm, ids, conf)
     except (zenoh.ZError, OSError, ValueError) as exc:
         raise UsageError(f"cannot start Zenoh for ground truth: {exc}") from None

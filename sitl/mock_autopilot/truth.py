@@ -2,15 +2,14 @@
 
 Each sample is a JSON :class:`TruthMsg` (schema version :data:`TRUTH_SCHEMA_VERSION`): the
 vehicle's true position and velocity in the swarm frame (local NED at the scenario origin),
-unaffected by injected sensor failures. Zenoh runs in peer mode with multicast scouting off,
-so it talks only to the endpoints it is given.
+unaffected by injected sensor failures. The session's config comes from
+:func:`flightsw.zenoh_config.endpoints_config`: peer mode without scouting, talking only to
+the endpoints it is given, unless a config file says otherwise.
 """
 
 from __future__ import annotations
 
-import json
 import logging
-from pathlib import Path
 from typing import Protocol
 
 import msgspec
@@ -58,24 +57,6 @@ class NullTruthPublisher:
 
     def close(self) -> None:
         return None
-
-
-def zenoh_config(
-    config_file: str | Path | None = None,
-    listen: list[str] | None = None,
-    connect: list[str] | None = None,
-):
-    """A peer-mode Zenoh config without multicast scouting, from a file and/or endpoints."""
-    import zenoh
-
-    conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    if listen:
-        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    if connect:
-        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    return conf
 
 
 class ZenohTruthPublisher:
