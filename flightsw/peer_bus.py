@@ -360,6 +360,19 @@ class GroundStation:
         with self._changed:
             return self._changed.wait_for(lambda: wanted <= self._alive, timeout_s)
 
+    def wait_for_status(self, vehicle_ids: Iterable[int], since_unix_s: float, timeout_s: float):
+        """Block until every agent in ``vehicle_ids`` has reported at or after
+        ``since_unix_s`` (True) or ``timeout_s`` has passed (False)."""
+        wanted = set(vehicle_ids)
+
+        def fresh() -> bool:
+            return all(
+                i in self._status and self._status[i].t_unix_s >= since_unix_s for i in wanted
+            )
+
+        with self._changed:
+            return self._changed.wait_for(fresh, timeout_s)
+
     def close(self) -> None:
         for entity in (*self._subs, self._pub):
             with contextlib.suppress(zenoh.ZError):
