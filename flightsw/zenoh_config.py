@@ -92,13 +92,17 @@ def loopback_settings(
         "listen": {"endpoints": listen},
         "connect": {
             "endpoints": connect,
-            # 0: zenoh.open() returns at once; exit_on_failure false: peers not up yet are
-            # retried in the background with the back-off below.
-            "timeout_ms": 0,
+            # -1 with exit_on_failure false: zenoh.open() returns after the first attempt and
+            # peers not up yet are retried in the background, for ever, with the back-off
+            # below (0 would mean a single attempt: a peer started later is never reached
+            # unless it connects itself).
+            "timeout_ms": -1,
             "exit_on_failure": False,
             "retry": dict(CONNECT_RETRY),
         },
         "scouting": {
+            # Nothing to scout for: do not make zenoh.open() wait the default 500 ms.
+            "delay": 0,
             "multicast": {"enabled": False},
             # Everyone connects to everyone already; gossip would only add duplicate
             # connection attempts (and reach for endpoints nobody configured).

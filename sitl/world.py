@@ -391,3 +391,47 @@ class ZenohWorld:
                 self._left.add(vid)
                 log.warning("agent %d left", vid)
         return None
+
+
+class WorldWatcher:
+    """The launcher's view of a running world: its latest :class:`WorldStatusMsg`.
+
+    A status seen means the world's subscribers are declared (it declares them before it
+    first reports), so a ``start`` sent after :meth:`wait` returned a status is heard.
+    """
+
+    def __init__(self, session: zenoh.Session, swarm: str) -> None:
+        self._changed = threading.Condition()
+        self._latest: WorldStatusMsg | None = None
+        self.dropped: Counter[str] = Counter()
+        self._sub = session.declare_subscriber(world_key(swarm), self._on_status)
+
+    def latest(self) -> WorldStatusMsg | None:
+        with self._changed:
+            return self._latest
+
+    def wait(
+        self, predicate: Callable[[WorldStatusMsg], bool], timeout_s: float
+    ) -> WorldStatusMsg | None:
+        """The first status (latest first) for which ``predicate`` holds, None on timeout."""
+        with self._changed:
+            ok = self._changed.wait_for(
+                lambda: self._latest is not None and predicate(self._latest), timeout_s
+            )
+            return self._latest if ok else None
+
+    def close(self) -> None:
+        with contextlib.suppress(zenoh.ZError):
+            self._sub.undeclare()
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode_world_status(sample.payload.to_bytes())
+            with self._changed:
+                if isinstance(msg, Rejected):
+                    self.dropped[msg.reason] += 1
+                else:
+                    self._latest = msg
+                    self._changed.notify_all()
+        except Exception:  # a callback must never raise into zenoh
+            log.exception("world watcher: error handling %s", sample.key_expr)

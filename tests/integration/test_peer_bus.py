@@ -179,6 +179,19 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
     assert _flat(later, "messages") == [_state(2, t_s=9.0)]
 
 
+def test_a_peer_that_starts_later_and_only_listens_is_reached(open_session):  # noqa: F811
+    """As the mock autopilot, which only listens: the others' connect retries must reach it."""
+    base = free_tcp_block(5)
+    bus = ZenohPeerBus(open_session(1, base, Participants(2).all), SWARM, 1, 2)
+    time.sleep(1.5)  # its first connection attempts fail: nobody listens yet
+    late = ZenohPeerBus(open_session(2, base, peers=()), SWARM, 2, 2)
+    try:
+        _drain_until(bus, lambda boxes: 2 in _flat(boxes, "joined"), timeout_s=3.0)
+    finally:
+        late.close()
+        bus.close()
+
+
 _PEER_SCRIPT = textwrap.dedent(
     """
     import sys, time, zenoh

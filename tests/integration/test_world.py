@@ -29,7 +29,7 @@ from flightsw.scenario_file import parse_scenario
 from flightsw.wire import decode_peer, encode
 from flightsw.zenoh_config import Participants
 from sitl.mock_autopilot.truth import TRUTH_SCHEMA_VERSION, TruthMsg, encode_truth
-from sitl.world import WorldModel, WorldStatusMsg, decode_world_status
+from sitl.world import WorldModel, WorldStatusMsg, WorldWatcher, decode_world_status
 from tests.conftest import ROOT
 from tests.integration.zenoh_support import free_tcp_block, open_session, poll  # noqa: F401
 
@@ -124,6 +124,7 @@ def world_run(tmp_path: Path, open_session):  # noqa: F811
     collector = Collector(session, "worldtest")
     ground = GroundStation(session, "worldtest")
     swarm = FakeSwarm(session, "worldtest")
+    watcher = WorldWatcher(session, "worldtest")
     started: list[subprocess.Popen] = []
 
     def start(*extra: str) -> subprocess.Popen:
@@ -136,7 +137,8 @@ def world_run(tmp_path: Path, open_session):  # noqa: F811
         started.append(proc)
         return proc
 
-    yield start, swarm, collector, ground
+    yield start, swarm, collector, ground, watcher
+    watcher.close()
     swarm.close()
     ground.close()
     for proc in started:
@@ -145,22 +147,19 @@ def world_run(tmp_path: Path, open_session):  # noqa: F811
         proc.communicate(timeout=5)
 
 
-def _wait_ready_and_start(collector: Collector, ground: GroundStation) -> float:
-    poll(
-        lambda: (s := collector.last_status()) is not None and s.vehicles_seen == 2,
-        15.0,
-        "the world to see both vehicles",
-    )
+def _wait_ready_and_start(watcher: WorldWatcher, ground: GroundStation) -> float:
+    status = watcher.wait(lambda s: s.vehicles_seen == 2, timeout_s=15.0)
+    assert status is not None and not status.started, watcher.latest()
     return ground.send("start").epoch_unix_s
 
 
 def test_world_senses_for_the_right_vehicle_and_writes_the_result_on_completion(
     world_run, tmp_path
 ):
-    start, swarm, collector, ground = world_run
+    start, swarm, collector, ground, watcher = world_run
     out_json = tmp_path / "result.json"
     proc = start("--json", str(out_json))
-    _wait_ready_and_start(collector, ground)
+    _wait_ready_and_start(watcher, ground)
     poll(lambda: len(collector.detections_of(1)) >= 5, 5.0, "returns for vehicle 1")
     assert collector.detections_of(2) == []
     for det in collector.detections_of(1):
@@ -192,10 +191,10 @@ def test_world_senses_for_the_right_vehicle_and_writes_the_result_on_completion(
 
 
 def test_world_writes_what_it_has_when_terminated(world_run, tmp_path):
-    start, _, collector, ground = world_run
+    start, _, collector, ground, watcher = world_run
     out_dir = tmp_path / "out"
     proc = start("--out", str(out_dir))
-    _wait_ready_and_start(collector, ground)
+    _wait_ready_and_start(watcher, ground)
     poll(
         lambda: (s := collector.last_status()).started and s.mission_time_s > 0.5,
         5.0,
