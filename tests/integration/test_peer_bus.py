@@ -83,7 +83,12 @@ def two_agents(open_session):  # noqa: F811
     b1 = ZenohPeerBus(s1, SWARM, 1, 2)
     b2 = ZenohPeerBus(s2, SWARM, 2, 2)
     poll(lambda: b1.alive_peers() == {2} and b2.alive_peers() == {1}, 5.0, "both alive")
+    # The raw session's puts reach only the subscribers it knows of: the agents' tokens,
+    # declared after their subscribers, tell it knows them all.
+    presence = GroundStation(raw, SWARM)
+    assert presence.wait_for_agents([1, 2], timeout_s=5.0)
     yield b1, b2, raw
+    presence.close()
     b1.close()
     b2.close()
 
