@@ -13,7 +13,7 @@ from pathlib import Path
 
 from flightsw.errors import UsageError
 from flightsw.wire import Command
-from flightsw.zenoh_config import Participants, add_zenoh_arguments, config_from_args
+from flightsw.zenoh_config import add_zenoh_arguments, session_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,8 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import zenoh
-
     from flightsw.peer_bus import GroundStation
 
     if args.scenario is not None:
@@ -53,11 +51,7 @@ def run(args: argparse.Namespace) -> int:
     if args.epoch is not None and args.command != "start":
         raise UsageError("--epoch goes with start only")
     wanted = range(1, size + 1) if args.target == 0 else [args.target]
-    who = Participants(size)
-    try:
-        session = zenoh.open(config_from_args(args, None, who.all))
-    except zenoh.ZError as exc:
-        raise UsageError(f"cannot start Zenoh: {exc}") from None
+    session = session_from_args(args, None, size)
     ground = GroundStation(session, swarm)
     try:
         if not ground.wait_for_agents(wanted, args.wait):

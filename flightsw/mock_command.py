@@ -42,6 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="(repeatable)"
     )
+    parser.add_argument(
+        "--zenoh-port",
+        type=int,
+        metavar="PORT",
+        help="loopback peers of a full-stack run: listen on PORT + n + 2, connect to the rest",
+    )
     parser.add_argument("--truth-rate", type=float, default=25.0, help="truth samples per s")
     parser.add_argument(
         "--speedup", type=float, default=1.0, help="simulation time per wall-clock time"
@@ -152,7 +158,7 @@ def build_config(args: argparse.Namespace):
 def _truth_publisher(args: argparse.Namespace, swarm: str, ids: list[int]):
     import zenoh
 
-    from flightsw.zenoh_config import endpoints_config
+    from flightsw.zenoh_config import Participants, endpoints_config, session_config
     from sitl.mock_autopilot.truth import ZenohTruthPublisher
 
     if args.no_truth:
@@ -161,7 +167,11 @@ def _truth_publisher(args: argparse.Namespace, swarm: str, ids: list[int]):
     if args.zenoh_config is None and not listen and not args.zenoh_connect:
         listen = ["tcp/127.0.0.1:7447"]
     try:
-        conf = endpoints_config(args.zenoh_config, listen, args.zenoh_connect)
+        if args.zenoh_port is not None and not args.zenoh_listen and not args.zenoh_connect:
+            who = Participants(len(ids))
+            conf = session_config(who.autopilot, args.zenoh_port, who.all, args.zenoh_config)
+        else:
+            conf = endpoints_config(args.zenoh_config, listen, args.zenoh_connect)
         return ZenohTruthPublisher(swarm, ids, conf)
     except (zenoh.ZError, OSError, ValueError) as exc:
         raise UsageError(f"cannot start Zenoh for ground truth: {exc}") from None

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from flightsw.errors import UsageError
 from flightsw.scenario_file import load_scenario
-from flightsw.zenoh_config import Participants, add_zenoh_arguments, config_from_args
+from flightsw.zenoh_config import Participants, add_zenoh_arguments, session_from_args
 
 log = logging.getLogger(__name__)
 
@@ -41,8 +41,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import zenoh
-
     from sitl.world import ZenohWorld
 
     scenario = load_scenario(args.scenario)
@@ -51,11 +49,8 @@ def run(args: argparse.Namespace) -> int:
     swarm = args.swarm or scenario.name
     if not swarm or any(c in swarm for c in "/*$?#"):
         raise UsageError(f"--swarm {swarm!r}: a non-empty name without / * $ ? #")
-    who = Participants(scenario.swarm.size)
-    try:
-        session = zenoh.open(config_from_args(args, who.world, who.all))
-    except zenoh.ZError as exc:
-        raise UsageError(f"cannot start Zenoh: {exc}") from None
+    n = scenario.swarm.size
+    session = session_from_args(args, Participants(n).world, n)
     stop = threading.Event()
 
     def _stop(signum: int, _frame: object) -> None:

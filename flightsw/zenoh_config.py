@@ -6,10 +6,10 @@ of the others, retrying in the background while they are not up yet. Numbers, fo
 ``n`` vehicles (see :class:`Participants`):
 
 ==========================  ===========
-ground station / launcher   0
 agent of vehicle ``id``     ``id`` (1..n)
 simulated world             n + 1
 mock autopilot              n + 2
+ground station / launcher   n + 3
 ==========================  ===========
 
 A participant that dies is noticed by its peers within about a second: on loopback the
@@ -33,8 +33,8 @@ from typing import Any
 
 from flightsw.errors import UsageError
 
-DEFAULT_BASE_PORT = 7450
-"""Clear of zenohd's 7447 and the multicast scouting port 7446."""
+DEFAULT_BASE_PORT = 7447
+"""Participant k listens on 7447 + k (k >= 1): 7447 itself stays free for a zenohd router."""
 LEASE_MS = 1000
 """A peer silent this long is declared dead (zenoh's default is 10 s)."""
 KEEP_ALIVES_PER_LEASE = 4
@@ -52,8 +52,6 @@ class Participants:
         if not 1 <= self.swarm_size <= 256:
             raise ValueError(f"swarm size {self.swarm_size} outside 1..256")
 
-    ground_station = 0
-
     def agent(self, vehicle_id: int) -> int:
         if not 1 <= vehicle_id <= self.swarm_size:
             raise ValueError(f"vehicle id {vehicle_id} outside 1..{self.swarm_size}")
@@ -68,8 +66,12 @@ class Participants:
         return self.swarm_size + 2
 
     @property
+    def ground_station(self) -> int:
+        return self.swarm_size + 3
+
+    @property
     def all(self) -> tuple[int, ...]:
-        return tuple(range(self.swarm_size + 3))
+        return tuple(range(1, self.swarm_size + 4))
 
 
 def endpoint(base_port: int, participant: int) -> str:
@@ -129,6 +131,25 @@ def session_config(
     return zenoh.Config.from_json5(json.dumps(loopback_settings(participant, base_port, peers)))
 
 
+def open_session(
+    participant: int | None,
+    swarm_size: int,
+    base_port: int = DEFAULT_BASE_PORT,
+    config_file: str | Path | None = None,
+):
+    """An open :class:`zenoh.Session` of ``participant`` in a run of ``swarm_size`` vehicles
+    (loopback default connecting to every other participant, or ``config_file``)."""
+    import zenoh
+
+    peers = Participants(swarm_size).all
+    if config_file is None and not (base_port >= 1 and base_port + max(peers) <= 65535):
+        raise UsageError(f"Zenoh base port {base_port}: ports out of range")
+    try:
+        return zenoh.open(session_config(participant, base_port, peers, config_file))
+    except zenoh.ZError as exc:
+        raise UsageError(f"cannot open the Zenoh session: {exc}") from None
+
+
 def endpoints_config(
     config_file: str | Path | None = None,
     listen: Sequence[str] | None = None,
@@ -171,7 +192,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
         help="Zenoh JSON5 config (router, several machines); default: loopback peers",
     )
     parser.add_argument(
-        "--zenoh-base-port",
+        "--zenoh-port",
         type=int,
         default=DEFAULT_BASE_PORT,
         metavar="PORT",
@@ -179,10 +200,6 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def config_from_args(args: argparse.Namespace, participant: int | None, peers: Sequence[int]):
-    """The session config the shared flags ask for (see :func:`add_zenoh_arguments`)."""
-    if args.zenoh_config is None:
-        top = args.zenoh_base_port + max([*peers, participant or 0])
-        if args.zenoh_base_port < 1 or top > 65535:
-            raise UsageError(f"--zenoh-base-port {args.zenoh_base_port}: ports out of range")
-    return session_config(participant, args.zenoh_base_port, peers, args.zenoh_config)
+def session_from_args(args: argparse.Namespace, participant: int | None, swarm_size: int):
+    """The open session the shared flags ask for (see :func:`add_zenoh_arguments`)."""
+    return open_session(participant, swarm_size, args.zenoh_port, args.zenoh_config)

@@ -73,7 +73,8 @@ class WorldStatusMsg(msgspec.Struct, frozen=True, kw_only=True, tag="world"):
     v: int = WIRE_VERSION
     t_unix_s: float
     started: bool
-    mission_time_s: float | None
+    t_s: float | None
+    """Mission time (None before the start)."""
     time_limit_s: float
     completed: bool
     done: bool
@@ -195,7 +196,7 @@ class WorldModel:
         return WorldStatusMsg(
             t_unix_s=t_unix_s,
             started=started,
-            mission_time_s=self.t_s,
+            t_s=self.t_s,
             time_limit_s=self.time_limit_s,
             completed=self.scorer.completed,
             done=False,

@@ -74,12 +74,13 @@ def _flat(inboxes, field: str) -> list:
 
 @pytest.fixture
 def two_agents(open_session):  # noqa: F811
-    """Buses of vehicles 1 and 2 of a 2-vehicle swarm, plus a raw session (participant 0)."""
-    base = free_tcp_block(5)
+    """Buses of vehicles 1 and 2 of a 2-vehicle swarm, and a raw session (the ground
+    station's participant number)."""
+    base = free_tcp_block(len(Participants(2).all) + 1)
     everyone = Participants(2).all
     s1 = open_session(1, base, everyone)
     s2 = open_session(2, base, everyone)
-    raw = open_session(0, base, everyone)
+    raw = open_session(Participants(2).ground_station, base, everyone)
     b1 = ZenohPeerBus(s1, SWARM, 1, 2)
     b2 = ZenohPeerBus(s2, SWARM, 2, 2)
     poll(lambda: b1.alive_peers() == {2} and b2.alive_peers() == {1}, 5.0, "both alive")
@@ -186,7 +187,7 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
 
 def test_a_peer_that_starts_later_and_only_listens_is_reached(open_session):  # noqa: F811
     """As the mock autopilot, which only listens: the others' connect retries must reach it."""
-    base = free_tcp_block(5)
+    base = free_tcp_block(len(Participants(2).all) + 1)
     bus = ZenohPeerBus(open_session(1, base, Participants(2).all), SWARM, 1, 2)
     time.sleep(1.5)  # its first connection attempts fail: nobody listens yet
     late = ZenohPeerBus(open_session(2, base, peers=()), SWARM, 2, 2)
@@ -213,7 +214,7 @@ _PEER_SCRIPT = textwrap.dedent(
 
 @pytest.mark.parametrize("how", ["SIGKILL", "SIGSTOP"])
 def test_a_lost_peer_is_reported_left_within_the_lease(open_session, how):  # noqa: F811
-    base = free_tcp_block(5)
+    base = free_tcp_block(len(Participants(2).all) + 1)
     bus = ZenohPeerBus(open_session(1, base, Participants(2).all), SWARM, 1, 2)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     peer = subprocess.Popen(
@@ -240,10 +241,11 @@ def test_a_lost_peer_is_reported_left_within_the_lease(open_session, how):  # no
 
 
 def test_ground_station_commands_status_and_presence(open_session):  # noqa: F811
-    base = free_tcp_block(6)
+    base = free_tcp_block(len(Participants(3).all) + 1)
     everyone = Participants(3).all
     clock = [1_000.0]
-    ground = GroundStation(open_session(0, base, everyone), SWARM, clock=lambda: clock[0])
+    session = open_session(Participants(3).ground_station, base, everyone)
+    ground = GroundStation(session, SWARM, clock=lambda: clock[0])
     buses = [ZenohPeerBus(open_session(i, base, everyone), SWARM, i, 3) for i in (1, 2, 3)]
     try:
         assert ground.wait_for_agents([1, 2, 3], timeout_s=5.0)
@@ -279,6 +281,6 @@ def test_ground_station_commands_status_and_presence(open_session):  # noqa: F81
 def test_the_loopback_file_is_what_the_default_builds():
     """configs/zenoh/peer_loopback.json5 documents the default: participant 1 of three."""
     from_file = zenoh.Config.from_file(str(ROOT / "configs" / "zenoh" / "peer_loopback.json5"))
-    built = session_config(1, 7450, Participants(3).all)
+    built = session_config(1, 7447, Participants(3).all)
     for key in ("mode", "listen", "connect", "scouting", "transport/link/tx"):
         assert json.loads(from_file.get_json(key)) == json.loads(built.get_json(key)), key

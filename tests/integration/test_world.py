@@ -119,7 +119,7 @@ def world_run(tmp_path: Path, open_session):  # noqa: F811
     """Start ``flightsw world`` and the fake swarm; everything is stopped at teardown."""
     scenario_path = tmp_path / "worldtest.toml"
     scenario_path.write_text(SCENARIO)
-    base = free_tcp_block(len(Participants(2).all))
+    base = free_tcp_block(len(Participants(2).all) + 1)
     session = open_session(Participants(2).autopilot, base, Participants(2).all)
     collector = Collector(session, "worldtest")
     ground = GroundStation(session, "worldtest")
@@ -130,7 +130,7 @@ def world_run(tmp_path: Path, open_session):  # noqa: F811
     def start(*extra: str) -> subprocess.Popen:
         proc = subprocess.Popen(
             [sys.executable, "-m", "flightsw", "world", str(scenario_path),
-             "--zenoh-base-port", str(base), *extra],
+             "--zenoh-port", str(base), *extra],
             cwd=ROOT, env=dict(os.environ, PYTHONUNBUFFERED="1"),
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         )  # fmt: skip
@@ -167,7 +167,7 @@ def test_world_senses_for_the_right_vehicle_and_writes_the_result_on_completion(
         assert det.range_m == pytest.approx(10.0, abs=1.0)
         assert det.bearing_rad == pytest.approx(math.pi / 2, abs=0.05)  # due east
     poll(
-        lambda: (s := collector.last_status()).started and s.mission_time_s > 0.3,
+        lambda: (s := collector.last_status()).started and s.t_s > 0.3,
         5.0,
         "a running status",
     )
@@ -196,7 +196,7 @@ def test_world_writes_what_it_has_when_terminated(world_run, tmp_path):
     proc = start("--out", str(out_dir))
     _wait_ready_and_start(watcher, ground)
     poll(
-        lambda: (s := collector.last_status()).started and s.mission_time_s > 0.5,
+        lambda: (s := collector.last_status()).started and s.t_s > 0.5,
         5.0,
         "half a second of mission",
     )
