@@ -18,6 +18,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("sim", "flightsw.sim_command", "fly a scenario in the simulator"),
     ("mock-autopilot", "flightsw.mock_command", "run N mock PX4 multicopters"),
     ("replay", "flightsw.replay_command", "replay a flight log through the decision code"),
+    ("agent", "flightsw.agent_command", "fly one vehicle of a swarm (MAVSDK + Zenoh)"),
     ("world", "flightsw.world_command", "the simulated world of a full-stack run"),
     ("command", "flightsw.command_command", "send a ground-station command to a swarm"),
 ]

@@ -67,7 +67,10 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
         world.close()
         session.close()
-    if args.out is not None:
+    if args.out is not None and len(result.series.t_s) == 0:
+        log.warning("the mission never started: only the metrics are written")
+        result.write_json(args.out / "result.json")
+    elif args.out is not None:
         result.save(args.out)
     if args.json is not None:
         result.write_json(args.json)
