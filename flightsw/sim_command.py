@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-obstacle", action="store_true", help="remove the obstacles (the lower bound)"
     )
-    parser.add_argument("--method", choices=["cpsr", "unique"], help="override method.name")
+    parser.add_argument("--method", choices=["cpsr", "unique", "orca"], help="override method.name")
     parser.add_argument("--seed", type=int, help="override method.seed")
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the metrics as JSON")
     parser.add_argument(

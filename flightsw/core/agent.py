@@ -50,6 +50,7 @@ from flightsw.core.coordination import (
 from flightsw.core.formation import formation_slots_fr_m
 from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.core.metrics import d_rms_from_radii_m
+from flightsw.core.orca import OrcaParams, orca_target
 from flightsw.core.paper_estimate import Motion, filter_motion
 from flightsw.core.planner import (
     PlannerParams,
@@ -116,6 +117,8 @@ class Mission:
     dedicated_leader: bool = False
     """The unique-leader baseline: vehicle 1 leads throughout, followers keep their slot
     relative to it, and its route clock waits for it after an avoidance."""
+    orca: OrcaParams | None = None
+    """Reactive ORCA toward fixed slots instead of plans (the orca baseline); None: off."""
     lambda_: float = 0.0
     """TPS regulariser of the registration: 0 is the optimal assignment."""
     reform: ReformParams = field(default_factory=ReformParams)
@@ -144,6 +147,7 @@ class Mission:
             reassign=scenario.method.name == "cpsr",
             dedicated_leader=scenario.method.name == "unique",
             lambda_=scenario.method.lambda_,
+            orca=OrcaParams() if scenario.method.name == "orca" else None,
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
                 bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
@@ -474,6 +478,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         needs_plan
         and threat is not None
         and phase not in (Phase.FORM_UP, Phase.ARRIVED)
+        and mission.orca is None
         and may_request(planning, t)
     ):
         request = _plan_request(state, planning, threat, tracker, live, pos, vel, go_time, t)
@@ -494,6 +499,11 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         outgoing = (repeat,)
         planning = broadcast(planning, t, repeat, state.vehicle_id)
 
+    if mission.orca is not None:
+        target_ne, target_vel_ne = orca_target(
+            own_ne, vel, target_ne, target_vel_ne, live.values(), confirmed, t,
+            mission.min_separation_m, mission.max_speed_m_s, mission.orca,
+        )  # fmt: skip
     target_ne, target_vel_ne, safety_active = _safety_filter(
         state, own_ne, target_ne, target_vel_ne, live, confirmed, t
     )
