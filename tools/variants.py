@@ -95,6 +95,10 @@ def _pct(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
+def _min_known(runs: list[dict], key: str) -> float | None:
+    return min((r[key] for r in runs if r[key] is not None), default=None)
+
+
 def summarise(variants: list[dict]) -> dict:
     out = {}
     for method in METHODS:
@@ -110,14 +114,8 @@ def summarise(variants: list[dict]) -> dict:
             "missions_with_collision": sum(r["collisions"] > 0 for r in runs),
             "safety_interventions": sum(r["safety_interventions"] for r in runs),
             "safety_interventions_median": _pct([r["safety_interventions"] for r in runs], 50),
-            "min_separation_m": min(
-                (r["min_separation_m"] for r in runs if r["min_separation_m"] is not None),
-                default=None,
-            ),
-            "min_obstacle_clearance_m": min(
-                (r["min_obstacle_clearance_m"] for r in runs if r["min_obstacle_clearance_m"]
-                 is not None), default=None,
-            ),  # fmt: skip
+            "min_separation_m": _min_known(runs, "min_separation_m"),
+            "min_obstacle_clearance_m": _min_known(runs, "min_obstacle_clearance_m"),
             "threat_raised": sum(r["threat_s"] is not None for r in runs),
         }
     return out
@@ -187,9 +185,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = [v for v in variants if v["drones"] == size]
         by_size[size] = {
             "variants": len(rows),
-            "wall_s": sum(
-                v[k]["sim_wall_s"] for v in rows for k in ("no_obstacle", *METHODS)
-            ),
+            "wall_s": sum(v[k]["sim_wall_s"] for v in rows for k in ("no_obstacle", *METHODS)),
         }
     print(
         f"{len(jobs)} missions in {wall:.1f} s wall on {args.workers} worker(s); "
