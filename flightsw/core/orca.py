@@ -109,7 +109,12 @@ def orca_velocity(
         sim.set_agent_pref_velocity(k, preferred)
     sim.do_step()
     v = sim.get_agent_velocity(0)
-    return float(v.x), float(v.y)
+    vn, ve = float(v.x), float(v.y)
+    if not (math.isfinite(vn) and math.isfinite(ve)):
+        # RVO2 divides by |w|, which is zero when a neighbour sits exactly on the vehicle
+        # with the same velocity: no direction is better, and the safety filter follows.
+        return limit_speed(preferred_ne_m_s[0], preferred_ne_m_s[1], max_speed_m_s)
+    return vn, ve
 
 
 def orca_neighbours(

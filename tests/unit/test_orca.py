@@ -148,3 +148,10 @@ def test_setpoint_leads_the_vehicle_by_one_period_of_the_orca_velocity():
     # Preferred: feed-forward 2 m/s plus the gain times 2 m of error, capped at 4 m/s.
     assert vel == pytest.approx([0.0, 2.0 + PARAMS.position_gain * 2.0])
     assert pos == pytest.approx([10.0, 20.0 + vel[1] * PARAMS.time_step_s])
+
+
+@pytest.mark.parametrize("cooperative", [False, True])
+def test_a_neighbour_on_top_of_the_vehicle_gives_a_finite_velocity(cooperative):
+    nb = OrcaNeighbour((0.0, 0.0), (1.0, 0.0), RADIUS_M, cooperative)
+    v = orca_velocity((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), [nb], RADIUS_M, 4.0, PARAMS)
+    assert all(math.isfinite(x) for x in v) and math.hypot(*v) <= 4.0 + 1e-6
