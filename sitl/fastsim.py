@@ -45,8 +45,10 @@ class FastSimOptions:
     """Run-time choices that are not part of the scenario."""
 
     remove_at_threat: int | None = None
-    """Vehicle id taken out of the flight (its agent silenced, the vehicle landed out of the
-    way) the moment the first threat is raised: the fault test of plan agreement."""
+    """Vehicle id whose agent falls silent the moment the first threat is raised (the fault
+    test of plan agreement); its vehicle holds where it is, as PX4 does on offboard loss."""
+    remove_at_s: tuple[int, float] | None = None
+    """``(vehicle id, t_s)``: the same, at a given time."""
     log_dir: Path | None = None
     """Write one flight log per vehicle here (``vehicle<id>.mcap``), log time = simulated."""
     scenario_toml: str | None = None
@@ -166,15 +168,18 @@ def _run(
             if d.phase is Phase.AVOID:
                 executed.setdefault(d.plan_epoch, set()).add(d.plan_proposer)
 
-        if (
-            options.remove_at_threat is not None
-            and active.all()
-            and any(d is not None and d.threat is not None and d.threat.raised for d in diags)
+        threatened = any(d is not None and d.threat is not None and d.threat.raised for d in diags)
+        if active.all() and (
+            (options.remove_at_threat is not None and threatened)
+            or (options.remove_at_s is not None and t >= options.remove_at_s[1])
         ):
-            gone = options.remove_at_threat - 1
+            vid = options.remove_at_threat or options.remove_at_s[0]  # type: ignore[index]
+            gone = vid - 1
             active[gone] = False
             bus.take_down(gone)
-            pos_sp[gone] = truth.pos_ned_m[gone] * [1.0, 1.0, 0.0]  # straight down
+            hold_ne = truth.pos_ned_m[gone].copy()  # PX4's offboard-loss failsafe: hold here
+        if not active.all():
+            pos_sp[gone] = hold_ne
             vel_sp[gone] = 0.0
         scorer.observe(
             t, truth.pos_ned_m, truth.vel_ned_m_s, truth.acc_ned_m_s2,

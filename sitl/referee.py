@@ -29,6 +29,8 @@ class Referee:
     completed_s: float | None = None
     depart_s: float | None = None
     min_separation_seen_m: float = math.inf
+    min_separation_to_lost_m: float = math.inf
+    """Closest a flying vehicle came to one no longer in the mission (3-D, m)."""
     min_obstacle_clearance_m: float = math.inf
     separation_violations: int = 0
     obstacle_violations: int = 0
@@ -83,6 +85,10 @@ class Referee:
             dists = pdist(pos)
             if not act.all():
                 rows, cols = np.triu_indices(n, k=1)
+                to_lost = np.where(act[rows] != act[cols], dists, np.inf)
+                self.min_separation_to_lost_m = min(
+                    self.min_separation_to_lost_m, float(to_lost.min())
+                )
                 dists = np.where(act[rows] & act[cols], dists, np.inf)
             self.min_separation_seen_m = min(self.min_separation_seen_m, float(dists.min()))
             violating = dists < self.min_separation_m

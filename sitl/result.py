@@ -43,6 +43,8 @@ class SimMetrics:
     re-formation happened)."""
     min_separation_m: float | None
     min_obstacle_clearance_m: float | None
+    min_separation_to_lost_m: float | None
+    """Closest approach to a vehicle taken out of the mission (None: none was)."""
     collisions: int
     separation_violations: int
     obstacle_violations: int

@@ -194,6 +194,7 @@ class MissionScorer:
             reform_time_s=_since(self.restored_s, _earliest(perception.first_detection_s)),
             min_separation_m=referee.min_separation_seen_m if n > 1 and self._t else None,
             min_obstacle_clearance_m=referee.min_obstacle_clearance_m if k and self._t else None,
+            min_separation_to_lost_m=_finite(referee.min_separation_to_lost_m),
             collisions=referee.collisions,
             separation_violations=referee.separation_violations,
             obstacle_violations=referee.obstacle_violations,
@@ -253,3 +254,7 @@ class MissionScorer:
             first_held_s=_first_times(perception.first_held_by, n),
         )
         return SimResult(metrics, series)
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None

@@ -182,7 +182,11 @@ class WorldModel:
 
         self.phases = tuple(states[i].phase if i in states else "" for i in ids)
         slots = [states[i].slot if i in states else i - 1 for i in ids]
-        holders = [i for i in ids if i in states and states[i].slot == 0]
+        holders = [
+            i
+            for i in ids
+            if i in states and states[i].slot == 0 and (active_ids is None or i in active_ids)
+        ]
         self.leader_id = min(holders) if holders else 0
         active = np.array([active_ids is None or i in active_ids for i in ids], dtype=bool)
         self.d_rms_m = self.scorer.observe(
@@ -203,6 +207,7 @@ class WorldModel:
             vehicles_seen=vehicles_seen,
             min_separation_m=_finite_or_none(referee.min_separation_seen_m),
             min_obstacle_clearance_m=_finite_or_none(referee.min_obstacle_clearance_m),
+            min_separation_to_lost_m=_finite_or_none(referee.min_separation_to_lost_m),
             d_rms_m=_finite_or_none(self.d_rms_m),
             leader_id=self.leader_id,
             collisions=referee.collisions,

@@ -48,6 +48,7 @@ from flightsw.core.coordination import (
     to_broadcast,
 )
 from flightsw.core.formation import formation_slots_fr_m
+from flightsw.core.membership import slots_without_lost, stopping_point_ne_m
 from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.core.metrics import d_rms_from_radii_m
 from flightsw.core.orca import OrcaParams, orca_target
@@ -468,6 +469,8 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         registration = _register(state, planning.adopted, registration, live, go_time, t)
         own = registration.slot_of(state.vehicle_id) if registration is not None else None
         slot = own if own is not None else slot
+    elif mission.reassign and phase in (Phase.CRUISE, Phase.REFORM) and go_time is not None:
+        slot = _slot_without_lost(state, slot, live)
     if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
         lag = _leader_lag(state, phase, lag, own_ne, go_time, t)
     ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, slot, go_time, t, lag, live)
@@ -562,6 +565,16 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
 
 
+def _slot_without_lost(state: AgentState, slot: int, live: Mapping[int, StateMsg]) -> int:
+    """After a vehicle is lost, the live ones fill the front slots, the apex first
+    (:mod:`flightsw.core.membership`); nothing changes while the live vehicles already hold
+    exactly those slots, so this settles after one exchange of states."""
+    held = {state.vehicle_id: slot, **{vid: m.slot for vid, m in live.items()}}
+    if sorted(held.values()) == list(range(len(held))):
+        return slot
+    return slots_without_lost(held, state.mission.slots_fr_m)[state.vehicle_id]
+
+
 def _route_done(
     state: AgentState, live: Mapping[int, StateMsg], go_time: float, lag_s: float, t: float
 ) -> bool:
@@ -637,8 +650,8 @@ def _safety_filter(
     confirmed: list[Track],
     t: float,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
-    """Pass the setpoint through the safety filter against live peers and the confirmed
-    tracks (predicted to ``t``)."""
+    """Pass the setpoint through the safety filter against live peers, peers gone silent
+    (where they stop) and the confirmed tracks (predicted to ``t``)."""
     mission = state.mission
     params = mission.safety
     keep_peer = mission.min_separation_m + params.margin_m
@@ -657,6 +670,13 @@ def _safety_filter(
     for track in confirmed:
         x = track.x.tolist()
         neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), track.radius_m + keep_peer))
+    for vid, m in state.peers.items():
+        # A peer gone silent holds where its autopilot stopped it (offboard-loss failsafe).
+        if vid not in live:
+            (pn, pe, _), (vn, ve, _) = m.pos_ned_m, m.vel_ned_m_s
+            stop = stopping_point_ne_m((pn, pe), (vn, ve), mission.route.accel_m_s2)
+            if abs(stop[0] - on) < reach and abs(stop[1] - oe) < reach:
+                neighbours.append(Neighbour(stop, (0.0, 0.0), keep_peer))
     if not neighbours:
         return target_ne, target_vel_ne, False
     own = (own_ne[0], own_ne[1])

@@ -67,3 +67,14 @@ def test_an_obstacle_that_turns_mid_plan_triggers_a_new_plan():
     assert m.plan_epochs >= 2
     assert m.plan_disagreements == 0
     assert_safe(m, s)
+
+
+@pytest.mark.parametrize("lost", [1, 2])
+def test_a_vehicle_lost_in_cruise_holds_and_the_others_fill_the_front_clear_of_it(lost):
+    s = scenario("demo_v3").without_obstacles()
+    r = run_fast(s, FastSimOptions(remove_at_s=(lost, 15.0)))
+    m = r.metrics
+    assert m.completed and m.collisions == 0
+    assert m.min_separation_to_lost_m >= s.swarm.min_separation_m
+    after = r.series.leader_id[r.series.t_s > 20.0]
+    assert lost not in set(after.tolist()) and (after > 0).all()  # the apex is held
