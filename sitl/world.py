@@ -207,7 +207,6 @@ class WorldModel:
             vehicles_seen=vehicles_seen,
             min_separation_m=_finite_or_none(referee.min_separation_seen_m),
             min_obstacle_clearance_m=_finite_or_none(referee.min_obstacle_clearance_m),
-            min_separation_to_lost_m=_finite_or_none(referee.min_separation_to_lost_m),
             d_rms_m=_finite_or_none(self.d_rms_m),
             leader_id=self.leader_id,
             collisions=referee.collisions,
