@@ -11,7 +11,6 @@ result JSON and the plots.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import os
 import signal
@@ -25,6 +24,8 @@ from typing import Literal
 from flightsw.core.config import Scenario
 from flightsw.errors import UsageError
 from flightsw.scenario_file import write_scenario_json
+from sitl.figures import Run, render_all
+from sitl.log_metrics import merge_into_result
 from sitl.progress import Progress
 
 log = logging.getLogger(__name__)
@@ -186,8 +187,18 @@ class Stack:
             session.close()
         result.exit_codes = {name: p.popen.returncode for name, p in self.procs.items()}
         if self.result_path.exists():
-            result.metrics = json.loads(self.result_path.read_text())
+            logs = sorted((self.out / "agents").glob("agent*.mcap"))
+            result.metrics = merge_into_result(self.result_path, logs)
+            self._figures(progress)
         return result
+
+    def _figures(self, progress: Progress) -> None:
+        if not (self.out / "series.npz").exists():
+            return
+        try:
+            render_all([Run.load(self.out)], self.out / "figures")
+        except Exception as exc:  # plots are a convenience; the result is already written
+            progress.say(f"figures not written: {exc}")
 
     def _fly(self, gcs, progress: Progress) -> str:
         opts = self.options

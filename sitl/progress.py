@@ -70,6 +70,8 @@ class Progress:
         self.title = title
         self.size = size
         self.console = console or Console(file=sys.stdout)
+        if not self.console.is_terminal:
+            self.console.width = 200  # one line per update in a log file or pipe
         self._live: Live | None = None
         self._last_line_s = 0.0
 
