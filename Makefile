@@ -6,8 +6,8 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test lint bench clean
 
-run: $(STAMP)  ## the 3-drone paper scenario
-	$(BIN)/flightsw sim configs/scenarios/paper_v3.toml --fast --out runs/paper_v3 --json runs/paper_v3/result.json
+run: $(STAMP)  ## the 3-drone paper scenario, full stack (mock autopilots, world, 3 agents)
+	$(BIN)/flightsw sim configs/scenarios/paper_v3.toml --out runs/paper_v3
 
 test: $(STAMP)  ## lint and the whole test suite
 	$(BIN)/ruff check .
