@@ -15,6 +15,7 @@ from pathlib import Path
 
 from flightsw.errors import UsageError
 from flightsw.scenario_file import load_scenario
+from flightsw.zenoh_config import add_zenoh_arguments
 
 log = logging.getLogger(__name__)
 
@@ -42,19 +43,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--connect-timeout", type=float, default=20.0, help="seconds to wait for the autopilot"
-    )
-
-
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
-    """Zenoh flags shared by every command that joins the swarm's bus."""
-    parser.add_argument(
-        "--zenoh-config", type=Path, help="Zenoh JSON5 config (default: peers on loopback)"
-    )
-    parser.add_argument(
-        "--zenoh-port",
-        type=int,
-        default=7447,
-        help="base TCP port of the default loopback peers (default: %(default)s)",
     )
 
 

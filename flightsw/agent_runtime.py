@@ -47,31 +47,14 @@ from flightsw.core.agent import (
     step,
 )
 from flightsw.core.config import Scenario
-from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
+from flightsw.core.messages import PlanMsg, StateMsg
 from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
+from flightsw.peer_bus import PeerBus
 from flightsw.wire import AgentStatusMsg, CommandMsg, Stage
 
 log = logging.getLogger(__name__)
 
 StopAction = Literal["hold", "land"]
-
-
-class Inbox(Protocol):
-    messages: tuple[object, ...]
-    own_detections: tuple[DetectionMsg, ...]
-    commands: tuple[CommandMsg, ...]
-    joined: tuple[int, ...]
-    left: tuple[int, ...]
-
-
-class PeerBus(Protocol):
-    def publish(self, msg: StateMsg | DetectionMsg | PlanMsg) -> None: ...
-
-    def publish_status(self, msg: AgentStatusMsg) -> None: ...
-
-    def drain(self) -> Inbox: ...
-
-    def close(self) -> None: ...
 
 
 class FlightLog(Protocol):

@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--mavlink-port", type=int, default=14540, help="MAVLink UDP port of vehicle 1"
     )
     stack.add_argument("--gcs-port", type=int, default=14550, help="the mock's GCS UDP port")
-    from flightsw.agent_command import add_zenoh_arguments
+    from flightsw.zenoh_config import add_zenoh_arguments
 
     add_zenoh_arguments(stack)
 

@@ -7,7 +7,6 @@ import json
 import os
 import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -25,6 +24,7 @@ from sitl.fastsim import run_fast
 from sitl.launcher import StackOptions, run_stack
 from tests.conftest import ROOT, SCENARIOS
 from tests.integration.conftest import free_udp_block
+from tests.integration.zenoh_support import free_tcp_block
 
 pytestmark = pytest.mark.slow
 
@@ -35,22 +35,6 @@ EXPECTED_CHANNELS = {
     "/flightsw/diagnostics",
     "/flightsw/events",
 }
-
-
-def free_tcp_block(n: int, attempts: int = 200) -> int:
-    for _ in range(attempts):
-        base = random.randint(20000, 60000)
-        ok = True
-        for k in range(n):
-            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-                try:
-                    s.bind(("127.0.0.1", base + k))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return base
-    raise RuntimeError(f"no block of {n} free TCP ports")
 
 
 def stack_options(scenario, out: Path, **extra) -> StackOptions:
