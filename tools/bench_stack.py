@@ -130,7 +130,7 @@ def _machine_busy_s() -> tuple[float, float]:
     return (total - idle) / CLK_TCK, total / CLK_TCK
 
 
-@dataclass
+@dataclass(eq=False)  # a Thread must stay hashable
 class CpuMonitor(threading.Thread):
     """Samples the CPU of the stack's processes (and their children) and of the machine.
 
@@ -203,6 +203,9 @@ LOOP_KEYS = (
     "step_p99_ms",
     "step_max_ms",
     "cpu_percent",
+    "cpu_percent_proc",
+    "planner_cpu_percent",
+    "plans",
     "late_ticks",
     "setpoints",
 )
@@ -220,15 +223,25 @@ def agent_rows(out: Path) -> list[dict]:
             row |= {k: v for k, v in stopped[-1].fields.items() if isinstance(v, int | float)}
         if planner:
             row["plan_latency_ms"] = list(planner[-1].fields.get("plan_latency_ms", []))
+            row["plans"] = len(row["plan_latency_ms"])
+        # The log time of a tick is taken just after its setpoint went out: the worst gaps
+        # between ticks, with the mission time and phase, say when the loop stalled.
         times = np.asarray(flight.tick_log_time_ns, dtype=float) / 1e9
         if len(times) > 1:
-            row["tick_log_interval_max_ms"] = float(np.max(np.diff(times)) * 1000.0)
+            gaps_ms = np.diff(times) * 1000.0
+            worst = np.argsort(gaps_ms)[::-1][:5]
+            row["worst_tick_gaps"] = [
+                {"t_s": flight.ticks[k + 1][0].t_s, "gap_ms": float(gaps_ms[k]),
+                 "phase": flight.ticks[k + 1][1].diagnostics.phase.value}
+                for k in worst
+            ]  # fmt: skip
         rows.append(row)
     return sorted(rows, key=lambda r: r["vehicle"])
 
 
 def aggregate(rows: list[dict]) -> dict:
-    """Over all agents: the worst p99 and max, the median of the p50s, the mean CPU."""
+    """Over all agents: the worst p99 and max, the median of the p50s, the mean CPU, the
+    total of the counts."""
     agg: dict = {}
     for key in LOOP_KEYS:
         values = [r[key] for r in rows if key in r]
@@ -236,13 +249,15 @@ def aggregate(rows: list[dict]) -> dict:
             continue
         if key.endswith("_p50_ms"):
             agg[key] = float(np.median(values))
-        elif key == "cpu_percent":
+        elif "cpu_percent" in key:
             agg[key] = float(np.mean(values))
-        elif key in ("late_ticks", "setpoints"):
+        elif key in ("late_ticks", "setpoints", "plans"):
             agg[key] = int(sum(values))
         else:
             agg[key] = float(max(values))  # p99 / max: the worst agent
-    agg["agents_that_planned"] = sum("setpoint_interval_planning_p50_ms" in r for r in rows)
+    agg["agents_with_planning_setpoints"] = sum(
+        "setpoint_interval_planning_p50_ms" in r for r in rows
+    )
     return agg
 
 
@@ -335,12 +350,13 @@ def print_run(run: dict) -> None:
     print(f"\n{run['scenario']} ({run['drones']} drones): ok={run['ok']} "
           f"completed={m['completed']} mission {_f(m['mission_time_s'])} s, "
           f"collisions {m['collisions']}, min separation {_f(m['min_separation_m'], '{:.2f}')} m, "
-          f"plan epochs {m['plan_epochs']}, wall {run['wall_s']:.0f} s"
+          f"wall {run['wall_s']:.0f} s"
           + (f"  FAILURE: {run['failure']}" if run["failure"] else ""))  # fmt: skip
     head = (f"{'agent':>6} | {'setpoint interval ms':^20} | {'while planning ms':^20} | "
-            f"{'peer age ms':^11} | {'step ms':^11} | {'CPU %':^13} | late")  # fmt: skip
+            f"{'peer age ms':^11} | {'step ms':^11} | {'CPU %':^13} | plans | late")  # fmt: skip
     sub = (f"{'':>6} | {'p50':>6}{'p99':>7}{'max':>7} | {'p50':>6}{'p99':>7}{'max':>7} | "
-           f"{'p50':>5}{'p99':>6} | {'p50':>5}{'p99':>6} | {'agent':>6}{'plan':>7} |")  # fmt: skip
+           f"{'p50':>5}{'p99':>6} | {'p50':>5}{'p99':>6} | {'agent':>6}{'plan':>7} |"
+           "       |")  # fmt: skip
     print(head)
     print(sub)
     for r in [*run["agents"], {"vehicle": "all", **run["aggregate"]}]:
@@ -353,8 +369,8 @@ def print_run(run: dict) -> None:
             f"{_f(r.get('setpoint_interval_planning_max_ms')):>7} | "
             f"{_f(r.get('peer_state_age_p50_ms')):>5}{_f(r.get('peer_state_age_p99_ms')):>6} | "
             f"{_f(r.get('step_p50_ms'), '{:.2f}'):>5}{_f(r.get('step_p99_ms'), '{:.2f}'):>6} | "
-            f"{_f(r.get('cpu_percent_proc', r.get('cpu_percent'))):>6}"
-            f"{_f(r.get('planner_cpu_percent')):>7} | {r.get('late_ticks', '-')}"
+            f"{_f(r.get('cpu_percent_proc')):>6}{_f(r.get('planner_cpu_percent')):>7} | "
+            f"{r.get('plans', '-'):>5} | {r.get('late_ticks', '-')}"
         )
     c = run["cpu_percent"]
     procs = c["processes"]
@@ -371,8 +387,12 @@ def print_run(run: dict) -> None:
         if key_p99 in a:
             good = a[key_p99] <= AIM_P99_MS and a[key_max] <= AIM_MAX_MS
             verdict.append(f"{label} {'meets' if good else 'MISSES'} the aim")
-    if a["agents_that_planned"] == 0:
+    if a["agents_with_planning_setpoints"] == 0:
         verdict.append("NO agent planned (no setpoint_interval_planning_*)")
+    worst = sorted((g["gap_ms"], g["t_s"], g["phase"], r["vehicle"]) for r in run["agents"]
+                   for g in r.get("worst_tick_gaps", []))[::-1][:5]  # fmt: skip
+    gaps = [f"{gap:.0f} ms (agent {v}, t={t:.1f} s, {phase})" for gap, t, phase, v in worst]
+    print("worst gaps between ticks: " + ", ".join(gaps))
     print(f"aim p99 <= {AIM_P99_MS:.0f} ms, max <= {AIM_MAX_MS:.0f} ms: {'; '.join(verdict)}")
 
 
