@@ -26,6 +26,7 @@ import contextlib
 import logging
 import math
 import multiprocessing
+import os
 import signal
 import time
 from collections.abc import Callable
@@ -133,13 +134,29 @@ def _warm_up() -> None:
     """Run in the planner process at start: imports done before the first plan is needed."""
 
 
+PLANNER_NICENESS = 10
+"""The planner process yields the CPU to the control loops: when the whole swarm plans at
+once on a small computer (or 8 vehicles share 2 cores in SITL), a planner at the loops'
+priority stalls the setpoint stream for hundreds of milliseconds; a plan late by as much
+still arrives seconds before the danger zone."""
+
+
+def _lower_priority() -> None:
+    """Initializer of the planner process."""
+    if hasattr(os, "nice"):
+        with contextlib.suppress(OSError):
+            os.nice(PLANNER_NICENESS)
+
+
 class Planner:
     """The GA in its own process: one plan at a time, the newest request wins."""
 
     def __init__(self, params: PlannerParams) -> None:
         self.params = params
         # spawn, not fork: the parent holds MAVSDK's and Zenoh's native threads.
-        self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        self._pool = ProcessPoolExecutor(
+            1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority
+        )
         self._pending: Future | None = None
         self._queued: PlanRequest | None = None
         self.latency_ms: list[float] = []
@@ -364,7 +381,9 @@ class AgentRuntime:
                     sp = out.setpoint
                     await self._send(sp.pos_ned_m, sp.vel_ned_m_s, sp.yaw_rad)
                     self.stats.planning_ticks.append(
-                        planner.busy or out.diagnostics.phase is Phase.AVOID
+                        planner.busy
+                        or inputs.own_plan is not None  # it finished since the last setpoint
+                        or out.diagnostics.phase is Phase.AVOID
                     )
                 if k % publish_every == 0:
                     self.bus.publish(out.state_msg)

@@ -112,6 +112,14 @@ def _proc_cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def _proc_nice(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[16])
+    except OSError:
+        return None
+
+
 def _children(pid: int) -> list[int]:
     kids: list[int] = []
     with contextlib.suppress(OSError):
@@ -143,6 +151,8 @@ class CpuMonitor(threading.Thread):
     period_s: float = 0.5
     procs: dict[int, tuple[str, float, float, float, float]] = field(default_factory=dict)
     """pid -> (label, first seen s, first cpu s, last seen s, last cpu s)"""
+    nice: dict[str, int] = field(default_factory=dict)
+    """label -> the highest niceness seen (the planner process lowers its own priority)"""
     machine: list[tuple[float, float]] = field(default_factory=list)
     loadavg: list[float] = field(default_factory=list)
 
@@ -160,6 +170,9 @@ class CpuMonitor(threading.Thread):
                 cpu = _proc_cpu_s(pid)
                 if cpu is None:
                     continue
+                nice = _proc_nice(pid)
+                if nice is not None:
+                    self.nice[label] = max(nice, self.nice.get(label, nice))
                 first = self.procs.get(pid, (label, now, cpu, now, cpu))
                 self.procs[pid] = (label, first[1], first[2], now, cpu)
         busy, _ = _machine_busy_s()
@@ -315,6 +328,7 @@ def run_one(name: str, scenario: Scenario, out: Path) -> dict:
             "others_on_machine": machine - ours,
             "loadavg_1min_max": max(monitor.loadavg, default=float("nan")),
             "cores": os.cpu_count(),
+            "niceness": monitor.nice,
         },
     }
 
