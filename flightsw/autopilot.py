@@ -46,6 +46,8 @@ class Autopilot(Protocol):
 
     async def prepare(self, origin_lla: tuple[float, float, float], timeout_s: float) -> None: ...
 
+    async def apply_limits(self, max_speed_m_s: float, max_accel_m_s2: float) -> None: ...
+
     async def take_off(self, altitude_m: float, timeout_s: float) -> None: ...
 
     async def start_offboard(self, timeout_s: float) -> None: ...
@@ -118,12 +120,14 @@ class MavsdkAutopilot:
             )
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
+        from mavsdk.asyncio.plugins.param import ParamAsync
         from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
         self._action = ActionAsync(self._system)
         self._offboard = OffboardAsync(self._system)
         self._telemetry = TelemetryAsync(self._system)
-        self._plugins = [self._offboard, self._action, self._telemetry]
+        self._param = ParamAsync(self._system)
+        self._plugins = [self._offboard, self._action, self._telemetry, self._param]
         log.info("autopilot found on %s", self.url)
 
     async def prepare(self, origin_lla: tuple[float, float, float], timeout_s: float) -> None:
@@ -191,6 +195,22 @@ class MavsdkAutopilot:
                     await asyncio.sleep(0.05)  # telemetry arrives at 50 Hz; poll its cache
         except TimeoutError:
             raise AutopilotError(f"{what}: not done within {timeout_s:g} s") from None
+
+    async def apply_limits(self, max_speed_m_s: float, max_accel_m_s2: float) -> None:
+        """Make the autopilot's own limits the swarm's: PX4 flies a far position setpoint at
+        up to ``MPC_XY_VEL_MAX`` (12 m/s by default), faster than the plans and the safety
+        filter assume. Raises :class:`AutopilotError` if the autopilot refuses."""
+        from mavsdk.asyncio.plugins.param import ParamError
+
+        for name, value in (("MPC_XY_VEL_MAX", max_speed_m_s), ("MPC_ACC_HOR", max_accel_m_s2)):
+            try:
+                await asyncio.wait_for(self._param.set_param_float(name, float(value)), 5.0)
+            except (ParamError, TimeoutError) as exc:
+                raise AutopilotError(
+                    f"autopilot refused {name} = {value:g} ({exc}): the swarm's speed "
+                    "limits would not hold; allow the parameter or change the scenario"
+                ) from None
+        log.info("MPC_XY_VEL_MAX = %g m/s, MPC_ACC_HOR = %g m/s^2", max_speed_m_s, max_accel_m_s2)
 
     async def take_off(self, altitude_m: float, timeout_s: float) -> None:
         """Arm and climb straight up to ``altitude_m`` above the swarm origin."""

@@ -124,6 +124,9 @@ def test_demo_v3_full_stack_flies_like_the_fast_simulator_and_logs(tmp_path):
     assert m["leader_changes"] == fast.leader_changes
     assert abs(m["mission_time_s"] - fast.mission_time_s) <= 0.1 * fast.mission_time_s
     assert garbage.sent > 100
+    # The autopilots fly at the swarm's limits (MPC_XY_VEL_MAX set by the agents).
+    vel = np.load(options.out_dir / "series.npz")["vel_ned_m_s"]
+    assert np.hypot(vel[..., 0], vel[..., 1]).max() <= 1.1 * scenario.swarm.max_speed_m_s
     logs = _flight_logs(options.out_dir)
     assert sorted(logs) == [1, 2, 3]
     dropped_total = 0
