@@ -481,6 +481,11 @@ def _fox_numbers(title: str, names: str) -> dict[str, Any]:
     return _fox_object(title, {n: {"type": "number"} for n in names})
 
 
+def _fox_unused(title: str) -> dict[str, Any]:
+    """A primitive list the scene never fills (always written, empty: Foxglove requires it)."""
+    return {"type": "array", "maxItems": 0, "items": {"title": title, "type": "object"}}
+
+
 _FOX_TIME = {
     "type": "object",
     "title": "time",
@@ -565,9 +570,14 @@ SCENE_UPDATE_SCHEMA: dict[str, Any] = _fox_object(
                     "lifetime": _FOX_DURATION,
                     "frame_locked": {"type": "boolean"},
                     "metadata": {"type": "array", "items": _FOX_KEY_VALUE},
+                    "arrows": _fox_unused("foxglove.ArrowPrimitive"),
+                    "cubes": _fox_unused("foxglove.CubePrimitive"),
                     "spheres": {"type": "array", "items": _FOX_SPHERE},
                     "cylinders": {"type": "array", "items": _FOX_CYLINDER},
+                    "lines": _fox_unused("foxglove.LinePrimitive"),
+                    "triangles": _fox_unused("foxglove.TriangleListPrimitive"),
                     "texts": {"type": "array", "items": _FOX_TEXT},
+                    "models": _fox_unused("foxglove.ModelPrimitive"),
                 },
             ),
         },

@@ -1,6 +1,10 @@
 """The paper's figures from a run: traces, snapshots, pairwise distances, d_rms and leader
 over time, mission-time bars. Input: one or more run directories, each holding the
 ``result.json`` and ``series.npz`` that the fast simulator and the full stack's world write.
+
+When the run has flight logs (``agents/*.mcap``, as the full stack writes them), the formation
+figure adds what each vehicle itself saw: its d_rms beside the ground truth, the E_TPS and
+temperature of its registrations and the leader it believed in.
 """
 
 from __future__ import annotations
@@ -8,6 +12,8 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import re
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,9 +21,15 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import msgspec
 import numpy as np
+import zstandard
 from matplotlib.patches import Circle
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
 
+from flightsw.flightlog import DIAGNOSTICS_TOPIC, HEADER_TOPIC
 from sitl.result import SimSeries
 
 PAPER_MISSION_TIME_S = {"no obstacle": 166.0, "3-CPSR": 181.0, "8-CPSR": 198.0, "Unique": 213.0}
@@ -25,17 +37,115 @@ SNAPSHOT_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 
 @dataclass(frozen=True)
+class AgentTrace:
+    """One vehicle's own view over time, from its flight log's diagnostics (``(T,)`` each)."""
+
+    vehicle_id: int
+    t_s: np.ndarray
+    """Mission time of each tick, s."""
+    d_rms_m: np.ndarray
+    """d_rms as this vehicle computed it from what it knew, m."""
+    e_tps: np.ndarray
+    """E_TPS of its last registration (dimensionless; 0 for λ = 0)."""
+    temperature_m2: np.ndarray
+    """Final annealing temperature of its last registration, m² (0 for λ = 0)."""
+    leader_id: np.ndarray
+    """The leader it believed in (0: none yet)."""
+    plan_epoch: np.ndarray
+    """Epoch of the plan it had adopted (0: none)."""
+    registration_lambda: float
+    """The scenario's λ (method.lambda) as logged."""
+    truncated: bool
+    """The log was not closed (the process was killed): the trace ends at its last flush."""
+
+
+_TORN = (McapError, ValueError, struct.error, EOFError, zstandard.ZstdError)
+
+
+def _num(v: object) -> float:
+    return float(v) if not isinstance(v, str) else float(v.replace("Infinity", "inf"))
+
+
+def read_agent_trace(path: Path) -> AgentTrace:
+    """The diagnostics channel of one flight log (closed or torn), without decoding the
+    rest of the file: a few hundred ms for a 3-minute flight."""
+    topics: dict[int, str] = {}
+    header: dict | None = None
+    rows: list[dict] = []
+    truncated = True
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = topics.get(record.channel_id)
+                    if topic == DIAGNOSTICS_TOPIC:
+                        rows.append(msgspec.json.decode(record.data))
+                    elif topic == HEADER_TOPIC and header is None:
+                        header = msgspec.json.decode(record.data)
+            truncated = False
+        except _TORN:
+            pass
+    if header is None:
+        raise ValueError(f"{path}: not a flight log (no header)")
+
+    def column(key: str, dtype=float) -> np.ndarray:
+        if dtype is float:
+            return np.array([_num(r.get(key, math.nan)) for r in rows], dtype=float)
+        return np.array([r.get(key, 0) for r in rows], dtype=dtype)
+
+    method = header["scenario"].get("method", {})
+    return AgentTrace(
+        vehicle_id=int(header["vehicle_id"]),
+        t_s=column("t_s"),
+        d_rms_m=column("d_rms_m"),
+        e_tps=column("e_tps"),
+        temperature_m2=column("temperature"),
+        leader_id=column("leader_id", int),
+        plan_epoch=column("plan_epoch", int),
+        registration_lambda=float(method.get("lambda", 0.0)),
+        truncated=truncated,
+    )
+
+
+_STAMPED = re.compile(r"agent(\d+)-(\d{8}T\d{6})$")
+
+
+def find_agent_logs(log_dir: Path) -> list[Path]:
+    """The flight log of each vehicle in ``log_dir``: ``agentN-STAMP.mcap`` as the agent
+    names them (the newest of each vehicle) or ``vehicleN.mcap`` as the fast simulator
+    does; what-if logs (``*.whatif.mcap``) are left out."""
+    newest: dict[int, tuple[str, Path]] = {}
+    for p in sorted(log_dir.glob("*.mcap")):
+        if p.name.endswith(".whatif.mcap"):
+            continue
+        m = _STAMPED.match(p.stem) or re.match(r"vehicle(\d+)$", p.stem)
+        if m is None:
+            continue
+        vid, stamp = int(m.group(1)), (m.group(2) if m.lastindex == 2 else "")
+        if vid not in newest or stamp >= newest[vid][0]:
+            newest[vid] = (stamp, p)
+    return [newest[v][1] for v in sorted(newest)]
+
+
+@dataclass(frozen=True)
 class Run:
     name: str
     metrics: dict
     series: SimSeries
+    agents: tuple[AgentTrace, ...] = ()
+    """What each vehicle logged (empty: the run has no flight logs)."""
 
     @classmethod
-    def load(cls, run_dir: Path) -> Run:
+    def load(cls, run_dir: Path, log_dir: Path | None = None) -> Run:
+        """A run directory; flight logs from ``log_dir`` (default ``run_dir/agents``)."""
         metrics = json.loads((run_dir / "result.json").read_text())
         with np.load(run_dir / "series.npz") as data:
             series = SimSeries(**{k: data[k] for k in data.files})
-        return cls(f"{metrics['method']} ({metrics['drones']} drones)", metrics, series)
+        logs = find_agent_logs(log_dir if log_dir is not None else run_dir / "agents")
+        agents = tuple(read_agent_trace(p) for p in logs)
+        return cls(f"{metrics['method']} ({metrics['drones']} drones)", metrics, series, agents)
 
     @property
     def end(self) -> int:
@@ -43,8 +153,9 @@ class Run:
         return len(self.series.t_s) - 1
 
 
-def find_runs(paths: list[Path]) -> list[Run]:
-    """Every run directory in ``paths`` or one level below them."""
+def find_runs(paths: list[Path], log_dir: Path | None = None) -> list[Run]:
+    """Every run directory in ``paths`` or one level below them (``log_dir``: where the
+    flight logs are, for a single run whose logs are not in its ``agents/``)."""
     dirs: list[Path] = []
     for path in paths:
         if (path / "result.json").exists() and (path / "series.npz").exists():
@@ -53,29 +164,51 @@ def find_runs(paths: list[Path]) -> list[Run]:
             dirs += sorted(
                 p.parent for p in path.glob("*/result.json") if (p.parent / "series.npz").exists()
             )
-    return [Run.load(d) for d in dirs]
+    return [Run.load(d, log_dir) for d in dirs]
 
 
-def _events(ax, run: Run) -> None:
-    """Mark detection, threat and every leader change on a time axis."""
-    m, s = run.metrics, run.series
-    for key, label, style in (
-        ("first_detection_s", "detection", ":"),
-        ("highest_disturbance_s", "highest disturbance", "-."),
+def _leader_changes(t_s: np.ndarray, leader: np.ndarray) -> list[tuple[float, int, int]]:
+    """(t_s, from, to) at each change between two known leaders (0: none)."""
+    k = np.flatnonzero((leader[1:] != leader[:-1]) & (leader[:-1] > 0) & (leader[1:] > 0))
+    return [(float(t_s[i + 1]), int(leader[i]), int(leader[i + 1])) for i in k]
+
+
+def _plan_adopted_s(run: Run) -> float | None:
+    """First moment any vehicle flew a plan (from the flight logs)."""
+    times = [a.t_s[np.argmax(a.plan_epoch > 0)] for a in run.agents if (a.plan_epoch > 0).any()]
+    return float(min(times)) if times else None
+
+
+def _event_times(run: Run) -> list[tuple[float, str, object, str]]:
+    """(t_s, label, line style, colour) of the mission's events: detection, plan, highest
+    disturbance, re-formed."""
+    m = run.metrics
+    out = []
+    detection = m.get("first_detection_s")
+    plan = _plan_adopted_s(run)
+    reformed = None
+    if detection is not None and m.get("reform_time_s") is not None:
+        reformed = detection + m["reform_time_s"]
+    for t, label, style, colour in (
+        (detection, "detection", ":", "k"),
+        (plan, "plan adopted", "--", "tab:cyan"),
+        (m.get("highest_disturbance_s"), "highest disturbance", "-.", "0.3"),
+        (reformed, "re-formed", "-", "tab:olive"),
     ):
-        t = m.get(key)
         if t is not None:
-            ax.axvline(t, color="0.3", ls=style, lw=1.0)
-            ax.annotate(label, (t, 1.0), xycoords=("data", "axes fraction"), fontsize=7,
-                        rotation=90, va="top", ha="right")  # fmt: skip
-    leader = s.leader_id
-    changes = np.flatnonzero((leader[1:] != leader[:-1]) & (leader[:-1] > 0) & (leader[1:] > 0))
-    for k in changes:
-        t = s.t_s[k + 1]
-        ax.axvline(t, color="tab:purple", ls="--", lw=1.0)
-        ax.annotate(f"leader {leader[k]}→{leader[k + 1]}", (t, 0.02),
-                    xycoords=("data", "axes fraction"), fontsize=7, rotation=90,
-                    color="tab:purple", va="bottom", ha="right")  # fmt: skip
+            out.append((float(t), label, style, colour))
+    return out
+
+
+def _events(ax, run: Run, labels: bool = True) -> None:
+    """Mark detection, plan, highest disturbance, re-formation and every (ground-truth)
+    leader change on a time axis; ``labels``: name them (with their time) in the legend."""
+    for t, label, style, colour in _event_times(run):
+        ax.axvline(t, color=colour, ls=style, lw=1.0,
+                   label=f"{label} ({t:.1f} s)" if labels else None)  # fmt: skip
+    for t, a, b in _leader_changes(run.series.t_s, run.series.leader_id):
+        ax.axvline(t, color="tab:purple", ls="--", lw=1.0,
+                   label=f"leader UAV{a}→UAV{b} ({t:.1f} s)" if labels else None)  # fmt: skip
 
 
 def _obstacle_zone(ax, run: Run) -> None:
@@ -184,37 +317,112 @@ def plot_distances(run: Run, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_formation(run: Run, path: Path, extra: dict[str, tuple[np.ndarray, np.ndarray]] | None
-                   = None) -> None:  # fmt: skip
-    """d_rms (and, from flight logs, E_TPS and temperature) with the leader below it."""
+_AGENT_COLOURS = ("tab:orange", "tab:green", "tab:red", "tab:brown", "tab:pink", "tab:olive",
+                  "tab:cyan", "tab:gray")  # fmt: skip
+
+
+def _agent_colour(i: int) -> str:
+    return _AGENT_COLOURS[i % len(_AGENT_COLOURS)]
+
+
+def _registration_panel(ax, run: Run, field: str, label: str) -> None:
+    """E_TPS or temperature of each vehicle's registrations over time."""
+    zero = True
+    for i, a in enumerate(run.agents):
+        values = getattr(a, field)
+        zero &= not np.any(np.nan_to_num(values))
+        ax.plot(a.t_s, values, lw=1.0, color=_agent_colour(i), label=f"UAV{a.vehicle_id}")
+    if zero:
+        lam = {a.registration_lambda for a in run.agents}
+        why = " (λ = 0: optimal assignment, no TPS)" if lam == {0.0} else ""
+        ax.text(0.5, 0.5, f"zero throughout{why}", transform=ax.transAxes, ha="center",
+                va="center", fontsize=9, color="0.35")  # fmt: skip
+        ax.set_ylim(-0.1, 1.0)
+        ax.set_yticks([0.0])
+    else:
+        ax.set_ylim(bottom=0.0)
+    ax.set_ylabel(label)
+    ax.grid(True, alpha=0.3)
+
+
+def _leader_panel(ax, run: Run) -> None:
+    """The ground-truth leader and, just beside it, the leader each vehicle believed in."""
     s = run.series
-    extra = extra or {}
-    rows = 2 + len(extra)
-    fig, axes = plt.subplots(rows, 1, figsize=(10, 2.4 * rows + 0.6), sharex=True,
-                             layout="constrained")  # fmt: skip
+    truth = np.where(s.leader_id > 0, s.leader_id, np.nan)
+    ax.step(s.t_s, truth, where="post", color="tab:purple", lw=7.0, alpha=0.25,
+            label="ground truth")  # fmt: skip
+    n_agents = len(run.agents)
+    for i, a in enumerate(run.agents):
+        offset = 0.09 * (i - (n_agents - 1) / 2)
+        seen = np.where(a.leader_id > 0, a.leader_id + offset, np.nan)
+        ax.step(a.t_s, seen, where="post", lw=1.0, color=_agent_colour(i),
+                label=f"as UAV{a.vehicle_id} saw it")  # fmt: skip
+        for t, _, b in _leader_changes(a.t_s, a.leader_id):
+            ax.plot(t, b + offset, "v", ms=5, color=_agent_colour(i))
+    n = s.pos_ned_m.shape[1]
+    ax.set_yticks(range(1, n + 1), [f"UAV{i}" for i in range(1, n + 1)])
+    ax.set_ylim(0.5, n + 0.5)
+    ax.set_ylabel("leader")
+    ax.grid(True, alpha=0.3)
+    if n_agents:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0))
+
+
+def encounter_window_s(run: Run) -> tuple[float, float] | None:
+    """From a little before the first detection to a little after re-formation (None: no
+    encounter, or it spans most of the mission anyway)."""
+    events = {label: t for t, label, _, _ in _event_times(run)}
+    start = events.get("detection")
+    if start is None:
+        return None
+    end = events.get("re-formed", events.get("highest disturbance", start + 20.0))
+    t0 = max(float(run.series.t_s[0]), start - 5.0)
+    t1 = min(float(run.series.t_s[-1]), end + 10.0)
+    span = float(run.series.t_s[-1] - run.series.t_s[0])
+    return (t0, t1) if t1 - t0 < 0.6 * span else None
+
+
+def plot_formation(run: Run, path: Path, window_s: tuple[float, float] | None = None) -> None:
+    """d_rms over time with the leader below it; with flight logs also each vehicle's own
+    d_rms, the E_TPS and temperature of its registrations and the leader it saw.
+    ``window_s``: show only that time range (s)."""
+    s = run.series
+    rows = 4 if run.agents else 2
+    flat = [not any(np.nan_to_num(getattr(a, f)).any() for a in run.agents)
+            for f in ("e_tps", "temperature_m2")]  # fmt: skip
+    heights = [3.2, *(0.9 if z else 1.6 for z in flat), 1.8] if run.agents else [3.2, 1.8]
+    fig, axes = plt.subplots(rows, 1, figsize=(11, 1.1 * sum(heights) + 0.8), sharex=True,
+                             height_ratios=heights, layout="constrained")  # fmt: skip
     ax = axes[0]
-    ax.plot(s.t_s, s.d_rms_m, lw=1.2, color="tab:blue")
-    finite = s.d_rms_m[np.isfinite(s.d_rms_m)]
-    if len(finite):
+    ax.plot(s.t_s, s.d_rms_m, lw=2.0, color="tab:blue", label="ground truth")
+    for i, a in enumerate(run.agents):
+        ax.plot(a.t_s, a.d_rms_m, lw=1.0, ls="--", color=_agent_colour(i),
+                label=f"as UAV{a.vehicle_id} saw it")  # fmt: skip
+    if window_s is not None:
+        ax.set_xlim(*window_s)
+    if np.isfinite(s.d_rms_m).any():
         k = int(np.nanargmax(s.d_rms_m))
         ax.annotate(f"peak {s.d_rms_m[k]:.1f} m at {s.t_s[k]:.0f} s", (s.t_s[k], s.d_rms_m[k]),
-                    fontsize=8, xytext=(5, -12), textcoords="offset points")  # fmt: skip
+                    fontsize=8, xytext=(-6, 0), textcoords="offset points", ha="right",
+                    va="top")  # fmt: skip
     ax.set_ylabel("d_rms (m)")
+    ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)
-    _events(ax, run)
-    for ax, (name, (t, values)) in zip(axes[1:-1], extra.items(), strict=True):
-        ax.plot(t, values, lw=1.0)
-        ax.set_ylabel(name)
-        ax.grid(True, alpha=0.3)
-    ax = axes[-1]
-    ax.step(s.t_s, s.leader_id, where="post", color="tab:purple")
-    ax.set_ylabel("leader (vehicle id)")
-    n = s.pos_ned_m.shape[1]
-    ax.set_yticks(range(1, n + 1))
-    ax.set_ylim(0.5, n + 0.5)
-    ax.grid(True, alpha=0.3)
-    ax.set_xlabel("time (s)")
-    axes[0].set_title(f"{run.name}: formation error and leader")
+    if run.agents:
+        _registration_panel(axes[1], run, "e_tps", "E_TPS (–)")
+        _registration_panel(axes[2], run, "temperature_m2", "temperature (m²)")
+    for i, ax in enumerate(axes):
+        _events(ax, run, labels=i == 0)
+    axes[0].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0))
+    _leader_panel(axes[-1], run)
+    axes[-1].set_xlabel("mission time (s)")
+    if run.agents:
+        title = "formation error, registration and leader (dashed, ▼: the vehicles' own view)"
+    else:
+        title = "formation error and leader"
+    if window_s is not None:
+        title += f", {window_s[0]:.0f}–{window_s[1]:.0f} s"
+    axes[0].set_title(f"{run.name}: {title}")
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -239,7 +447,7 @@ def plot_mission_times(runs: list[Run], path: Path) -> None:
     plt.close(fig)
 
 
-def render_all(runs: list[Run], out_dir: Path, extra=None) -> list[Path]:
+def render_all(runs: list[Run], out_dir: Path) -> list[Path]:
     """Every figure for ``runs`` into ``out_dir``; returns the files written."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [out_dir / "traces.png"]
@@ -250,7 +458,11 @@ def render_all(runs: list[Run], out_dir: Path, extra=None) -> list[Path]:
             written.append(out_dir / f"{name}{tag}.png")
             plot(run, written[-1])
         written.append(out_dir / f"formation{tag}.png")
-        plot_formation(run, written[-1], extra)
+        plot_formation(run, written[-1])
+        window = encounter_window_s(run)
+        if window is not None:
+            written.append(out_dir / f"formation_encounter{tag}.png")
+            plot_formation(run, written[-1], window)
     if len(runs) > 1:
         written.append(out_dir / "mission_time.png")
         plot_mission_times(runs, written[-1])
