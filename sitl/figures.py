@@ -334,7 +334,11 @@ def _registration_panel(ax, run: Run, field: str, label: str) -> None:
         ax.plot(a.t_s, values, lw=1.0, color=_agent_colour(i), label=f"UAV{a.vehicle_id}")
     if zero:
         lam = {a.registration_lambda for a in run.agents}
-        why = " (λ = 0: optimal assignment, no TPS)" if lam == {0.0} else ""
+        why = ""
+        if lam == {0.0}:
+            why = " (λ = 0: optimal assignment, no TPS)"
+        elif field == "e_tps" and run.series.pos_ned_m.shape[1] <= 3:
+            why = " (3 points: the TPS is affine, no bending)"
         ax.text(0.5, 0.5, f"zero throughout{why}", transform=ax.transAxes, ha="center",
                 va="center", fontsize=9, color="0.35")  # fmt: skip
         ax.set_ylim(-0.1, 1.0)
