@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 import math
 import re
 import struct
@@ -31,6 +32,8 @@ from mcap.stream_reader import StreamReader
 
 from flightsw.flightlog import DIAGNOSTICS_TOPIC, HEADER_TOPIC
 from sitl.result import SimSeries
+
+log = logging.getLogger(__name__)
 
 PAPER_MISSION_TIME_S = {"no obstacle": 166.0, "3-CPSR": 181.0, "8-CPSR": 198.0, "Unique": 213.0}
 SNAPSHOT_FRACTIONS = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -143,9 +146,14 @@ class Run:
         metrics = json.loads((run_dir / "result.json").read_text())
         with np.load(run_dir / "series.npz") as data:
             series = SimSeries(**{k: data[k] for k in data.files})
-        logs = find_agent_logs(log_dir if log_dir is not None else run_dir / "agents")
-        agents = tuple(read_agent_trace(p) for p in logs)
-        return cls(f"{metrics['method']} ({metrics['drones']} drones)", metrics, series, agents)
+        agents = []
+        for p in find_agent_logs(log_dir if log_dir is not None else run_dir / "agents"):
+            try:
+                agents.append(read_agent_trace(p))
+            except (OSError, ValueError, KeyError) as exc:  # one bad file costs its panel only
+                log.warning("%s: left out of the figures: %s", p, exc)
+        name = f"{metrics['method']} ({metrics['drones']} drones)"
+        return cls(name, metrics, series, tuple(agents))
 
     @property
     def end(self) -> int:
