@@ -78,7 +78,7 @@ from flightsw.core.tracking import (
     predict_track,
 )
 from flightsw.core.tshape import TShape, fr_to_ne, heading_rad
-from flightsw.core.unique import LEADER_ID, along_and_across_m, follower_target, leader_lag_s
+from flightsw.core.unique import LEADER_ID, follower_target, leader_lag_s, off_slot_line_m
 from flightsw.core.validate import check_message
 
 
@@ -474,6 +474,8 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
         lag = _leader_lag(state, phase, lag, own_ne, go_time, t)
     ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, slot, go_time, t, lag, live)
+    if mission.dedicated_leader and phase is Phase.REFORM and lag > state.lag_s:
+        ref_vel_ne = np.zeros(2)  # the leader's route clock is stopped: so is its slot
 
     request = None
     needs_plan = unsafe or (threat is not None and threat.raised and not planning.in_force(t))
@@ -633,8 +635,8 @@ def _leader_lag(
     mission = state.mission
     if phase is Phase.FORM_UP or state.last_t_s is None:
         return lag_s
-    _, across = along_and_across_m(mission.route, np.asarray(own_ne))
-    displaced = phase is Phase.REFORM and across > mission.reform.done_slot_error_m
+    off_line = off_slot_line_m(mission.route, np.asarray(own_ne), mission.slot_offsets_ne_m[0])
+    displaced = phase is Phase.REFORM and off_line > mission.reform.done_slot_error_m
     return leader_lag_s(
         lag_s, t - state.last_t_s, t, go_time, mission.route,
         float(mission.slots_fr_m[0][0]), np.asarray(own_ne), phase is Phase.AVOID, displaced,

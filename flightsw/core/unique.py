@@ -51,6 +51,16 @@ def along_and_across_m(route: RouteProfile, point_ne_m: np.ndarray) -> tuple[flo
     return along, across
 
 
+def off_slot_line_m(
+    route: RouteProfile, leader_ne_m: np.ndarray, apex_offset_ne_m: np.ndarray
+) -> float:
+    """How far the leader is from the line its slot travels: the route line shifted by the
+    apex slot's offset from the centroid. In a V of an even number of drones the centroid is
+    not on the apex's axis, so the route line itself is the wrong one to wait for."""
+    implied_centroid = np.asarray(leader_ne_m, dtype=float) - np.asarray(apex_offset_ne_m)
+    return along_and_across_m(route, implied_centroid)[1]
+
+
 def leader_lag_s(
     lag_s: float,
     dt_s: float,
@@ -66,8 +76,8 @@ def leader_lag_s(
 
     ``apex_forward_m``: the apex slot's forward offset from the formation centroid (the
     reference is the centroid; the leader flies ``apex_forward_m`` ahead of it).
-    ``avoiding``: a plan is being flown; ``displaced``: the leader is off the route line by
-    more than the tolerance after a plan. While avoiding, the clock may not run ahead of the
+    ``avoiding``: a plan is being flown; ``displaced``: the leader is off its slot's line
+    (:func:`off_slot_line_m`) by more than the tolerance after a plan. While avoiding, the clock may not run ahead of the
     leader's own progress; while displaced, it stops."""
     if displaced:
         return lag_s + dt_s
