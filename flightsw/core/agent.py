@@ -320,9 +320,12 @@ def _perceive(
     own_ne: tuple[float, ...],
     reference_ne: np.ndarray,
     phase: Phase,
+    reference_vel_ne: np.ndarray | None = None,
 ) -> tuple[TrackerState, list[Track], tuple[TrackView, ...], Threat | None]:
     """Fuse own and peers' detections; predict every confirmed track to now (returned for
-    the rest of the step to share) and assess it against the plan."""
+    the rest of the step to share) and assess it against the plan: the reference moving at
+    ``reference_vel_ne`` (the unique baseline's, which follows its leader or waits for it),
+    by default at the route's cruise velocity."""
     mission = state.mission
     params = mission.tracker
     tracker = state.tracker
@@ -330,7 +333,9 @@ def _perceive(
         tracker = ingest(tracker, detections, t_s, params)
     if not tracker.tracks:
         return tracker, [], (), None
-    planned_vel = np.zeros(2) if phase is Phase.ARRIVED else mission.cruise_vel_ne_m_s
+    planned_vel = mission.cruise_vel_ne_m_s if reference_vel_ne is None else reference_vel_ne
+    if phase is Phase.ARRIVED:
+        planned_vel = np.zeros(2)
     offsets = mission.slot_offsets_ne_m[: mission.size]
     views, threats, confirmed = [], [], []
     for track in tracker.tracks:
@@ -387,6 +392,16 @@ def _follows_leader(state: AgentState, phase: Phase, live: Mapping[int, StateMsg
     )
 
 
+def _leader_waits(state: AgentState, phase: Phase, own_ne) -> bool:
+    """The unique baseline's leader after a plan, off its slot's line: its route clock
+    stands still until it is back (:func:`flightsw.core.unique.leader_lag_s`)."""
+    mission = state.mission
+    if not mission.dedicated_leader or state.vehicle_id != LEADER_ID or phase is not Phase.REFORM:
+        return False
+    off_line = off_slot_line_m(mission.route, np.asarray(own_ne), mission.slot_offsets_ne_m[0])
+    return off_line > mission.reform.done_slot_error_m
+
+
 def _slot_target(
     state: AgentState,
     phase: Phase,
@@ -395,6 +410,7 @@ def _slot_target(
     t: float,
     lag_s: float,
     live: Mapping[int, StateMsg],
+    own_ne: tuple[float, ...],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The reference (desired centroid), the vehicle's slot on it and the velocity
     feed-forward, ``(2,)`` each, north-east. A unique-baseline follower's reference is the
@@ -405,6 +421,8 @@ def _slot_target(
         slot_ne, vel = follower_target(live[LEADER_ID], t, offsets[slot], offsets[0])
         return slot_ne - offsets[slot], slot_ne, vel
     ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t, lag_s)
+    if _leader_waits(state, phase, own_ne):
+        ref_vel_ne = np.zeros(2)  # its route clock is stopped: so is its slot
     return ref_ne, ref_ne + offsets[slot], ref_vel_ne
 
 
@@ -423,14 +441,17 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         if msg.go_time_s is not None and (go_time is None or msg.go_time_s < go_time):
             go_time = msg.go_time_s
 
-    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, state.slot, go_time, t, lag, live)
+    ref_ne, slot_ne, ref_vel_ne = _slot_target(
+        state, phase, state.slot, go_time, t, lag, live, own_ne
+    )
     slot_error = math.hypot(own_ne[0] - slot_ne[0], own_ne[1] - slot_ne[1])
     speed = math.hypot(vel[0], vel[1])
     d_rms = _d_rms_known(mission, state, own_ne, live)
 
     tracker, confirmed, tracks, threat = _perceive(
-        state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase
-    )
+        state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase,
+        ref_vel_ne if mission.dedicated_leader and phase is not Phase.FORM_UP else None,
+    )  # fmt: skip
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
     planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
     # A plan the live track shows unsafe stays in force until the next epoch's plan comes
@@ -473,9 +494,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         slot = _slot_without_lost(state, slot, live)
     if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
         lag = _leader_lag(state, phase, lag, own_ne, go_time, t)
-    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, slot, go_time, t, lag, live)
-    if mission.dedicated_leader and phase is Phase.REFORM and lag > state.lag_s:
-        ref_vel_ne = np.zeros(2)  # the leader's route clock is stopped: so is its slot
+    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, slot, go_time, t, lag, live, own_ne)
 
     request = None
     needs_plan = unsafe or (threat is not None and threat.raised and not planning.in_force(t))
@@ -486,7 +505,10 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         and mission.orca is None
         and may_request(planning, t)
     ):
-        request = _plan_request(state, planning, threat, tracker, live, pos, vel, go_time, t)
+        request = _plan_request(
+            state, planning, threat, tracker, live, pos, vel, go_time, t,
+            (ref_ne, ref_vel_ne) if mission.dedicated_leader else None,
+        )  # fmt: skip
         planning = requested(planning, request.epoch, t)
 
     target_ne, target_vel_ne = slot_ne, ref_vel_ne
@@ -635,11 +657,9 @@ def _leader_lag(
     mission = state.mission
     if phase is Phase.FORM_UP or state.last_t_s is None:
         return lag_s
-    off_line = off_slot_line_m(mission.route, np.asarray(own_ne), mission.slot_offsets_ne_m[0])
-    displaced = phase is Phase.REFORM and off_line > mission.reform.done_slot_error_m
     return leader_lag_s(
-        lag_s, t - state.last_t_s, t, go_time, mission.route,
-        float(mission.slots_fr_m[0][0]), np.asarray(own_ne), phase is Phase.AVOID, displaced,
+        lag_s, t - state.last_t_s, t, go_time, mission.route, float(mission.slots_fr_m[0][0]),
+        np.asarray(own_ne), phase is Phase.AVOID, _leader_waits(state, phase, own_ne),
     )  # fmt: skip
 
 
@@ -704,15 +724,19 @@ def _plan_request(
     vel: tuple[float, ...],
     go_time: float | None,
     t: float,
+    reference: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> PlanRequest:
-    """Everything the planner needs, predicted for the plan's start."""
+    """Everything the planner needs, predicted for the plan's start. ``reference``: the
+    reference's position and velocity now when it is not the route's clock (the unique
+    baseline's, which follows its leader or waits for it)."""
     mission = state.mission
     t0 = t + mission.planner.commit_delay_s
-    ref0, _ = (
-        mission.route.reference(t0 - go_time)
-        if go_time is not None
-        else (np.asarray(mission.route.start_ne_m, float), None)
-    )
+    if reference is not None:
+        ref0 = reference[0] + reference[1] * (t0 - t)
+    elif go_time is not None:
+        ref0, _ = mission.route.reference(t0 - go_time)
+    else:
+        ref0 = np.asarray(mission.route.start_ne_m, float)
     ids = sorted([state.vehicle_id, *live])
     predicted = {state.vehicle_id: (pos[0] + vel[0] * (t0 - t), pos[1] + vel[1] * (t0 - t))}
     for pid, m in live.items():

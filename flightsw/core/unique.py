@@ -77,8 +77,8 @@ def leader_lag_s(
     ``apex_forward_m``: the apex slot's forward offset from the formation centroid (the
     reference is the centroid; the leader flies ``apex_forward_m`` ahead of it).
     ``avoiding``: a plan is being flown; ``displaced``: the leader is off its slot's line
-    (:func:`off_slot_line_m`) by more than the tolerance after a plan. While avoiding, the clock may not run ahead of the
-    leader's own progress; while displaced, it stops."""
+    (:func:`off_slot_line_m`) by more than the tolerance after a plan. While avoiding, the
+    clock may not run ahead of the leader's own progress; while displaced, it stops."""
     if displaced:
         return lag_s + dt_s
     if not avoiding:
