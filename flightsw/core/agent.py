@@ -279,6 +279,8 @@ class AgentState:
     """The assignment held along the latest plan flown (cpsr)."""
     lag_s: float = 0.0
     """Route time the dedicated leader has waited (unique baseline; 0 otherwise)."""
+    leader_waits: bool = False
+    """The dedicated leader's route clock stood still at the last step (unique baseline)."""
     last_t_s: float | None = None
 
 
@@ -320,12 +322,9 @@ def _perceive(
     own_ne: tuple[float, ...],
     reference_ne: np.ndarray,
     phase: Phase,
-    reference_vel_ne: np.ndarray | None = None,
 ) -> tuple[TrackerState, list[Track], tuple[TrackView, ...], Threat | None]:
     """Fuse own and peers' detections; predict every confirmed track to now (returned for
-    the rest of the step to share) and assess it against the plan: the reference moving at
-    ``reference_vel_ne`` (the unique baseline's, which follows its leader or waits for it),
-    by default at the route's cruise velocity."""
+    the rest of the step to share) and assess it against the plan."""
     mission = state.mission
     params = mission.tracker
     tracker = state.tracker
@@ -333,9 +332,7 @@ def _perceive(
         tracker = ingest(tracker, detections, t_s, params)
     if not tracker.tracks:
         return tracker, [], (), None
-    planned_vel = mission.cruise_vel_ne_m_s if reference_vel_ne is None else reference_vel_ne
-    if phase is Phase.ARRIVED:
-        planned_vel = np.zeros(2)
+    planned_vel = np.zeros(2) if phase is Phase.ARRIVED else mission.cruise_vel_ne_m_s
     offsets = mission.slot_offsets_ne_m[: mission.size]
     views, threats, confirmed = [], [], []
     for track in tracker.tracks:
@@ -392,14 +389,30 @@ def _follows_leader(state: AgentState, phase: Phase, live: Mapping[int, StateMsg
     )
 
 
-def _leader_waits(state: AgentState, phase: Phase, own_ne) -> bool:
-    """The unique baseline's leader after a plan, off its slot's line: its route clock
-    stands still until it is back (:func:`flightsw.core.unique.leader_lag_s`)."""
+def _leader_waits(
+    state: AgentState,
+    phase: Phase,
+    own_ne: tuple[float, ...],
+    reference_ne: np.ndarray,
+    confirmed: list[Track],
+    t: float,
+) -> bool:
+    """Does the unique baseline's leader wait for itself: after a plan, while it is off its
+    slot's line, its route clock stands still (:func:`flightsw.core.unique.leader_lag_s`)
+    and the swarm with it, unless a tracked obstacle would reach the formation standing
+    at ``reference_ne`` (an obstacle that follows the swarm): then the clock runs on."""
     mission = state.mission
-    if not mission.dedicated_leader or state.vehicle_id != LEADER_ID or phase is not Phase.REFORM:
+    if phase is not Phase.REFORM:
         return False
     off_line = off_slot_line_m(mission.route, np.asarray(own_ne), mission.slot_offsets_ne_m[0])
-    return off_line > mission.reform.done_slot_error_m
+    if off_line <= mission.reform.done_slot_error_m:
+        return False
+    offsets = mission.slot_offsets_ne_m[: mission.size]
+    return not any(
+        assess(track, t, reference_ne, np.zeros(2), offsets, mission.min_separation_m,
+               mission.tracker, mission.threat).raised
+        for track in confirmed
+    )  # fmt: skip
 
 
 def _slot_target(
@@ -410,7 +423,7 @@ def _slot_target(
     t: float,
     lag_s: float,
     live: Mapping[int, StateMsg],
-    own_ne: tuple[float, ...],
+    leader_waits: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The reference (desired centroid), the vehicle's slot on it and the velocity
     feed-forward, ``(2,)`` each, north-east. A unique-baseline follower's reference is the
@@ -421,8 +434,8 @@ def _slot_target(
         slot_ne, vel = follower_target(live[LEADER_ID], t, offsets[slot], offsets[0])
         return slot_ne - offsets[slot], slot_ne, vel
     ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t, lag_s)
-    if _leader_waits(state, phase, own_ne):
-        ref_vel_ne = np.zeros(2)  # its route clock is stopped: so is its slot
+    if leader_waits:
+        ref_vel_ne = np.zeros(2)  # the dedicated leader's route clock is stopped: so is its slot
     return ref_ne, ref_ne + offsets[slot], ref_vel_ne
 
 
@@ -442,16 +455,20 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
             go_time = msg.go_time_s
 
     ref_ne, slot_ne, ref_vel_ne = _slot_target(
-        state, phase, state.slot, go_time, t, lag, live, own_ne
+        state, phase, state.slot, go_time, t, lag, live, state.leader_waits
     )
     slot_error = math.hypot(own_ne[0] - slot_ne[0], own_ne[1] - slot_ne[1])
     speed = math.hypot(vel[0], vel[1])
     d_rms = _d_rms_known(mission, state, own_ne, live)
 
     tracker, confirmed, tracks, threat = _perceive(
-        state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase,
-        ref_vel_ne if mission.dedicated_leader and phase is not Phase.FORM_UP else None,
-    )  # fmt: skip
+        state,
+        [*inputs.detections, *peer_detections],
+        t,
+        own_ne,
+        ref_ne,
+        phase,
+    )
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
     planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
     # A plan the live track shows unsafe stays in force until the next epoch's plan comes
@@ -492,9 +509,13 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         slot = own if own is not None else slot
     elif mission.reassign and phase in (Phase.CRUISE, Phase.REFORM) and go_time is not None:
         slot = _slot_without_lost(state, slot, live)
+    leader_waits = False
     if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
-        lag = _leader_lag(state, phase, lag, own_ne, go_time, t)
-    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, slot, go_time, t, lag, live, own_ne)
+        leader_waits = _leader_waits(state, phase, own_ne, ref_ne, confirmed, t)
+        lag = _leader_lag(state, phase, lag, own_ne, go_time, t, leader_waits)
+    ref_ne, slot_ne, ref_vel_ne = _slot_target(
+        state, phase, slot, go_time, t, lag, live, leader_waits
+    )
 
     request = None
     needs_plan = unsafe or (threat is not None and threat.raised and not planning.in_force(t))
@@ -584,6 +605,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         safety_interventions=interventions,
         registration=registration,
         lag_s=lag,
+        leader_waits=leader_waits,
         last_t_s=t,
     )
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
@@ -652,14 +674,16 @@ def _leader_lag(
     own_ne: tuple[float, ...],
     go_time: float,
     t: float,
+    waits: bool,
 ) -> float:
-    """The dedicated leader's route-clock lag after this tick (unique baseline)."""
+    """The dedicated leader's route-clock lag after this tick (unique baseline); ``waits``:
+    :func:`_leader_waits`."""
     mission = state.mission
     if phase is Phase.FORM_UP or state.last_t_s is None:
         return lag_s
     return leader_lag_s(
         lag_s, t - state.last_t_s, t, go_time, mission.route, float(mission.slots_fr_m[0][0]),
-        np.asarray(own_ne), phase is Phase.AVOID, _leader_waits(state, phase, own_ne),
+        np.asarray(own_ne), phase is Phase.AVOID, waits,
     )  # fmt: skip
 
 

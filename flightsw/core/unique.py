@@ -4,8 +4,10 @@ One vehicle leads for the whole mission (vehicle 1 on the apex slot); the slots 
 
 - The leader flies the route. Its route clock ``τ = t − go − lag`` normally runs with time;
   while it avoids, the clock follows the leader's own progress along the route (it never
-  gets ahead of the leader), and after the plan it stops until the leader is back on the
-  route line: the swarm waits for its leader to resume the front.
+  gets ahead of the leader), and after the plan it waits abeam of the leader until the
+  leader is back on its slot's line: the swarm waits for its leader to resume the front.
+  It waits only where the formation can stand: with an obstacle that would reach the
+  standing formation (one that follows the swarm) the clock runs on.
 - A follower keeps its slot relative to the leader's actual position (the leader's
   :class:`~flightsw.core.messages.StateMsg`, predicted to now), not relative to the route.
 
@@ -78,14 +80,18 @@ def leader_lag_s(
     reference is the centroid; the leader flies ``apex_forward_m`` ahead of it).
     ``avoiding``: a plan is being flown; ``displaced``: the leader is off its slot's line
     (:func:`off_slot_line_m`) by more than the tolerance after a plan. While avoiding, the
-    clock may not run ahead of the leader's own progress; while displaced, it stops."""
-    if displaced:
-        return lag_s + dt_s
-    if not avoiding:
+    clock may not run ahead of the leader's own progress. While displaced, it waits abeam
+    of the leader: it goes no further than the leader's own progress (nor than time), and
+    never back, so the leader flies straight back to its line instead of back along it,
+    and the swarm, which keeps its slots about the leader, stands still with it."""
+    if not (avoiding or displaced):
         return lag_s
     along, _ = along_and_across_m(route, leader_ne_m)
     tau_leader = route_time_at_s(route, along - apex_forward_m)
-    return max(lag_s, t_s - go_time_s - tau_leader)
+    if avoiding:
+        return max(lag_s, t_s - go_time_s - tau_leader)
+    tau_before = t_s - dt_s - go_time_s - lag_s
+    return t_s - go_time_s - max(tau_before, min(tau_leader, t_s - go_time_s))
 
 
 def follower_target(

@@ -119,12 +119,24 @@ def test_route_time_inverts_the_route_profile(mission):
     assert route_time_at_s(route, 1e9) == route.duration_s
 
 
-def test_the_leaders_route_clock_waits_while_it_is_displaced(mission):
+def test_the_leaders_route_clock_waits_abeam_of_it_while_it_is_displaced(mission):
     route, apex_f = mission.route, float(mission.slots_fr_m[0][0])
     on_route = route.reference(50.0)[0] + mission.slot_offsets_ne_m[0]
     args = (50.0, 0.0, route, apex_f, on_route)
-    assert leader_lag_s(1.0, 0.05, *args, avoiding=False, displaced=True) == 1.05
     assert leader_lag_s(1.0, 0.05, *args, avoiding=False, displaced=False) == 1.0
+    # The leader is 2 m (1 s) ahead of its clock: the clock comes up abeam of it ...
+    assert leader_lag_s(1.0, 0.05, *args, avoiding=False, displaced=True) == pytest.approx(
+        0.0, abs=1e-6
+    )
+    # ... and then stands still while the leader stays there (the swarm waits) ...
+    assert leader_lag_s(0.0, 0.05, 50.05, 0.0, route, apex_f, on_route, False, True) == (
+        pytest.approx(0.05, abs=1e-6)
+    )
+    # ... nor does it go back when the leader drifts back.
+    behind = on_route - 4.0 * route.direction_ne
+    assert leader_lag_s(0.0, 0.05, 50.05, 0.0, route, apex_f, behind, False, True) == (
+        pytest.approx(0.05, abs=1e-6)
+    )
     # While avoiding, the clock does not run ahead of the leader's own progress: 4 m behind
     # its slot costs 2 s at 2 m/s.
     behind = on_route - 4.0 * route.direction_ne
