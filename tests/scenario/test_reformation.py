@@ -10,6 +10,7 @@ import pytest
 import sitl.fastsim
 from flightsw.core.agent import Mission
 from flightsw.core.avoidance import MOVES, GridFrame, build_problem, cell_size_m, evaluate
+from flightsw.core.config import ObstacleConfig
 from flightsw.core.planner import make_plan
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
@@ -128,3 +129,52 @@ def test_a_leader_left_behind_by_its_swerve_hands_over_to_uav2(monkeypatch):
     assert nearest.tolist() == [1, 0, 2]
     no_obstacle = run_fast(s.without_obstacles()).metrics
     assert m.mission_time_s <= 1.05 * no_obstacle.mission_time_s
+
+
+# --- seeded random encounters that the dedicated-leader baseline once failed ----------------
+
+
+def _encounter(size, obstacle_ne_m, obstacle_vel_ne_m_s, radius_m, seed):
+    """A V of ``size`` on a 140 m route east with one obstacle (a draw of
+    ``tools/variants.py``, seed 2024), flown by the unique baseline."""
+    base = scenario("paper_v3")
+    return msgspec.structs.replace(
+        base,
+        name=f"encounter_{size}",
+        swarm=msgspec.structs.replace(base.swarm, size=size),
+        mission=msgspec.structs.replace(base.mission, goal_ne_m=[0.0, 140.0], time_limit_s=220.0),
+        obstacles=[
+            ObstacleConfig(
+                start_ne_m=list(obstacle_ne_m),
+                velocity_ne_m_s=list(obstacle_vel_ne_m_s),
+                radius_m=radius_m,
+            )
+        ],
+    ).with_method("unique", seed=seed)
+
+
+def test_unique_does_not_wait_in_the_way_of_an_obstacle_that_follows_the_swarm():
+    """The obstacle comes from behind the swarm's left and follows it at 1.5 m/s; after the
+    plan the leader may not stop the swarm in its way to wait for itself."""
+    s = _encounter(  # variant 25
+        3, (-48.78895621075296, 28.42455357758191), (0.9838250258578166, 1.1704926848775443),
+        4.168765612028679, seed=26,
+    )  # fmt: skip
+    m = run_fast(s).metrics
+    assert m.completed and m.collisions == 0 and m.leader_changes == 0
+    assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
+    assert m.min_separation_m >= s.swarm.min_separation_m
+
+
+@pytest.mark.slow
+def test_unique_leader_of_an_even_v_resumes_the_route():
+    """In a V of eight the apex is off the centroid's line: the leader waits until it is
+    back on its own slot's line, then the swarm goes on to the goal."""
+    s = _encounter(  # variant 2
+        8, (69.36086204052135, 126.09581890222867), (-1.3115538839048373, -1.1830317807765944),
+        2.7982344584467547, seed=3,
+    )  # fmt: skip
+    m = run_fast(s).metrics
+    assert m.completed and m.collisions == 0 and m.leader_changes == 0
+    no_obstacle = run_fast(s.without_obstacles()).metrics
+    assert no_obstacle.mission_time_s < m.mission_time_s < no_obstacle.mission_time_s + 20.0
