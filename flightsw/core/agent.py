@@ -78,7 +78,7 @@ from flightsw.core.tracking import (
     predict_track,
 )
 from flightsw.core.tshape import TShape, fr_to_ne, heading_rad
-from flightsw.core.unique import LEADER_ID, along_and_across_m, follower_target, leader_lag_s
+from flightsw.core.unique import LEADER_ID, follower_target, leader_lag_s, off_slot_line_m
 from flightsw.core.validate import check_message
 
 
@@ -279,6 +279,8 @@ class AgentState:
     """The assignment held along the latest plan flown (cpsr)."""
     lag_s: float = 0.0
     """Route time the dedicated leader has waited (unique baseline; 0 otherwise)."""
+    leader_waits: bool = False
+    """The dedicated leader's route clock stood still at the last step (unique baseline)."""
     last_t_s: float | None = None
 
 
@@ -387,6 +389,32 @@ def _follows_leader(state: AgentState, phase: Phase, live: Mapping[int, StateMsg
     )
 
 
+def _leader_waits(
+    state: AgentState,
+    phase: Phase,
+    own_ne: tuple[float, ...],
+    reference_ne: np.ndarray,
+    confirmed: list[Track],
+    t: float,
+) -> bool:
+    """Does the unique baseline's leader wait for itself: after a plan, while it is off its
+    slot's line, its route clock stands still (:func:`flightsw.core.unique.leader_lag_s`)
+    and the swarm with it, unless a tracked obstacle would reach the formation standing
+    at ``reference_ne`` (an obstacle that follows the swarm): then the clock runs on."""
+    mission = state.mission
+    if phase is not Phase.REFORM:
+        return False
+    off_line = off_slot_line_m(mission.route, np.asarray(own_ne), mission.slot_offsets_ne_m[0])
+    if off_line <= mission.reform.done_slot_error_m:
+        return False
+    offsets = mission.slot_offsets_ne_m[: mission.size]
+    return not any(
+        assess(track, t, reference_ne, np.zeros(2), offsets, mission.min_separation_m,
+               mission.tracker, mission.threat).raised
+        for track in confirmed
+    )  # fmt: skip
+
+
 def _slot_target(
     state: AgentState,
     phase: Phase,
@@ -395,6 +423,7 @@ def _slot_target(
     t: float,
     lag_s: float,
     live: Mapping[int, StateMsg],
+    leader_waits: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The reference (desired centroid), the vehicle's slot on it and the velocity
     feed-forward, ``(2,)`` each, north-east. A unique-baseline follower's reference is the
@@ -405,6 +434,8 @@ def _slot_target(
         slot_ne, vel = follower_target(live[LEADER_ID], t, offsets[slot], offsets[0])
         return slot_ne - offsets[slot], slot_ne, vel
     ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t, lag_s)
+    if leader_waits:
+        ref_vel_ne = np.zeros(2)  # the dedicated leader's route clock is stopped: so is its slot
     return ref_ne, ref_ne + offsets[slot], ref_vel_ne
 
 
@@ -423,13 +454,20 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         if msg.go_time_s is not None and (go_time is None or msg.go_time_s < go_time):
             go_time = msg.go_time_s
 
-    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, state.slot, go_time, t, lag, live)
+    ref_ne, slot_ne, ref_vel_ne = _slot_target(
+        state, phase, state.slot, go_time, t, lag, live, state.leader_waits
+    )
     slot_error = math.hypot(own_ne[0] - slot_ne[0], own_ne[1] - slot_ne[1])
     speed = math.hypot(vel[0], vel[1])
     d_rms = _d_rms_known(mission, state, own_ne, live)
 
     tracker, confirmed, tracks, threat = _perceive(
-        state, [*inputs.detections, *peer_detections], t, own_ne, ref_ne, phase
+        state,
+        [*inputs.detections, *peer_detections],
+        t,
+        own_ne,
+        ref_ne,
+        phase,
     )
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
     planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
@@ -471,9 +509,13 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         slot = own if own is not None else slot
     elif mission.reassign and phase in (Phase.CRUISE, Phase.REFORM) and go_time is not None:
         slot = _slot_without_lost(state, slot, live)
+    leader_waits = False
     if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
-        lag = _leader_lag(state, phase, lag, own_ne, go_time, t)
-    ref_ne, slot_ne, ref_vel_ne = _slot_target(state, phase, slot, go_time, t, lag, live)
+        leader_waits = _leader_waits(state, phase, own_ne, ref_ne, confirmed, t)
+        lag = _leader_lag(state, phase, lag, own_ne, go_time, t, leader_waits)
+    ref_ne, slot_ne, ref_vel_ne = _slot_target(
+        state, phase, slot, go_time, t, lag, live, leader_waits
+    )
 
     request = None
     needs_plan = unsafe or (threat is not None and threat.raised and not planning.in_force(t))
@@ -484,7 +526,10 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         and mission.orca is None
         and may_request(planning, t)
     ):
-        request = _plan_request(state, planning, threat, tracker, live, pos, vel, go_time, t)
+        request = _plan_request(
+            state, planning, threat, tracker, live, pos, vel, go_time, t,
+            (ref_ne, ref_vel_ne) if mission.dedicated_leader else None,
+        )  # fmt: skip
         planning = requested(planning, request.epoch, t)
 
     target_ne, target_vel_ne = slot_ne, ref_vel_ne
@@ -560,6 +605,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         safety_interventions=interventions,
         registration=registration,
         lag_s=lag,
+        leader_waits=leader_waits,
         last_t_s=t,
     )
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
@@ -628,16 +674,16 @@ def _leader_lag(
     own_ne: tuple[float, ...],
     go_time: float,
     t: float,
+    waits: bool,
 ) -> float:
-    """The dedicated leader's route-clock lag after this tick (unique baseline)."""
+    """The dedicated leader's route-clock lag after this tick (unique baseline); ``waits``:
+    :func:`_leader_waits`."""
     mission = state.mission
     if phase is Phase.FORM_UP or state.last_t_s is None:
         return lag_s
-    _, across = along_and_across_m(mission.route, np.asarray(own_ne))
-    displaced = phase is Phase.REFORM and across > mission.reform.done_slot_error_m
     return leader_lag_s(
-        lag_s, t - state.last_t_s, t, go_time, mission.route,
-        float(mission.slots_fr_m[0][0]), np.asarray(own_ne), phase is Phase.AVOID, displaced,
+        lag_s, t - state.last_t_s, t, go_time, mission.route, float(mission.slots_fr_m[0][0]),
+        np.asarray(own_ne), phase is Phase.AVOID, waits,
     )  # fmt: skip
 
 
@@ -702,15 +748,19 @@ def _plan_request(
     vel: tuple[float, ...],
     go_time: float | None,
     t: float,
+    reference: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> PlanRequest:
-    """Everything the planner needs, predicted for the plan's start."""
+    """Everything the planner needs, predicted for the plan's start. ``reference``: the
+    reference's position and velocity now when it is not the route's clock (the unique
+    baseline's, which follows its leader or waits for it)."""
     mission = state.mission
     t0 = t + mission.planner.commit_delay_s
-    ref0, _ = (
-        mission.route.reference(t0 - go_time)
-        if go_time is not None
-        else (np.asarray(mission.route.start_ne_m, float), None)
-    )
+    if reference is not None:
+        ref0 = reference[0] + reference[1] * (t0 - t)
+    elif go_time is not None:
+        ref0, _ = mission.route.reference(t0 - go_time)
+    else:
+        ref0 = np.asarray(mission.route.start_ne_m, float)
     ids = sorted([state.vehicle_id, *live])
     predicted = {state.vehicle_id: (pos[0] + vel[0] * (t0 - t), pos[1] + vel[1] * (t0 - t))}
     for pid, m in live.items():
