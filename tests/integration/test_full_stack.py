@@ -23,8 +23,7 @@ from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from sitl.launcher import StackOptions, run_stack
 from tests.conftest import ROOT, SCENARIOS
-from tests.integration.conftest import free_udp_block
-from tests.integration.zenoh_support import free_tcp_block
+from tests.integration.conftest import free_tcp_block, free_udp_block
 
 pytestmark = pytest.mark.slow
 

@@ -27,7 +27,8 @@ from flightsw.peer_bus import GroundStation, ZenohPeerBus
 from flightsw.wire import MAX_PAYLOAD_BYTES, AgentStatusMsg, CommandMsg, encode
 from flightsw.zenoh_config import Participants, session_config
 from tests.conftest import ROOT
-from tests.integration.zenoh_support import free_tcp_block, open_session, poll  # noqa: F401
+from tests.integration.conftest import free_tcp_block
+from tests.integration.zenoh_support import open_session, poll  # noqa: F401
 
 SWARM = "bus"
 

@@ -31,7 +31,8 @@ from flightsw.zenoh_config import Participants
 from sitl.mock_autopilot.truth import TRUTH_SCHEMA_VERSION, TruthMsg, encode_truth
 from sitl.world import WorldModel, WorldStatusMsg, WorldWatcher, decode_world_status
 from tests.conftest import ROOT
-from tests.integration.zenoh_support import free_tcp_block, open_session, poll  # noqa: F401
+from tests.integration.conftest import free_tcp_block
+from tests.integration.zenoh_support import open_session, poll  # noqa: F401
 
 SCENARIO = """
 name = "worldtest"

@@ -1,10 +1,9 @@
-"""Helpers of the Zenoh tests: a free block of loopback TCP ports, sessions that are closed at
-teardown, and polling a condition under a deadline."""
+"""Helpers of the Zenoh tests: sessions that are closed at teardown, and polling a condition
+under a deadline."""
 
 from __future__ import annotations
 
 import contextlib
-import socket
 import time
 from collections.abc import Callable, Iterator, Sequence
 
@@ -12,26 +11,6 @@ import pytest
 import zenoh
 
 from flightsw.zenoh_config import session_config
-
-
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_tcp_block(n: int, attempts: int = 200) -> int:
-    """First port of ``n`` consecutive loopback TCP ports that are free now."""
-    for _ in range(attempts):
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n < 65535 and all(_tcp_free(base + k) for k in range(n)):
-            return base
-    raise RuntimeError(f"no block of {n} free TCP ports")
 
 
 def poll(probe: Callable[[], object], timeout_s: float, what: str, every_s: float = 0.01):
