@@ -108,9 +108,9 @@ class LoopStats:
         if len(times) > 1:
             gaps = np.diff(times) * 1000.0
             out |= _percentiles("setpoint_interval", gaps)
-            busy = np.asarray(self.planning_ticks[1 : len(times)], dtype=bool)
+            busy = np.asarray(self.planning_ticks[1 : len(times)], dtype=bool)  # per gap
             if busy.any():
-                out |= _percentiles("setpoint_interval_planning", gaps[busy[: len(gaps)]])
+                out |= _percentiles("setpoint_interval_planning", gaps[busy])
         if self.step_ms:
             out |= _percentiles("step", np.asarray(self.step_ms))
         if self.state_age_ms:
@@ -220,7 +220,6 @@ class AgentRuntime:
         self.epoch_s: float | None = None
         self._stop = asyncio.Event()
         self._last_out: StepOutputs | None = None
-        self._hold_setpoint: np.ndarray | None = None
         self._exit_action: str | None = None
         self._detail = ""
         self._planner = Planner(self.mission.planner)
@@ -322,11 +321,11 @@ class AgentRuntime:
         while self.epoch_s is None or self.options.clock() < self.epoch_s:
             inbox = self.bus.drain()
             for cmd in inbox.commands:
-                if cmd.command == "start" and cmd.epoch_unix_s is not None:
-                    if math.isfinite(cmd.epoch_unix_s):
-                        self.epoch_s = cmd.epoch_unix_s
-                elif cmd.command in ("land", "return"):
-                    raise _Abort(cmd.command)
+                action = self._command(cmd)
+                if action == "start" and cmd.epoch_unix_s is not None:
+                    self.epoch_s = cmd.epoch_unix_s  # finite: the wire decoder refuses others
+                elif action in ("land", "return"):
+                    raise _Abort(action)
             await self.autopilot.send_setpoint(hold, np.zeros(3), self.mission.heading_rad)
             await asyncio.sleep(period)
 
@@ -373,7 +372,7 @@ class AgentRuntime:
                     own_plan=planner.ready(),
                 )
                 for msg in inbox.messages:
-                    if isinstance(msg, StateMsg) and isinstance(msg.t_s, float):
+                    if isinstance(msg, StateMsg):
                         self.stats.state_age_ms.append(1000.0 * (t_s - msg.t_s))
                 t0 = time.perf_counter()
                 self.state, out = step(self.state, inputs)
@@ -410,9 +409,8 @@ class AgentRuntime:
             self.flight_log.event("planner", "plans made", plan_latency_ms=planner.latency_ms)
         return self.options.on_stop
 
-    def _command(self, cmd: CommandMsg) -> str | None:
-        if cmd.target_id not in (0, self.options.vehicle_id):
-            return None
+    def _command(self, cmd: CommandMsg) -> str:
+        """Log a command (the bus delivers only those for this vehicle or all, once)."""
         self.flight_log.event("command", cmd.command, seq=cmd.seq)
         log.info("ground station: %s", cmd.command)
         return cmd.command

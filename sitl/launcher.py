@@ -240,8 +240,7 @@ class Stack:
             if not world.alive():
                 # The mission is over (or the world gave up): whoever still flies lands.
                 if any(a.alive() for a in self.agents()):
-                    gcs.send("land")
-                    self._wait_agents(60.0)
+                    self._land_all(gcs, progress)
                 break
             if t_s > limit:
                 self._land_all(gcs, progress)
@@ -249,13 +248,8 @@ class Stack:
             time.sleep(0.25)  # display refresh
         return ""
 
-    def _wait_agents(self, timeout_s: float) -> None:
-        end = time.monotonic() + timeout_s
-        for agent in self.agents():
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                agent.popen.wait(max(0.1, end - time.monotonic()))
-
     def _land_all(self, gcs, progress: Progress) -> None:
+        """Tell every agent to land and wait up to a minute for them to exit."""
         with contextlib.suppress(Exception):
             gcs.send("land")
         end = time.monotonic() + 60.0

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from flightsw.core.agent import Phase
 from flightsw.flightlog import FlightLog, read_flight_log
+from sitl.scoring import plan_summary
 
 log = logging.getLogger(__name__)
 
@@ -52,9 +53,7 @@ def agent_metrics(flights: Iterable[FlightLog]) -> dict:
                 loop[str(flight.header.vehicle_id)] = dict(event.fields)
     return {
         "threat_s": threat_s,
-        "plan_epochs": max(executed, default=0),
-        "plan_disagreements": sum(len(v) > 1 for v in executed.values()),
-        "plan_proposers": [min(v) for _, v in sorted(executed.items())],
+        **plan_summary(executed),
         "plan_latency_ms": latency_ms,
         "safety_interventions": interventions,
         "messages_dropped": dropped,

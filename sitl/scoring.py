@@ -85,6 +85,17 @@ class TransportStats:
     safety_interventions: int = 0
 
 
+def plan_summary(executed: dict[int, set[int]]) -> dict:
+    """``plan_epochs``, ``plan_disagreements`` (epochs in which vehicles flew different plans)
+    and ``plan_proposers`` (whose plan was flown, per epoch) from the proposers flown in each
+    epoch."""
+    return {
+        "plan_epochs": max(executed, default=0),
+        "plan_disagreements": sum(len(v) > 1 for v in executed.values()),
+        "plan_proposers": [min(v) for _, v in sorted(executed.items())],
+    }
+
+
 class MissionScorer:
     """Referees and recorder of one mission with ``scenario``'s vehicles and obstacles."""
 
@@ -180,7 +191,6 @@ class MissionScorer:
         wall = stats.sim_wall_s
         depart = referee.depart_s
         ideal = (depart if depart is not None else 0.0) + mission.route.duration_s
-        executed = stats.executed
         metrics = SimMetrics(
             scenario=scenario.name,
             method=scenario.method.name,
@@ -216,9 +226,7 @@ class MissionScorer:
             false_threats=perception.false_threats,
             first_obstacle_violation_s=referee.first_obstacle_violation_s,
             plan_latency_ms=list(stats.plan_latency_ms),
-            plan_epochs=max(executed, default=0),
-            plan_disagreements=sum(len(v) > 1 for v in executed.values()),
-            plan_proposers=[min(v) for _, v in sorted(executed.items())],
+            **plan_summary(stats.executed),
             highest_disturbance_s=self.highest_disturbance_s,
             safety_interventions=stats.safety_interventions,
             obstacle_events=[
