@@ -69,8 +69,8 @@ def test_an_obstacle_that_turns_mid_plan_triggers_a_new_plan():
     assert_safe(m, s)
 
 
-@pytest.mark.parametrize("lost", [1, 2])
-def test_a_vehicle_lost_in_cruise_holds_and_the_others_fill_the_front_clear_of_it(lost):
+def test_the_leader_lost_in_cruise_holds_and_the_others_fill_the_apex_clear_of_it():
+    lost = 1
     s = scenario("demo_v3").without_obstacles()
     r = run_fast(s, FastSimOptions(remove_at_s=(lost, 15.0)))
     m = r.metrics

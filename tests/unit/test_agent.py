@@ -107,3 +107,21 @@ def test_malformed_messages_are_dropped_and_counted_not_raised(mission):
     state, out = step(state, StepInputs(0.1, at_slot(mission, 1), bad))
     assert out.diagnostics.dropped == {"non_finite": 1, "unknown_sender": 1, "unknown_type": 2}
     assert state.peers == {} and state.tracker.tracks == ()
+
+
+def test_a_peer_gone_silent_stays_a_hazard_where_it_stopped(mission):
+    """Peer 1 was last heard 8 s ago, hovering 2.5 m ahead of vehicle 3 on its way: the
+    safety filter keeps clear of it although the peer is out of the swarm's decisions."""
+    state = initial_state(mission, 3)
+    own = at_slot(mission, 3)
+    ahead = own.pos_ned_m + 2.5 * np.append(mission.route.direction_ne, 0.0)
+    silent = StateMsg(
+        sender_id=1, t_s=2.0, pos_ned_m=tuple(ahead), vel_ned_m_s=(0.0, 0.0, 0.0),
+        phase="cruise", slot=0, ready=True, go_time_s=0.0,
+    )  # fmt: skip
+    state, _ = step(state, StepInputs(2.0, own, (silent,)))
+    state, out = step(state, StepInputs(10.0, own, (peer_msg(mission, 2, 9.9),)))
+    assert out.diagnostics.peers_known == 1  # the silent peer is left out of decisions
+    assert out.diagnostics.safety_active
+    toward = float(out.setpoint.vel_ned_m_s[:2] @ mission.route.direction_ne)
+    assert toward <= 0.5  # it does not fly on into the hovering vehicle
