@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import multiprocessing
@@ -51,7 +52,7 @@ from flightsw.core.config import Scenario
 from flightsw.core.messages import PlanMsg, StateMsg
 from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
 from flightsw.peer_bus import PeerBus
-from flightsw.wire import AgentStatusMsg, CommandMsg, Stage
+from flightsw.wire import AgentStatusMsg, CommandMsg, Stage, start_epoch_problem
 
 log = logging.getLogger(__name__)
 
@@ -138,11 +139,17 @@ PLANNER_NICENESS = 10
 """The planner process yields the CPU to the control loops: when the whole swarm plans at
 once on a small computer (or 8 vehicles share 2 cores in SITL), a planner at the loops'
 priority stalls the setpoint stream for hundreds of milliseconds; a plan late by as much
-still arrives seconds before the danger zone."""
+still arrives seconds before the danger zone. Where the OS has it, the planner runs under
+``SCHED_IDLE`` (it gets a core only when no control loop wants one, unprivileged on
+Linux); elsewhere at this niceness."""
 
 
 def _lower_priority() -> None:
     """Initializer of the planner process."""
+    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_IDLE"):
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return
     if hasattr(os, "nice"):
         with contextlib.suppress(OSError):
             os.nice(PLANNER_NICENESS)
@@ -309,6 +316,11 @@ class AgentRuntime:
         self.stage = "mission"
         self.flight_log.event("start", "mission started", epoch_unix_s=self.epoch_s)
         log.info("mission started")
+        # Everything allocated so far (modules, MAVSDK, Zenoh, the scenario) lives for the
+        # whole flight: keep it out of the collector's passes, which otherwise walk it
+        # during ticks.
+        gc.collect()
+        gc.freeze()
         action = await self._control_loop()
         self._exit_action = action
 
@@ -322,8 +334,13 @@ class AgentRuntime:
             inbox = self.bus.drain()
             for cmd in inbox.commands:
                 action = self._command(cmd)
-                if action == "start" and cmd.epoch_unix_s is not None:
-                    self.epoch_s = cmd.epoch_unix_s  # finite: the wire decoder refuses others
+                if action == "start":
+                    problem = start_epoch_problem(cmd.epoch_unix_s, self.options.clock())
+                    if problem is None:
+                        self.epoch_s = cmd.epoch_unix_s
+                    else:
+                        self.flight_log.event("start_refused", problem, seq=cmd.seq)
+                        log.warning("start refused: %s", problem)
                 elif action in ("land", "return"):
                     raise _Abort(action)
             await self.autopilot.send_setpoint(hold, np.zeros(3), self.mission.heading_rad)

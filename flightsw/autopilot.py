@@ -252,9 +252,15 @@ class MavsdkAutopilot:
         n, e, d = self.frame.to_local(pos_ned_m).tolist()
         vn, ve, vd = np.asarray(vel_ned_m_s, float).tolist()
         yaw_deg = math.degrees(yaw_rad)
-        await self._offboard.set_position_velocity_ned(
-            PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
-        )
+        position, velocity = PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
+        direct = getattr(self._offboard, "_plugin", None)
+        if direct is None:
+            await self._offboard.set_position_velocity_ned(position, velocity)
+        else:
+            # MAVSDK's async wrapper runs every call on the default thread pool; a setpoint
+            # only queues a MAVLink message (MAVSDK repeats it at 20 Hz by itself), so it
+            # is sent from the control loop's thread without the two thread hand-offs.
+            direct.set_position_velocity_ned(position, velocity)
 
     async def hold(self) -> None:
         await self._action.hold()

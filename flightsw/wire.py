@@ -35,6 +35,27 @@ class CommandMsg(msgspec.Struct, frozen=True, kw_only=True, tag="command"):
     epoch_unix_s: float | None = None
 
 
+START_EPOCH_MAX_PAST_S = 10.0
+START_EPOCH_MAX_AHEAD_S = 60.0
+"""A ``start`` epoch further than this from the receiver's clock is refused: the sender's
+clock or the message is wrong, and obeying it would fly a mission already minutes old, or
+hold on the ground forever."""
+
+
+def start_epoch_problem(epoch_unix_s: float | None, now_unix_s: float) -> str | None:
+    """Why a ``start`` carrying ``epoch_unix_s`` cannot be obeyed now, or None if it can."""
+    if epoch_unix_s is None:
+        return "no epoch"
+    lead_s = epoch_unix_s - now_unix_s
+    if not -START_EPOCH_MAX_PAST_S <= lead_s <= START_EPOCH_MAX_AHEAD_S:
+        return (
+            f"epoch {epoch_unix_s:.3f} is {lead_s:+.1f} s from this computer's clock (allowed "
+            f"-{START_EPOCH_MAX_PAST_S:g} to +{START_EPOCH_MAX_AHEAD_S:g} s; are the clocks "
+            "synchronised?)"
+        )
+    return None
+
+
 Stage = Literal[
     "connecting", "arming", "takeoff", "airborne", "mission", "hold", "landing", "landed",
     "returning", "failed",

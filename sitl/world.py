@@ -53,7 +53,14 @@ from flightsw.keys import (
     truth_key,
     world_key,
 )
-from flightsw.wire import MAX_PAYLOAD_BYTES, Rejected, decode_command, decode_peer, encode
+from flightsw.wire import (
+    MAX_PAYLOAD_BYTES,
+    Rejected,
+    decode_command,
+    decode_peer,
+    encode,
+    start_epoch_problem,
+)
 from sitl.mock_autopilot.truth import decode_truth
 from sitl.obstacles import ObstacleWorld
 from sitl.result import SimResult
@@ -373,8 +380,12 @@ class ZenohWorld:
         if cmd.command != "start" or cmd.target_id != 0:
             return None
         epoch = cmd.epoch_unix_s
-        if epoch is None or not math.isfinite(epoch):
+        if epoch is None:
             epoch = self._clock()
+        problem = start_epoch_problem(epoch, self._clock())
+        if problem is not None:
+            log.warning("start refused: %s", problem)
+            return self._drop("start_refused")
         with self._lock:
             if self.epoch_unix_s is None:
                 self.epoch_unix_s = epoch
