@@ -729,7 +729,9 @@ def _safety_filter(
     target = (float(target_ne[0]), float(target_ne[1]))
     target_vel = (float(target_vel_ne[0]), float(target_vel_ne[1]))
     desired = commanded_velocity(own, target, target_vel, params.position_gain)
-    safe, active = safe_velocity(own, desired, neighbours, mission.max_speed_m_s, params)
+    safe, active = safe_velocity(
+        own, desired, neighbours, mission.max_speed_m_s, params, mission.route.accel_m_s2
+    )
     if not active:
         return target_ne, target_vel_ne, False
     limited = limit_speed(*desired, mission.max_speed_m_s)

@@ -10,10 +10,18 @@ filter keeps
 
 i.e. the gap may close no faster than it takes ``T`` seconds to use the spare distance up: it
 shrinks at most exponentially towards ``R_j`` and never crosses it while the neighbours hold
-their velocities. Each constraint is a half-plane on the vehicle's velocity ``v``; the
-filter returns the velocity nearest to the one the setpoint asks for inside all of them
-(alternating projections, then the speed limit). Slowing down and side-stepping both come
-out of that projection. When it intervenes, the setpoint becomes a pure velocity command
+their velocities. That alone assumes the vehicle takes the new velocity at once; a
+multicopter brakes at a bounded rate, so the closing speed is also held to what it can still
+shed within the spare distance, ``sqrt(2 a_b h_j)`` with ``a_b`` a fraction of the maximum
+acceleration (the rest is room for the autopilot's lag):
+
+    −n_j · (v − v_j) ≥ −min(h_j / T, sqrt(2 a_b h_j))
+
+(the first term binds near the limit, the second when a fast neighbour is still far).
+Each constraint is a half-plane on the vehicle's velocity ``v``; the filter returns the
+velocity nearest to the one the setpoint asks for inside all of them (alternating
+projections, then the speed limit). Slowing down and side-stepping both come out of that
+projection. When it intervenes, the setpoint becomes a pure velocity command
 (position = where the vehicle is, feed-forward = the safe velocity), which a PX4 position
 controller flies exactly.
 """
@@ -30,6 +38,8 @@ class SafetyParams:
     """Added to every required separation: room for tracking and estimation error."""
     time_constant_s: float = 1.0
     """T: how fast a gap may close towards its limit."""
+    braking_fraction: float = 0.5
+    """a_b / maximum acceleration: the braking the closing-speed bound counts on."""
     position_gain: float = 0.95
     """The autopilot's position gain (PX4 MPC_XY_P), to know the velocity a setpoint asks."""
     iterations: int = 8
@@ -73,6 +83,7 @@ def safe_velocity(
     neighbours: list[Neighbour],
     max_speed_m_s: float,
     params: SafetyParams,
+    max_accel_m_s2: float = math.inf,
 ) -> tuple[tuple[float, float], int]:
     """The velocity nearest ``desired`` that keeps every barrier; and how many barriers
     were active (0: the desired velocity, speed-limited, was already safe).
@@ -80,6 +91,7 @@ def safe_velocity(
     Plain floats on purpose: a handful of 2-vectors per tick on every vehicle, where NumPy's
     per-call overhead would be most of the cost."""
     vn, ve = limit_speed(desired_ne_m_s[0], desired_ne_m_s[1], max_speed_m_s)
+    braking = params.braking_fraction * max_accel_m_s2
     planes = []
     active = 0
     for nb in neighbours:
@@ -88,9 +100,12 @@ def safe_velocity(
         if dist < 1e-6:
             continue
         nn, ne = dn / dist, de / dist
-        # n·v <= n·v_j + h/T, with h the spare distance
-        bound = nn * nb.vel_ne_m_s[0] + ne * nb.vel_ne_m_s[1]
-        bound += (dist - nb.required_m) / params.time_constant_s
+        # n·v <= n·v_j + min(h/T, sqrt(2 a_b h)), with h the spare distance
+        spare = dist - nb.required_m
+        closing = spare / params.time_constant_s
+        if spare > 0.0:
+            closing = min(closing, math.sqrt(2.0 * braking * spare))
+        bound = nn * nb.vel_ne_m_s[0] + ne * nb.vel_ne_m_s[1] + closing
         planes.append((nn, ne, bound))
         active += nn * vn + ne * ve > bound + 1e-9
     if not active:

@@ -1,0 +1,68 @@
+"""The last safety filter: its barrier bounds, and in closed loop with an acceleration-limited
+vehicle (the way PX4 flies a velocity setpoint) it keeps the required distance."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flightsw.core.safety import Neighbour, SafetyParams, safe_velocity
+
+PARAMS = SafetyParams()
+MAX_SPEED_M_S = 4.0
+MAX_ACCEL_M_S2 = 2.0
+
+
+def test_far_neighbours_leave_the_velocity_alone():
+    v, active = safe_velocity((0.0, 0.0), (0.0, 2.0), [Neighbour((0.0, 60.0), (0.0, 0.0), 5.0)],
+                              MAX_SPEED_M_S, PARAMS, MAX_ACCEL_M_S2)  # fmt: skip
+    assert active == 0 and v == (0.0, 2.0)
+
+
+@pytest.mark.parametrize("spare_m", [0.5, 1.0, 2.0, 3.0])
+def test_the_closing_speed_is_held_to_the_tighter_of_both_bounds(spare_m):
+    required = 5.0
+    nb = Neighbour((0.0, required + spare_m), (0.0, 0.0), required)
+    v, active = safe_velocity((0.0, 0.0), (0.0, 4.0), [nb], MAX_SPEED_M_S, PARAMS, MAX_ACCEL_M_S2)
+    a_b = PARAMS.braking_fraction * MAX_ACCEL_M_S2
+    bound = min(spare_m / PARAMS.time_constant_s, math.sqrt(2.0 * a_b * spare_m))
+    assert active == 1
+    assert v[1] == pytest.approx(bound)
+    assert v[0] == pytest.approx(0.0)
+
+
+def fly(obstacle_vel_ne_m_s, desired_ne_m_s, max_accel_m_s2, seconds=20.0, dt=0.05):
+    """A vehicle that reaches the filter's velocity at ``MAX_ACCEL_M_S2`` at most, towards an
+    obstacle 30 m ahead; the closest centre distance reached."""
+    required = 3.0 + 2.5  # radius + separation + margin
+    pos, vel = np.zeros(2), np.array(desired_ne_m_s, float)
+    obs = np.array([0.0, 30.0])
+    obs_vel = np.array(obstacle_vel_ne_m_s, float)
+    closest = math.inf
+    for _ in range(int(seconds / dt)):
+        nb = Neighbour(tuple(obs), tuple(obs_vel), required)
+        cmd, _ = safe_velocity(tuple(pos), desired_ne_m_s, [nb], MAX_SPEED_M_S, PARAMS,
+                               max_accel_m_s2)  # fmt: skip
+        dv = np.array(cmd) - vel
+        step = np.linalg.norm(dv)
+        if step > MAX_ACCEL_M_S2 * dt:
+            dv *= MAX_ACCEL_M_S2 * dt / step
+        vel = vel + dv
+        pos = pos + vel * dt
+        obs = obs + obs_vel * dt
+        closest = min(closest, float(np.linalg.norm(obs - pos)) - required)
+    return closest
+
+
+@pytest.mark.parametrize("obstacle_speed_m_s", [0.0, 1.0, 2.0, 2.7])
+def test_an_acceleration_limited_vehicle_keeps_the_distance(obstacle_speed_m_s):
+    """Flying at top speed into an obstacle that may come the other way: the braking bound
+    makes the vehicle shed its speed in time (spare distance never below 0.05 m)."""
+    args = ((0.0, -obstacle_speed_m_s), (0.0, MAX_SPEED_M_S))
+    assert fly(*args, max_accel_m_s2=MAX_ACCEL_M_S2) >= -0.05
+
+
+def test_without_the_braking_bound_an_oncoming_obstacle_gets_into_the_margin():
+    """The same flight with unlimited braking assumed (the first-order barrier alone): the
+    vehicle cannot follow the velocity it is given and overshoots by metres."""
+    assert fly((0.0, -2.0), (0.0, MAX_SPEED_M_S), max_accel_m_s2=math.inf) < -2.0
