@@ -139,17 +139,13 @@ PLANNER_NICENESS = 10
 """The planner process yields the CPU to the control loops: when the whole swarm plans at
 once on a small computer (or 8 vehicles share 2 cores in SITL), a planner at the loops'
 priority stalls the setpoint stream for hundreds of milliseconds; a plan late by as much
-still arrives seconds before the danger zone. Where the OS has it, the planner runs under
-``SCHED_IDLE`` (it gets a core only when no control loop wants one, unprivileged on
-Linux); elsewhere at this niceness."""
+still arrives seconds before the danger zone. (Not ``SCHED_IDLE``: side by side it bought
+no setpoint timing on 8 vehicles sharing 2 cores, and a saturated computer would starve the
+planner of the share that niceness still leaves it.)"""
 
 
 def _lower_priority() -> None:
     """Initializer of the planner process."""
-    if hasattr(os, "sched_setscheduler") and hasattr(os, "SCHED_IDLE"):
-        with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-            return
     if hasattr(os, "nice"):
         with contextlib.suppress(OSError):
             os.nice(PLANNER_NICENESS)
