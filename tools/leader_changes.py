@@ -1,0 +1,127 @@
+"""Where the dynamic leader changes: paper_v3's swarm against a sweep of head-on encounters.
+
+    python tools/leader_changes.py [--seeds 3] [--route-m 150] [--workers 2] [--json FILE]
+
+The 3-drone V of ``paper_v3`` (cpsr) meets one obstacle coming the other way along the
+route, swept over its offset across the route (north of it, -8..8 m), its radius (1, 3,
+6 m) and its speed (0..3 m/s); it starts where it enters the leader's sensor range about
+30 s after the start, as in ``paper_v3``. Each encounter is flown with ``--seeds`` seeds
+(the seed moves the spawn positions, the sensor noise and the GA). The table gives, per
+speed, how many encounters hand the apex over with every seed, with some, and with none,
+and who took over; collisions are summed. An encounter whose hand-over depends on the seed
+is a near-tie of the planner's scores, not a robust property of the encounter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import msgspec
+from benchlib import ROOT, write_report
+
+from flightsw.core.config import ObstacleConfig, Scenario
+from flightsw.scenario_file import load_scenario
+from sitl.fastsim import run_fast
+
+OFFSETS_M = (-8.0, -6.0, -4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0, 6.0, 8.0)
+RADII_M = (1.0, 3.0, 6.0)
+SPEEDS_M_S = (0.0, 1.0, 2.0, 2.5, 3.0)
+ENTRY_EAST_M = 85.5
+"""Where a standing obstacle enters the leader's range at about 30 s (paper_v3's route)."""
+
+
+def encounter(base: Scenario, north_m: float, radius_m: float, speed_m_s: float,
+              route_m: float, seed: int) -> Scenario:  # fmt: skip
+    obstacle = ObstacleConfig(
+        start_ne_m=[north_m, ENTRY_EAST_M + 30.0 * speed_m_s],
+        velocity_ne_m_s=[0.0, -speed_m_s],
+        radius_m=radius_m,
+    )
+    mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, route_m])
+    return msgspec.structs.replace(base, mission=mission, obstacles=[obstacle]).with_method(
+        "cpsr", seed=seed
+    )
+
+
+def fly(scenario: Scenario) -> dict:
+    result = run_fast(scenario)
+    m = result.metrics
+    return {
+        "leader_changes": m.leader_changes,
+        "final_leader": int(result.series.leader_id[-1]),
+        "collisions": m.collisions,
+        "completed": m.completed,
+    }
+
+
+def summarise(encounters: list[dict]) -> list[dict]:
+    rows = []
+    for speed in sorted({e["speed_m_s"] for e in encounters}):
+        group = [e for e in encounters if e["speed_m_s"] == speed]
+        changed = [sum(r["leader_changes"] > 0 for r in e["runs"]) for e in group]
+        seeds = len(group[0]["runs"])
+        takers = Counter(r["final_leader"] for e in group for r in e["runs"] if r["leader_changes"])
+        rows.append({
+            "speed_m_s": speed,
+            "encounters": len(group),
+            "every_seed": sum(c == seeds for c in changed),
+            "some_seeds": sum(0 < c < seeds for c in changed),
+            "never": sum(c == 0 for c in changed),
+            "new_leaders": dict(sorted(takers.items())),
+            "collisions": sum(r["collisions"] for e in group for r in e["runs"]),
+            "not_completed": sum(not r["completed"] for e in group for r in e["runs"]),
+        })  # fmt: skip
+    return rows
+
+
+def print_table(rows: list[dict], seeds: int) -> None:
+    head = (f"{'speed m/s':>9} {'encounters':>10} {'every seed':>10} {'some':>5} {'never':>6} "
+            f"{'new leader (runs)':>18} {'coll':>5}")  # fmt: skip
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        takers = ", ".join(f"UAV{k}: {v}" for k, v in r["new_leaders"].items()) or "—"
+        print(
+            f"{r['speed_m_s']:>9.1f} {r['encounters']:>10} {r['every_seed']:>10} "
+            f"{r['some_seeds']:>5} {r['never']:>6} {takers:>18} {r['collisions']:>5}"
+        )
+    print(
+        f"\nHead-on encounters of paper_v3's V, {seeds} seed(s) each; every seed / some / never:"
+        " encounters in which the apex changed hands with every seed, with some, with none."
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--route-m", type=float, default=150.0, help="route length (m)")
+    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
+    parser.add_argument("--json", type=Path, default=ROOT / "runs" / "leader_changes.json")
+    args = parser.parse_args(argv)
+    base = load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml")
+    draws = [(n, r, v) for v in SPEEDS_M_S for r in RADII_M for n in OFFSETS_M]
+    seeds = range(1, args.seeds + 1)
+    scenarios = [encounter(base, n, r, v, args.route_m, s) for n, r, v in draws for s in seeds]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        runs = list(pool.map(fly, scenarios, chunksize=4))
+    encounters = [
+        {"north_m": n, "radius_m": r, "speed_m_s": v,
+         "runs": runs[i * args.seeds : (i + 1) * args.seeds]}
+        for i, (n, r, v) in enumerate(draws)
+    ]  # fmt: skip
+    rows = summarise(encounters)
+    print_table(rows, args.seeds)
+    print(f"{len(scenarios)} missions in {time.perf_counter() - t0:.0f} s wall")
+    write_report(args.json, {"seeds": args.seeds, "route_m": args.route_m, "summary": rows,
+                             "encounters": encounters})  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
