@@ -326,7 +326,11 @@ class GroundStation:
         self._last_seq = 0
         self._world: dict | None = None
         self.dropped: Counter[str] = Counter()
-        self._pub = session.declare_publisher(command_key(swarm))
+        # Blocking, not Zenoh's default of dropping when the transmit queue is full: an
+        # operator's command is rare and must not be lost to a burst of peer traffic.
+        self._pub = session.declare_publisher(
+            command_key(swarm), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         self._subs = [
             session.declare_subscriber(status_key(swarm, "*"), self._on_status),
             session.declare_subscriber(world_key(swarm), self._on_world),

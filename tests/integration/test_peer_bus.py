@@ -153,11 +153,14 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
         encode(CommandMsg(seq=11, command="land", target_id=1)),  # a repeat
         encode(CommandMsg(seq=12, command="return")),
     ]
+    # Blocking puts: under load Zenoh's default (drop when its queue is full) could lose
+    # some of this burst in the transport, which is not what the test is about.
+    block = zenoh.CongestionControl.BLOCK
     for key, payload, _ in [*hostile, *passing]:
-        raw.put(key, payload)
-    raw.put(sensor_key(SWARM, 1), own)
+        raw.put(key, payload, congestion_control=block)
+    raw.put(sensor_key(SWARM, 1), own, congestion_control=block)
     for payload in commands:
-        raw.put(command_key(SWARM), payload)
+        raw.put(command_key(SWARM), payload, congestion_control=block)
 
     got = _drain_until(
         b1,
