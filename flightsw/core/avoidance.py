@@ -10,7 +10,14 @@ Each step a drone stays or moves to one of its 8 neighbours: energy 0 (stay), 1 
 It is scored by the paper's time — steps until the *highest formation disturbance*, when
 every drone has passed the line through the obstacle's centre perpendicular to the swarm's
 velocity (with the obstacle's radius and the safety distance as margin) — its total energy,
-its deviation from the formation then, and penalties for any conflict:
+its deviation from the formation then, and penalties for any conflict.
+
+"Perpendicular to the swarm's velocity" is the paper's case, an obstacle coming the other
+way. In general the line is perpendicular to the swarm's velocity *relative to the
+obstacle* (:func:`pass_direction`): for an oncoming obstacle the two agree; for one that
+crosses or drifts along with the swarm, the swarm has passed it once it has moved through
+the swarm, instead of once the swarm has overtaken it, which a swarm at cruise speed may
+never do. The conflicts:
 
 - a drone inside the inflated obstacle (radius + safety distance + uncertainty margin), at a
   step or half-way between two, the obstacle moving with its track's prediction;
@@ -76,6 +83,9 @@ class AvoidanceProblem:
     diagonal_allowed: bool
     """False when a diagonal move (√2 cells per step) would exceed the maximum speed."""
     weights: FitnessWeights = field(default_factory=FitnessWeights)
+    pass_direction: tuple[float, float] = (1.0, 0.0)
+    """Unit vector (forward, right) the obstacle's line is perpendicular to: a drone has
+    passed once its position along it exceeds the obstacle's plus the margin."""
 
     @property
     def n(self) -> int:
@@ -109,6 +119,24 @@ class GridFrame:
         return np.stack([u, w], axis=-1)
 
 
+def pass_direction(obstacle_vel_cells_per_step: np.ndarray) -> tuple[float, float]:
+    """The swarm's velocity relative to the obstacle, as a unit vector (forward, right); the
+    swarm's own velocity is one cell a step straight on. Straight on if they barely move
+    relative to each other."""
+    rel = np.array([1.0, 0.0]) - np.asarray(obstacle_vel_cells_per_step, dtype=float)
+    norm = float(np.hypot(rel[0], rel[1]))
+    if norm < 1e-6:
+        return (1.0, 0.0)
+    return (float(rel[0] / norm), float(rel[1] / norm))
+
+
+def pass_lines(problem: AvoidanceProblem) -> np.ndarray:
+    """``(H + 1,)`` where, along :attr:`AvoidanceProblem.pass_direction`, a drone is past
+    the obstacle at each step."""
+    d = np.asarray(problem.pass_direction)
+    return problem.obstacle_cells @ d + problem.pass_margin_cells
+
+
 def cell_size_m(min_separation_m: float, tracking_margin_m: float = 1.0) -> float:
     """Cell edge: √2 (separation + margin), so that two conflict-free rules keep the
     separation even when the vehicles track their waypoints ``tracking_margin_m`` off."""
@@ -134,9 +162,11 @@ def build_problem(
     vel_cells = frame.to_cells(np.asarray(obstacle_ne_m) + obstacle_vel_ne_m_s) - obs0  # per s
     vel_steps = vel_cells * frame.step_s  # cells per step
     pass_margin = (obstacle_radius_m + min_separation_m) / frame.cell_m
+    direction = pass_direction(vel_steps)
+    d = np.asarray(direction)
     # Steps until the rearmost drone, flying straight on, is past the obstacle's line.
-    closing = 1.0 - vel_steps[0]
-    gap = obs0[0] + pass_margin - start[:, 0].min()
+    closing = float((np.array([1.0, 0.0]) - vel_steps) @ d)
+    gap = float(obs0 @ d + pass_margin - (start @ d).min())
     needed = math.ceil(max(gap, 0.0) / closing) if closing > 1e-6 else max_horizon
     horizon = int(min(max_horizon, max(needed + slack_steps, 2)))
     steps = np.arange(horizon + 1)[:, None]
@@ -153,6 +183,7 @@ def build_problem(
         half_width_cells=half_width,
         diagonal_allowed=diagonal_ok,
         weights=weights or FitnessWeights(),
+        pass_direction=direction,
     )
 
 
@@ -211,8 +242,9 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     pos = trajectories(problem, genes)  # (P, n, H+1, 2)
 
     # Highest disturbance: first step at which every drone is past the obstacle's line.
-    line = problem.obstacle_cells[:, 0] + problem.pass_margin_cells  # (H+1,)
-    past = (pos[..., 0] > line[None, None, :]).all(axis=1)  # (P, H+1)
+    line = pass_lines(problem)  # (H+1,)
+    along = pos @ np.asarray(problem.pass_direction)  # (P, n, H+1)
+    past = (along > line[None, None, :]).all(axis=1)  # (P, H+1)
     passed = past.any(axis=1)
     K = np.where(passed, past.argmax(axis=1), H)  # (P,)
     active_steps = np.arange(H + 1)[None, :] <= K[:, None]  # (P, H+1) steps that count

@@ -19,7 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightsw.core.avoidance import DIAGONAL, MOVE_ENERGY, MOVES, STAY, AvoidanceProblem
+from flightsw.core.avoidance import (
+    DIAGONAL,
+    MOVE_ENERGY,
+    MOVES,
+    STAY,
+    AvoidanceProblem,
+    pass_lines,
+)
 
 
 @dataclass(frozen=True)
@@ -41,7 +48,10 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     jm = MOVES[joint]  # (J, n, 2)
     je = MOVE_ENERGY[joint].sum(axis=1)  # (J,)
     obs = problem.obstacle_cells
-    line = obs[:, 0] + problem.pass_margin_cells
+    line = pass_lines(problem)
+    d = np.asarray(problem.pass_direction)
+    # The most a move can advance a drone along d (1 cell straight on in the paper's case).
+    reach = float(np.max(MOVES[~DIAGONAL | problem.diagonal_allowed] @ d))
     r2 = problem.inflated_radius_cells**2
     start = problem.start_cells.astype(np.int64)
 
@@ -52,7 +62,8 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     best_cost, best_at = upper_bound, None
     expanded = 0
     for k in range(H + 1):
-        passed = (created[..., 0] > line[k]).all(axis=1)
+        along = created @ d  # (S, n)
+        passed = (along > line[k]).all(axis=1)
         if passed.any():
             idx = np.flatnonzero(passed)
             nominal = start + np.array([k, 0])
@@ -64,15 +75,15 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
                 best_at = (k, int(idx[i]), int(created_e[idx[i]]), float(dev[i]))
         if k == H:
             break
-        # Lower bound on what an open state still costs. Time: flying straight on at one
-        # cell a step, the first step at which every drone is past the (moving) line.
-        # Energy: each drone needs at least one forward move per cell between it and the
-        # line's nearest position from now on.
+        # Lower bound on what an open state still costs. Time: advancing along d as fast as
+        # a move can (``reach`` a step), the first step at which every drone is past the
+        # (moving) line. Energy: each drone needs at least one move per ``reach`` between it
+        # and the line's nearest position from now on.
         ahead = np.arange(1, H - k + 1)  # steps from now
-        u = created[..., 0][:, :, None] + ahead[None, None, :]  # (S, n, steps)
+        u = along[:, :, None] + reach * ahead[None, None, :]  # (S, n, steps)
         past_all = (u > line[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
         first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, H - k + 1)
-        gap = np.ceil(line[k + 1 :].min() - created[..., 0] + 1e-9)
+        gap = np.ceil((line[k + 1 :].min() - along) / reach + 1e-9)
         moves_needed = np.maximum(gap, 0).sum(axis=1)
         lb = w.time * (k + first) + w.energy * (created_e + moves_needed)
         alive = np.flatnonzero(~passed & (lb < best_cost))

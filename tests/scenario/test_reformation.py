@@ -42,13 +42,15 @@ def test_the_unique_baseline_really_waits_for_its_leader(name):
     # The swarm waits for its leader: it arrives later than with re-formation ...
     assert m.mission_time_s > cpsr.mission_time_s + 2.0
     # ... and after the plan, while the leader makes its way back to the route line, no
-    # follower runs ahead of its slot relative to the leader (during the plan they fly the
-    # swarm's plan, which may leave one up to a grid cell off).
+    # follower runs further ahead of its slot relative to the leader than the plan left it
+    # (the swarm's plan may leave one up to a grid cell off).
     mission = Mission.from_scenario(s)
     t, phases = unique.series.t_s, unique.series.phase
     after_plan = (t >= m.highest_disturbance_s) & ~(phases == "avoid").any(axis=1)
     assert after_plan.sum() > 100
-    assert _followers_ahead_m(unique, mission)[after_plan].max() < 3.0
+    ahead = _followers_ahead_m(unique, mission)[after_plan]
+    assert ahead.max() <= ahead[0].max() + 0.1
+    assert ahead.max() <= cell_size_m(s.swarm.min_separation_m) + 0.1
 
 
 # --- a plan that leaves the leader behind the wing -----------------------------------------

@@ -16,6 +16,7 @@ from flightsw.core.avoidance import (
     build_problem,
     cell_size_m,
     evaluate,
+    pass_direction,
 )
 from flightsw.core.avoidance_exact import solve_exact
 from flightsw.core.formation import line_slots_fr_m, v2_slots_fr_m, v_slots_fr_m
@@ -196,3 +197,43 @@ def test_vehicles_too_slow_for_diagonal_steps_still_get_a_conflict_free_plan():
     min_pair, min_obs = continuous_check(plan, req)
     assert min_pair >= MIN_SEP
     assert min_obs >= MIN_SEP
+
+
+def test_the_pass_line_faces_the_swarms_motion_relative_to_the_obstacle():
+    # Oncoming (the paper's case): the line is across the route.
+    assert pass_direction(np.array([-0.5, 0.0])) == pytest.approx((1.0, 0.0))
+    # Drifting along with the swarm while crossing to the right: the swarm passes it as it
+    # moves through, so the line runs along the route.
+    d = pass_direction(np.array([0.95, 0.6]))
+    assert abs(d[0]) < 0.1 and d[1] == pytest.approx(-1.0, abs=0.01)
+
+
+def test_an_obstacle_drifting_along_with_the_swarm_is_passed_within_the_horizon():
+    """It moves at 90 % of the swarm's speed while crossing from the left: a swarm at
+    cruise cannot overtake it within the horizon, but it has moved through the formation
+    well within it."""
+    slots = v_slots_fr_m(5, 8.0)
+    slots = slots - slots.mean(axis=0)
+    req = request(slots, 0.4, (12.0, -30.0), (1.8, 1.2), 2.0)
+    params = PlannerParams()
+    plan = make_plan(req, params)
+    assert len(plan.waypoints_ne_m[0]) - 1 < params.max_horizon
+    min_pair, min_obs = continuous_check(plan, req)
+    assert min_pair >= MIN_SEP - 1e-6
+    assert min_obs >= MIN_SEP - 1e-6
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ga_is_close_to_the_exact_optimum_against_a_crossing_obstacle(seed):
+    rng = np.random.default_rng(100 + seed)
+    frame = GridFrame(np.zeros(2), 0.0, cell_size_m(MIN_SEP), cell_size_m(MIN_SEP) / 2.0, 0.0)
+    drones = np.array([[0.0, 0.0], [-5.0, 5.0]]) + rng.normal(0, 0.3, (2, 2))
+    obs = np.array([rng.uniform(10, 14), rng.uniform(-14, -10)])
+    vel = np.array([rng.uniform(0.5, 1.5), rng.uniform(1.0, 2.0)])
+    problem = build_problem(drones, obs, vel, 1.5, 0.3, frame, MIN_SEP, 4.0, max_horizon=9)
+    assert problem.pass_direction != (1.0, 0.0)
+    ga = evolve(problem, GAParams(), seed)
+    exact = solve_exact(problem)
+    assert exact.rule is not None
+    assert exact.fitness <= ga.evaluation.fitness[0] + 1e-9
+    assert ga.evaluation.fitness[0] <= 1.05 * exact.fitness
