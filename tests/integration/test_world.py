@@ -148,6 +148,13 @@ def world_run(tmp_path: Path, open_session):  # noqa: F811
         proc.communicate(timeout=5)
 
 
+def _running_past(collector: FakeSwarm, t_s: float) -> bool:
+    """The collector has heard a started world status later than ``t_s`` (it may not have
+    heard any yet: it subscribes independently of the watcher that saw the world ready)."""
+    status = collector.last_status()
+    return status is not None and status.started and status.t_s > t_s
+
+
 def _wait_ready_and_start(watcher: WorldWatcher, ground: GroundStation) -> float:
     status = watcher.wait(lambda s: s.vehicles_seen == 2, timeout_s=15.0)
     assert status is not None and not status.started, watcher.latest()
@@ -168,7 +175,7 @@ def test_world_senses_for_the_right_vehicle_and_writes_the_result_on_completion(
         assert det.range_m == pytest.approx(10.0, abs=1.0)
         assert det.bearing_rad == pytest.approx(math.pi / 2, abs=0.05)  # due east
     poll(
-        lambda: (s := collector.last_status()).started and s.t_s > 0.3,
+        lambda: _running_past(collector, 0.3),
         5.0,
         "a running status",
     )
@@ -197,7 +204,7 @@ def test_world_writes_what_it_has_when_terminated(world_run, tmp_path):
     proc = start("--out", str(out_dir))
     _wait_ready_and_start(watcher, ground)
     poll(
-        lambda: (s := collector.last_status()).started and s.t_s > 0.5,
+        lambda: _running_past(collector, 0.5),
         5.0,
         "half a second of mission",
     )
@@ -210,7 +217,7 @@ def test_world_writes_what_it_has_when_terminated(world_run, tmp_path):
     series = np.load(out_dir / "series.npz")
     assert series["pos_ned_m"].shape[1:] == (2, 3) and len(series["t_s"]) > 5
     assert (out_dir / "trajectories.png").stat().st_size > 0
-    poll(lambda: collector.last_status().done, 3.0, "the final status")
+    poll(lambda: (s := collector.last_status()) is not None and s.done, 3.0, "the final status")
 
 
 def test_a_world_that_never_started_still_has_a_result():
