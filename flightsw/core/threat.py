@@ -10,11 +10,16 @@ slot that comes closest defines:
   impact);
 - ``d_impact_m``: distance from the swarm's reference now to the point of impact;
 - ``danger_radius_m``: the Danger Zone around the point of impact, obstacle radius plus the
-  safety distance plus ``k_sigma`` standard deviations of the track's position error at that
-  time (so a poorly known obstacle gets a wider berth). The error is the track's present
-  uncertainty carried forward by the motion model, ``F P Fᵀ``, without the process noise:
-  the filter's manoeuvre noise held over tens of seconds would make every obstacle a threat,
-  and a manoeuvre shows up in the track itself and is assessed again the next step.
+  safety distance plus ``k_sigma`` standard deviations of the track's position error (so a
+  poorly known obstacle gets a wider berth). The error is the track's present uncertainty
+  carried forward by the motion model, ``F P Fᵀ``, without the process noise, over the time
+  to impact but at most ``uncertainty_horizon_s``: the swarm keeps the obstacle in view, the
+  track keeps improving, and a plan the live track shows unsafe is replaced, so the margin
+  has to cover what the prediction can drift before a re-plan, not an open-loop prediction
+  over the whole approach (which, for an obstacle the swarm slowly overtakes, grows to tens
+  of metres and sends the swarm far out of its way). The filter's manoeuvre noise held over
+  tens of seconds would likewise make every obstacle a threat; a manoeuvre shows up in the
+  track itself and is assessed again the next step.
 
 A threat is raised when a slot's CPA distance falls inside the danger radius, i.e. the danger
 zone intersects the formation's swept area within the horizon, once the track's velocity is
@@ -39,6 +44,8 @@ class ThreatParams:
     k_sigma: float = 2.0
     settle_speed_sigma_m_s: float = 0.3
     urgent_s: float = 3.0
+    uncertainty_horizon_s: float = 8.0
+    """The track's uncertainty is carried forward at most this long (s) for the Danger Zone."""
 
 
 @dataclass(frozen=True)
@@ -94,7 +101,8 @@ def assess(
     tau = float(t_cpa[j])
     F = transition(tau)
     poi = (F @ now.x)[:2]
-    sigma = max_std_m((F @ now.P @ F.T)[:2, :2])
+    F_err = transition(min(tau, params.uncertainty_horizon_s))
+    sigma = max_std_m((F_err @ now.P @ F_err.T)[:2, :2])
     danger = track.radius_m + min_separation_m + params.k_sigma * sigma
     settled = max_std_m(now.P[2:, 2:]) <= params.settle_speed_sigma_m_s
     return Threat(

@@ -16,6 +16,9 @@ from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from tests.conftest import SCENARIOS
 
+CATCH_UP_OVERSHOOT_M = 2.0
+"""How far a vehicle catching up with its slot may overshoot it."""
+
 
 def scenario(name):
     return load_scenario(SCENARIOS / f"{name}.toml")
@@ -43,13 +46,14 @@ def test_the_unique_baseline_really_waits_for_its_leader(name):
     assert m.mission_time_s > cpsr.mission_time_s + 2.0
     # ... and after the plan, while the leader makes its way back to the route line, no
     # follower runs further ahead of its slot relative to the leader than the plan left it
-    # (the swarm's plan may leave one up to a grid cell off).
+    # (the swarm's plan may leave one up to a grid cell off), but for the overshoot of a
+    # vehicle catching up with its slot.
     mission = Mission.from_scenario(s)
     t, phases = unique.series.t_s, unique.series.phase
     after_plan = (t >= m.highest_disturbance_s) & ~(phases == "avoid").any(axis=1)
     assert after_plan.sum() > 100
     ahead = _followers_ahead_m(unique, mission)[after_plan]
-    assert ahead.max() <= ahead[0].max() + 0.1
+    assert ahead.max() <= max(ahead[0].max(), 0.0) + CATCH_UP_OVERSHOOT_M
     assert ahead.max() <= cell_size_m(s.swarm.min_separation_m) + 0.1
 
 

@@ -35,7 +35,8 @@ def test_the_golden_log_is_a_closed_full_stack_flight_through_an_encounter(golde
     assert golden.header.scenario.name == "demo_v3"
     assert golden.header.vehicle_id == 1
     kinds = [e.kind for e in golden.events]
-    assert kinds[:3] == ["connected", "offboard", "start"]  # the agent runtime's own events
+    # The agent runtime's own events: the start command as heard, then the start itself.
+    assert kinds[:4] == ["connected", "offboard", "command", "start"]
     messages = [m for inputs, _ in golden.ticks for m in inputs.messages]
     assert any(isinstance(m, StateMsg) and m.sender_id != 1 for m in messages)
     assert any(isinstance(m, PlanMsg) and m.sender_id != 1 for m in messages)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flightsw.core.threat import ThreatParams, assess, closest_approach
+from flightsw.core.threat import Threat, ThreatParams, assess, closest_approach
 from flightsw.core.tracking import Track, TrackerParams
 
 TRACKER = TrackerParams()
@@ -75,3 +75,26 @@ def test_uncertainty_widens_the_danger_zone():
 def test_closest_approach_vectorised():
     t, miss = closest_approach(np.array([[10.0, 0.0], [10.0, 3.0]]), np.array([-1.0, 0.0]), 60)
     assert np.allclose(t, [10.0, 10.0]) and np.allclose(miss, [0.0, 3.0])
+
+
+def test_velocity_uncertainty_is_carried_forward_at_most_the_uncertainty_horizon():
+    # Velocity known to 0.3 m/s (1 sigma), position exactly. An obstacle the swarm overtakes
+    # at 1 m/s relative, 40 m ahead: impact in 40 s; its error is carried forward 8 s only.
+    def slow_track(ahead_m: float) -> Track:
+        P = np.diag([1e-12, 1e-12, 0.09, 0.09])
+        return Track(1, np.array([0.0, ahead_m, 0.0, 1.0]), P, 0.0, 0.0, 0.0, 10, True, 3.0, 1)
+
+    def danger(ahead_m: float, params: ThreatParams) -> Threat:
+        return assess(slow_track(ahead_m), 0.0, np.zeros(2), np.array([0.0, 2.0]),
+                      np.zeros((1, 2)), 2.0, TRACKER, params)  # fmt: skip
+
+    capped = danger(40.0, PARAMS)
+    assert capped.time_to_impact_s == pytest.approx(40.0)
+    horizon = PARAMS.uncertainty_horizon_s
+    assert capped.danger_radius_m == pytest.approx(3.0 + 2.0 + 2.0 * 0.3 * horizon, abs=1e-3)
+    open_loop = danger(40.0, ThreatParams(horizon_s=60.0, uncertainty_horizon_s=60.0))
+    assert open_loop.danger_radius_m == pytest.approx(3.0 + 2.0 + 2.0 * 0.3 * 40.0, abs=1e-3)
+    # Within the uncertainty horizon the error is carried to the impact itself.
+    near = danger(5.0, PARAMS)
+    assert near.time_to_impact_s == pytest.approx(5.0)
+    assert near.danger_radius_m == pytest.approx(3.0 + 2.0 + 2.0 * 0.3 * 5.0, abs=1e-3)
