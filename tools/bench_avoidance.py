@@ -125,7 +125,7 @@ def optimality_gap(cases: int) -> dict:
         vel = np.array([rng.uniform(-2, 0), rng.uniform(-0.5, 0.5)])
         problem = build_problem(drones, obs, vel, rng.uniform(1, 3), 0.3, frame, MIN_SEP, 4.0,
                                 max_horizon=9)  # fmt: skip
-        ga = float(evolve(problem, GAParams(), i).evaluation.fitness[0])
+        ga = float(evolve(problem, GAParams(), i).evaluation.cost[0])
         exact = solve_exact(problem, upper_bound=ga + 1e-6)
         best = exact.fitness if exact.rule is not None else ga
         gaps.append((ga - best) / best)

@@ -62,6 +62,13 @@ class FitnessWeights:
     deviation: float = 0.5
     conflict: float = 1000.0
     not_passed: float = 500.0
+    clearance: float = 0.02
+    """At most this much for keeping close to the inflated obstacle (the mean over drones of
+    each one's closest clearance short of ``clearance_cap_cells``, as a fraction of it): a
+    tie-breaker, smaller than any difference the other terms make, so that of two equally
+    fast and frugal plans (passing either side of an obstacle just off the route) the one
+    with more room is flown, whatever the noise in the track."""
+    clearance_cap_cells: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -198,6 +205,14 @@ class Evaluation:
     deviation: np.ndarray
     conflicts: np.ndarray
     passed: np.ndarray
+    tie_break: np.ndarray
+    """The clearance tie-breaker's part of ``fitness`` (at most ``FitnessWeights.clearance``)."""
+
+    @property
+    def cost(self) -> np.ndarray:
+        """``fitness`` without the tie-breaker: the paper's terms and the penalties, the cost
+        :func:`flightsw.core.avoidance_exact.solve_exact` minimises."""
+        return self.fitness - self.tie_break
 
 
 def trajectories(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
@@ -265,6 +280,12 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     d2_mid = rel_mid[..., 0] ** 2 + rel_mid[..., 1] ** 2  # (P, n, H)
     conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
     conflicts += ((d2_mid < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
+    closest2 = np.minimum(
+        np.where(active_steps[:, None, :], d2_obs, np.inf).min(axis=2),
+        np.where(active_moves[:, None, :], d2_mid, np.inf).min(axis=2),
+    )  # (P, n)
+    room = np.clip(np.sqrt(closest2) - problem.inflated_radius_cells, 0.0, w.clearance_cap_cells)
+    cramped = (1.0 - room / w.clearance_cap_cells).mean(axis=1)  # (P,) in [0, 1]
     if problem.n > 1:
         big = 4 * (problem.half_width_cells + 2 * H + 8)
         cell_key = pos[..., 0] * big + pos[..., 1]  # (P, n, H+1)
@@ -287,8 +308,11 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
         + w.deviation * deviation
         + w.conflict * conflicts
         + w.not_passed * (~passed)
+        + w.clearance * cramped
     )
-    return Evaluation(fitness.astype(float), K, energy, deviation, conflicts, passed)
+    return Evaluation(
+        fitness.astype(float), K, energy, deviation, conflicts, passed, w.clearance * cramped
+    )
 
 
 def side_moves(diagonal_allowed: bool) -> tuple[int, int]:

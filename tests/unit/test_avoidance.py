@@ -11,6 +11,9 @@ from hypothesis import strategies as st
 
 from flightsw.core.avoidance import (
     FORWARD,
+    FORWARD_LEFT,
+    FORWARD_RIGHT,
+    LEFT,
     FitnessWeights,
     GridFrame,
     build_problem,
@@ -133,14 +136,16 @@ def test_ga_is_close_to_the_exact_optimum_on_small_problems(seed):
     ga = evolve(problem, GAParams(), seed)
     exact = solve_exact(problem)
     assert exact.rule is not None
-    # The exact rule scores the same under the GA's own fitness, and is no worse than it.
+    # The exact rule costs the same under the GA's own fitness (without its clearance
+    # tie-breaker), and no more than the GA's best.
     padded = np.pad(exact.rule, ((0, 0), (0, problem.horizon - exact.rule.shape[1])),
                     constant_values=FORWARD)  # fmt: skip
     check = evaluate(problem, padded[None])
     assert check.conflicts[0] == 0
-    assert check.fitness[0] == pytest.approx(exact.fitness)
-    assert exact.fitness <= ga.evaluation.fitness[0] + 1e-9
-    assert ga.evaluation.fitness[0] <= 1.05 * exact.fitness
+    assert check.cost[0] == pytest.approx(exact.fitness)
+    assert 0.0 <= check.tie_break[0] <= problem.weights.clearance
+    assert exact.fitness <= ga.evaluation.cost[0] + 1e-9
+    assert ga.evaluation.cost[0] <= 1.05 * exact.fitness
 
 
 def test_exact_solver_straight_on_without_obstacle_in_the_way():
@@ -235,5 +240,26 @@ def test_ga_is_close_to_the_exact_optimum_against_a_crossing_obstacle(seed):
     ga = evolve(problem, GAParams(), seed)
     exact = solve_exact(problem)
     assert exact.rule is not None
-    assert exact.fitness <= ga.evaluation.fitness[0] + 1e-9
-    assert ga.evaluation.fitness[0] <= 1.05 * exact.fitness
+    assert exact.fitness <= ga.evaluation.cost[0] + 1e-9
+    assert ga.evaluation.cost[0] <= 1.05 * exact.fitness
+
+
+def test_of_two_equally_good_sides_the_one_with_more_room_wins():
+    # One drone heading north, a standing obstacle 20 m ahead, 0.6 m right of its path:
+    # shifting a cell left or a cell right then flying on costs the same time, energy and
+    # deviation; the clearance tie-breaker prefers the side away from the obstacle.
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)  # 2 m/s
+    problem = build_problem(np.zeros((1, 2)), np.array([20.0, 0.6]), np.zeros(2), 1.0, 0.0,
+                            frame, MIN_SEP, 4.0, max_horizon=10)  # fmt: skip
+    straight = np.full((1, problem.horizon), FORWARD, dtype=np.int64)
+    left, right = straight.copy(), straight.copy()
+    left[:, :1], right[:, :1] = FORWARD_LEFT, FORWARD_RIGHT
+    ev = evaluate(problem, np.stack([left, right]))
+    assert (ev.conflicts == 0).all()
+    assert ev.cost[0] == pytest.approx(ev.cost[1])
+    assert ev.fitness[0] < ev.fitness[1]
+    assert (ev.tie_break <= problem.weights.clearance).all()
+    ga = evolve(problem, GAParams(), 3)
+    assert ga.evaluation.cost[0] == pytest.approx(ev.cost[0])
+    assert ga.rule[0, 0] in (FORWARD_LEFT, LEFT)
