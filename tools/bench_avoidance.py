@@ -77,7 +77,12 @@ def latency_table(cases: int) -> list[dict]:
             t = time.perf_counter()
             quick = make_plan(req, params, clock=time.perf_counter)
             bounded.append(1000.0 * (time.perf_counter() - t))
-            ratio.append(quick.score / full.score)
+            # An obstacle that draws away faster than the swarm needs no manoeuvre: both
+            # plans are straight on with score 0.
+            if full.score > 0.0:
+                ratio.append(quick.score / full.score)
+            else:
+                ratio.append(1.0 if quick.score == 0.0 else math.inf)
         free.sort()
         bounded.sort()
         rows.append({
