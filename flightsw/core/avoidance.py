@@ -130,7 +130,7 @@ def pass_direction(obstacle_vel_cells_per_step: np.ndarray) -> tuple[float, floa
     """The swarm's velocity relative to the obstacle, as a unit vector (forward, right); the
     swarm's own velocity is one cell a step straight on. Straight on if they barely move
     relative to each other."""
-    rel = np.array([1.0, 0.0]) - np.asarray(obstacle_vel_cells_per_step, dtype=float)
+    rel = MOVES[FORWARD] - np.asarray(obstacle_vel_cells_per_step, dtype=float)
     norm = float(np.hypot(rel[0], rel[1]))
     if norm < 1e-6:
         return (1.0, 0.0)
@@ -172,7 +172,7 @@ def build_problem(
     direction = pass_direction(vel_steps)
     d = np.asarray(direction)
     # Steps until the rearmost drone, flying straight on, is past the obstacle's line.
-    closing = float((np.array([1.0, 0.0]) - vel_steps) @ d)
+    closing = float((MOVES[FORWARD] - vel_steps) @ d)
     gap = float(obs0 @ d + pass_margin - (start @ d).min())
     needed = math.ceil(max(gap, 0.0) / closing) if closing > 1e-6 else max_horizon
     horizon = int(min(max_horizon, max(needed + slack_steps, 2)))

@@ -10,8 +10,9 @@ TRACKER = TrackerParams()
 PARAMS = ThreatParams(horizon_s=60.0, k_sigma=2.0)
 
 
-def track(pos, vel, radius=3.0, sigma_m=0.0):
-    P = np.diag([sigma_m**2 + 1e-12, sigma_m**2 + 1e-12, 1e-12, 1e-12])
+def track(pos, vel, radius=3.0, sigma_m=0.0, vel_sigma_m_s=0.0):
+    pos_var, vel_var = sigma_m**2 + 1e-12, vel_sigma_m_s**2 + 1e-12
+    P = np.diag([pos_var, pos_var, vel_var, vel_var])
     return Track(1, np.array([*pos, *vel], float), P, 0.0, 0.0, 0.0, 10, True, radius, 1)
 
 
@@ -80,13 +81,10 @@ def test_closest_approach_vectorised():
 def test_velocity_uncertainty_is_carried_forward_at_most_the_uncertainty_horizon():
     # Velocity known to 0.3 m/s (1 sigma), position exactly. An obstacle the swarm overtakes
     # at 1 m/s relative, 40 m ahead: impact in 40 s; its error is carried forward 8 s only.
-    def slow_track(ahead_m: float) -> Track:
-        P = np.diag([1e-12, 1e-12, 0.09, 0.09])
-        return Track(1, np.array([0.0, ahead_m, 0.0, 1.0]), P, 0.0, 0.0, 0.0, 10, True, 3.0, 1)
-
     def danger(ahead_m: float, params: ThreatParams) -> Threat:
-        return assess(slow_track(ahead_m), 0.0, np.zeros(2), np.array([0.0, 2.0]),
-                      np.zeros((1, 2)), 2.0, TRACKER, params)  # fmt: skip
+        slow = track((0.0, ahead_m), (0.0, 1.0), vel_sigma_m_s=0.3)
+        return assess(slow, 0.0, np.zeros(2), np.array([0.0, 2.0]), np.zeros((1, 2)), 2.0,
+                      TRACKER, params)  # fmt: skip
 
     capped = danger(40.0, PARAMS)
     assert capped.time_to_impact_s == pytest.approx(40.0)
