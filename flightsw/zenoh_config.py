@@ -16,7 +16,16 @@ A participant that dies is noticed by its peers within about a second: on loopba
 kernel closes a killed process's sockets at once (a few ms); a process that hangs, or a link
 that goes quiet, is declared dead when its lease (:data:`LEASE_MS`) runs out without a
 keep-alive (one every ``LEASE_MS / KEEP_ALIVES_PER_LEASE``). Its liveliness tokens vanish with
-it. ``configs/zenoh/peer_loopback.json5`` is what :func:`session_config` builds, with comments.
+it.
+
+Zenoh's shared memory is off. Its default (lazy, 16 MiB pool, every message over 3 KiB
+copied into it between processes on one machine) sets the pool up the first time a message
+crosses the threshold — an 8-vehicle plan does — and each process then zeroes and locks
+16 MiB: with 8 vehicles sharing 2 cores that stalled every setpoint stream for 250-500 ms at
+the first plan. The swarm's messages are a few KiB at 20 Hz, where a copy over loopback TCP
+costs nothing, and agents on separate vehicles never share memory anyway.
+
+``configs/zenoh/peer_loopback.json5`` is what :func:`session_config` builds, with comments.
 
 When a user config file is given it is used as it is (router, several machines, TLS): the
 defaults above apply only to loopback runs.
@@ -112,6 +121,7 @@ def loopback_settings(
         },
         "transport": {
             "link": {"tx": {"lease": LEASE_MS, "keep_alive": KEEP_ALIVES_PER_LEASE}},
+            "shared_memory": {"enabled": False},
         },
     }
 
