@@ -286,6 +286,6 @@ def test_the_loopback_file_is_what_the_default_builds():
     """configs/zenoh/peer_loopback.json5 documents the default: participant 1 of three."""
     from_file = zenoh.Config.from_file(str(ROOT / "configs" / "zenoh" / "peer_loopback.json5"))
     built = session_config(1, 7447, Participants(3).all)
-    for key in ("mode", "listen", "connect", "scouting", "transport/link/tx",
-                "transport/shared_memory/enabled"):
+    keys = ("mode", "listen", "connect", "scouting", "transport/link/tx", "transport/shared_memory")
+    for key in keys:
         assert json.loads(from_file.get_json(key)) == json.loads(built.get_json(key)), key
