@@ -3,7 +3,10 @@
 :func:`replay` rebuilds the vehicle's initial state from the logged scenario (or a changed
 one), calls :func:`flightsw.core.agent.step` on every logged input in order and compares each
 output with the logged one, field by field (:func:`first_difference`): setpoint, state
-message, plan request, plans and diagnostics, whatever fields they have.
+message, plan request, plans and diagnostics, whatever fields they have. Numbers are equal
+within :data:`REPLAY_REL_TOL`: a log replayed on another computer than the one that flew it
+differs in the last bits (numpy and OpenBLAS pick their SIMD kernels, and so the order of
+their sums, by CPU), while a changed decision differs by far more.
 
 A what-if (:func:`what_if`) runs the same loop on a changed scenario, writes the outputs as a
 new flight log and sets them beside the logged ones (:func:`summarise`). It is open loop: the
@@ -42,6 +45,9 @@ from flightsw.scenario_file import scenario_from_mapping
 # ---------------------------------------------------------------------------------------------
 # Comparison
 
+REPLAY_REL_TOL = 1e-9
+"""Relative tolerance of :func:`replay`'s comparison: a few hundred ulps, 1 nm on 1 m."""
+
 
 @dataclass(frozen=True)
 class Difference:
@@ -61,25 +67,32 @@ def _join(path: str, name: str) -> str:
     return f"{path}.{name}" if path else name
 
 
-def first_difference(logged: Any, replayed: Any, path: str = "") -> Difference | None:
+def first_difference(
+    logged: Any, replayed: Any, path: str = "", rel_tol: float = 0.0
+) -> Difference | None:
     """The first place where two values differ, or None if they are equal.
 
-    Exact: floats must be equal (NaN equals NaN), arrays equal in shape and every element;
-    dataclasses and msgspec structs are compared field by field in declaration order,
-    mappings key by key, sequences element by element (a tuple equals a list)."""
+    Numbers are equal if ``|a - b| <= rel_tol * max(|a|, |b|)`` (exact by default; NaN
+    equals NaN), arrays if equal in shape and every element so; dataclasses and msgspec
+    structs are compared field by field in declaration order, mappings key by key,
+    sequences element by element (a tuple equals a list)."""
     a, b = logged, replayed
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return _array_difference(np.asarray(a), np.asarray(b), path)
+        return _array_difference(np.asarray(a), np.asarray(b), path, rel_tol)
     if _is_number(a) and _is_number(b):
         fa, fb = float(a), float(b)
-        if fa == fb or (math.isnan(fa) and math.isnan(fb)):
+        if math.isclose(fa, fb, rel_tol=rel_tol, abs_tol=0.0) or (
+            math.isnan(fa) and math.isnan(fb)
+        ):
             return None
         return Difference(path, a, b)
     if dataclasses.is_dataclass(a) and not isinstance(a, type):
         if type(a) is not type(b):
             return Difference(path, a, b)
         for f in dataclasses.fields(a):
-            d = first_difference(getattr(a, f.name), getattr(b, f.name), _join(path, f.name))
+            d = first_difference(
+                getattr(a, f.name), getattr(b, f.name), _join(path, f.name), rel_tol
+            )
             if d is not None:
                 return d
         return None
@@ -87,7 +100,7 @@ def first_difference(logged: Any, replayed: Any, path: str = "") -> Difference |
         if type(a) is not type(b):
             return Difference(path, a, b)
         for name in a.__struct_fields__:
-            d = first_difference(getattr(a, name), getattr(b, name), _join(path, name))
+            d = first_difference(getattr(a, name), getattr(b, name), _join(path, name), rel_tol)
             if d is not None:
                 return d
         return None
@@ -95,7 +108,7 @@ def first_difference(logged: Any, replayed: Any, path: str = "") -> Difference |
         if set(a) != set(b):
             return Difference(f"{path}.keys()", sorted(map(str, a)), sorted(map(str, b)))
         for key in a:
-            d = first_difference(a[key], b[key], f"{path}[{key!r}]")
+            d = first_difference(a[key], b[key], f"{path}[{key!r}]", rel_tol)
             if d is not None:
                 return d
         return None
@@ -103,7 +116,7 @@ def first_difference(logged: Any, replayed: Any, path: str = "") -> Difference |
         if len(a) != len(b):
             return Difference(f"{path}.len()", len(a), len(b))
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            d = first_difference(x, y, f"{path}[{i}]")
+            d = first_difference(x, y, f"{path}[{i}]", rel_tol)
             if d is not None:
                 return d
         return None
@@ -112,13 +125,20 @@ def first_difference(logged: Any, replayed: Any, path: str = "") -> Difference |
     return None
 
 
-def _array_difference(a: np.ndarray, b: np.ndarray, path: str) -> Difference | None:
+def _array_difference(a: np.ndarray, b: np.ndarray, path: str, rel_tol: float) -> Difference | None:
     if a.shape != b.shape:
         return Difference(f"{path}.shape", a.shape, b.shape)
     numeric = a.dtype.kind in "fc" or b.dtype.kind in "fc"
     if np.array_equal(a, b, equal_nan=numeric):
         return None
-    same = (a == b) | (np.isnan(a) & np.isnan(b)) if numeric else a == b
+    if numeric:
+        with np.errstate(invalid="ignore"):  # inf - inf: equal infinities are caught by ==
+            close = np.abs(a - b) <= rel_tol * np.maximum(np.abs(a), np.abs(b))
+        same = close | (a == b) | (np.isnan(a) & np.isnan(b))
+        if same.all():
+            return None
+    else:
+        same = a == b
     index = tuple(int(i) for i in np.argwhere(~same)[0])
     where = "".join(f"[{i}]" for i in index)
     return Difference(f"{path}{where}", a[index].item(), b[index].item())
@@ -279,7 +299,7 @@ def replay(
             last_t = t
             compared += 1
             if divergence is None:
-                diff = first_difference(logged, out)
+                diff = first_difference(logged, out, rel_tol=REPLAY_REL_TOL)
                 if diff is not None:
                     divergence = TickDivergence(k, t, diff)
             wall += time.perf_counter() - w0

@@ -14,7 +14,7 @@ from flightsw.cli import main
 from flightsw.core.agent import Setpoint
 from flightsw.errors import ConfigError, UsageError
 from flightsw.flightlog import read_flight_log
-from flightsw.replay import apply_overrides, first_difference, replay
+from flightsw.replay import REPLAY_REL_TOL, apply_overrides, first_difference, replay
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import FastSimOptions, run_fast
 from tests.conftest import SCENARIOS
@@ -149,3 +149,18 @@ def test_changed_code_is_reported_at_the_first_divergent_tick(log_dir, monkeypat
     out = capsys.readouterr().out
     t = log.ticks[first_plan][0].t_s
     assert out.startswith(f"divergence at tick {first_plan} (t_s = {t!r}): plans[0].score: ")
+
+
+def test_a_replay_on_another_computer_may_differ_in_the_last_bits_only():
+    """The last-bit differences of another CPU's SIMD kernels pass replay's comparison; a
+    change of a micrometre on a metre does not, and the default comparison stays exact."""
+    x = 15.059295012005444
+    ulps = np.nextafter(np.nextafter(x, 0.0), 0.0)  # two ulps below
+    a = Setpoint(np.array([x, -x, math.inf]), np.zeros(3), 0.5)
+    b = Setpoint(np.array([ulps, -ulps, math.inf]), np.zeros(3), 0.5)
+    assert first_difference(a, b, rel_tol=REPLAY_REL_TOL) is None
+    assert first_difference({"d": x}, {"d": float(ulps)}, rel_tol=REPLAY_REL_TOL) is None
+    assert first_difference(a, b).path == "pos_ned_m[0]"  # exact by default
+    c = Setpoint(np.array([x * (1 + 1e-6), -x, math.inf]), np.zeros(3), 0.5)
+    assert first_difference(a, c, rel_tol=REPLAY_REL_TOL).path == "pos_ned_m[0]"
+    assert first_difference(1.0, 1.0 + 1e-6, rel_tol=REPLAY_REL_TOL) is not None
