@@ -12,6 +12,17 @@ every drone has passed the line through the obstacle's centre perpendicular to t
 velocity (with the obstacle's radius and the safety distance as margin) — its total energy,
 its deviation from the formation then, and penalties for any conflict.
 
+Only the drones the obstacle would meet have to pass it. A drone whose straight-on path at
+cruise never comes within the inflated radius (plus half a cell diagonal, for the rounding of
+its start to a cell) of the obstacle's predicted path — closest approach over all future
+time, not only the grid's horizon — counts as past whenever it is in its formation cell: it
+has nothing to get past, and re-formation will not move it. In a wide
+formation that an obstacle crosses at one wing, the far wing need not wait until the obstacle
+has swept past it (which for a slow crossing took longer than the horizon and left the plan
+unfinished), and the rest of the swarm is free the moment the drones in the obstacle's way are
+past it. If the grid's rounding leaves no drone in the obstacle's way, every drone has to pass
+it, as in the paper.
+
 "Perpendicular to the swarm's velocity" is the paper's case, an obstacle coming the other
 way. In general the line is perpendicular to the swarm's velocity *relative to the
 obstacle* (:func:`pass_direction`): for an oncoming obstacle the two agree; for one that
@@ -93,6 +104,14 @@ class AvoidanceProblem:
     pass_direction: tuple[float, float] = (1.0, 0.0)
     """Unit vector (forward, right) the obstacle's line is perpendicular to: a drone has
     passed once its position along it exceeds the obstacle's plus the margin."""
+    must_pass: np.ndarray | None = None
+    """``(n,)`` bool: the drones the obstacle would meet flying straight on (see
+    :func:`in_the_way`); the others count as past while in their formation cell. None: all."""
+
+    def must_pass_mask(self) -> np.ndarray:
+        if self.must_pass is None:
+            return np.ones(self.n, dtype=bool)
+        return np.asarray(self.must_pass, dtype=bool)
 
     @property
     def n(self) -> int:
@@ -144,6 +163,39 @@ def pass_lines(problem: AvoidanceProblem) -> np.ndarray:
     return problem.obstacle_cells @ d + problem.pass_margin_cells
 
 
+def in_the_way(
+    start_cells: np.ndarray,
+    obstacle_cells: np.ndarray,
+    obstacle_vel_cells_per_step: np.ndarray,
+    inflated_radius_cells: float,
+) -> np.ndarray:
+    """``(n,)`` which drones, flying straight on at one cell a step from ``start_cells``
+    forever, come within ``inflated_radius_cells`` of the obstacle moving at constant velocity
+    from ``obstacle_cells`` (closest approach in closed form, over all future time). All of
+    them when none is: the threat was raised for the formation, so someone has to pass."""
+    rel = np.asarray(start_cells, dtype=float) - np.asarray(obstacle_cells, dtype=float)
+    w = MOVES[FORWARD] - np.asarray(obstacle_vel_cells_per_step, dtype=float)
+    ww = float(w @ w)
+    t = np.zeros(len(rel)) if ww < 1e-12 else np.maximum(0.0, -(rel @ w) / ww)
+    miss = np.linalg.norm(rel + t[:, None] * w, axis=1)
+    meets = miss < inflated_radius_cells
+    return meets if meets.any() else np.ones(len(rel), dtype=bool)
+
+
+def done_at(problem: AvoidanceProblem, pos: np.ndarray) -> np.ndarray:
+    """Per step, is every drone past the obstacle (or, if not in its way, in its formation
+    cell)? ``pos`` ``(..., n, H + 1, 2)`` cell positions; returns ``(..., H + 1)``."""
+    along = pos @ np.asarray(problem.pass_direction)  # (..., n, H+1)
+    past = along > pass_lines(problem)
+    exempt = ~problem.must_pass_mask()
+    if exempt.any():
+        k = np.arange(pos.shape[-2])
+        nominal = problem.start_cells[:, None, :] + np.stack([k, np.zeros_like(k)], axis=1)
+        in_cell = (pos == nominal).all(axis=-1)  # (..., n, H+1)
+        past = past | (in_cell & exempt[:, None])
+    return past.all(axis=-2)
+
+
 def cell_size_m(min_separation_m: float, tracking_margin_m: float = 1.0) -> float:
     """Cell edge: √2 (separation + margin), so that two conflict-free rules keep the
     separation even when the vehicles track their waypoints ``tracking_margin_m`` off."""
@@ -171,13 +223,16 @@ def build_problem(
     pass_margin = (obstacle_radius_m + min_separation_m) / frame.cell_m
     direction = pass_direction(vel_steps)
     d = np.asarray(direction)
-    # Steps until the rearmost drone, flying straight on, is past the obstacle's line.
+    inflated = (obstacle_radius_m + min_separation_m + uncertainty_margin_m) / frame.cell_m
+    # The drones sit on rounded cells: widen by the rounding (up to √2/2 cell) so that a
+    # drone the continuous threat assessment sees in the way is in the way here too.
+    must_pass = in_the_way(start, obs0, vel_steps, inflated + math.sqrt(0.5))
+    # Steps until the rearmost drone in the way, flying straight on, is past the line.
     closing = float((MOVES[FORWARD] - vel_steps) @ d)
-    gap = float(obs0 @ d + pass_margin - (start @ d).min())
+    gap = float(obs0 @ d + pass_margin - (start[must_pass] @ d).min())
     needed = math.ceil(max(gap, 0.0) / closing) if closing > 1e-6 else max_horizon
     horizon = int(min(max_horizon, max(needed + slack_steps, 2)))
     steps = np.arange(horizon + 1)[:, None]
-    inflated = (obstacle_radius_m + min_separation_m + uncertainty_margin_m) / frame.cell_m
     spread = int(np.abs(start[:, 1]).max()) if len(start) else 0
     half_width = spread + math.ceil(2.0 * inflated + abs(obs0[1])) + 2
     diagonal_ok = math.sqrt(2.0) * frame.cell_m / frame.step_s <= max_speed_m_s + 1e-9
@@ -191,6 +246,7 @@ def build_problem(
         diagonal_allowed=diagonal_ok,
         weights=weights or FitnessWeights(),
         pass_direction=direction,
+        must_pass=must_pass,
     )
 
 
@@ -257,9 +313,7 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     pos = trajectories(problem, genes)  # (P, n, H+1, 2)
 
     # Highest disturbance: first step at which every drone is past the obstacle's line.
-    line = pass_lines(problem)  # (H+1,)
-    along = pos @ np.asarray(problem.pass_direction)  # (P, n, H+1)
-    past = (along > line[None, None, :]).all(axis=1)  # (P, H+1)
+    past = done_at(problem, pos)  # (P, H+1)
     passed = past.any(axis=1)
     K = np.where(passed, past.argmax(axis=1), H)  # (P,)
     active_steps = np.arange(H + 1)[None, :] <= K[:, None]  # (P, H+1) steps that count

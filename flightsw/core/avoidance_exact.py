@@ -2,10 +2,11 @@
 
 Dynamic programming over the joint cell positions of all drones, step by step: a joint state
 is kept only with its cheapest energy so far, expanded by every joint move that makes no
-conflict, and closed when every drone has passed the obstacle's line (the highest
-disturbance; the time is then fixed and the deviation known). Branch and bound prunes states
-whose lower bound (the time and energy every drone still needs to pass, flying straight on)
-cannot beat the best closed state or a given upper bound.
+conflict, and closed when every drone has passed the obstacle's line, or is out of its way
+and in its formation cell (the highest disturbance; the time is then fixed and the deviation
+known). Branch and bound prunes states whose lower bound (the time and energy every drone in
+the obstacle's way still needs to pass, flying straight on) cannot beat the best closed state
+or a given upper bound.
 
 Exponential in the number of drones (9^n joint moves): meant for 2-3 drones and short
 horizons. The cost is the GA's fitness without penalties, so the two are comparable.
@@ -54,6 +55,7 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     reach = float(np.max(MOVES[~DIAGONAL | problem.diagonal_allowed] @ d))
     r2 = problem.inflated_radius_cells**2
     start = problem.start_cells.astype(np.int64)
+    must = problem.must_pass_mask()
 
     created = start[None]  # (S, n, 2) joint states of this step, as created
     created_e = np.zeros(1, dtype=np.int64)
@@ -63,10 +65,11 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     expanded = 0
     for k in range(H + 1):
         along = created @ d  # (S, n)
-        passed = (along > line[k]).all(axis=1)
+        nominal = start + np.array([k, 0])
+        in_cell = (created == nominal[None]).all(axis=2)
+        passed = ((along > line[k]) | (in_cell & ~must[None])).all(axis=1)
         if passed.any():
             idx = np.flatnonzero(passed)
-            nominal = start + np.array([k, 0])
             dev = np.linalg.norm(created[idx] - nominal[None], axis=2).sum(axis=1)
             cost = w.time * k + w.energy * created_e[idx] + w.deviation * dev
             i = int(np.argmin(cost))
@@ -76,14 +79,15 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         if k == H:
             break
         # Lower bound on what an open state still costs. Time: advancing along d as fast as
-        # a move can (``reach`` a step), the first step at which every drone is past the
-        # (moving) line. Energy: each drone needs at least one move per ``reach`` between it
-        # and the line's nearest position from now on.
+        # a move can (``reach`` a step), the first step at which every drone in the
+        # obstacle's way is past the (moving) line. Energy: each of them needs at least one
+        # move per ``reach`` between it and the line's nearest position from now on. (The
+        # others may be done in their cells at any step.)
         ahead = np.arange(1, H - k + 1)  # steps from now
-        u = along[:, :, None] + reach * ahead[None, None, :]  # (S, n, steps)
+        u = along[:, must, None] + reach * ahead[None, None, :]  # (S, m, steps)
         past_all = (u > line[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
         first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, H - k + 1)
-        gap = np.ceil((line[k + 1 :].min() - along) / reach + 1e-9)
+        gap = np.ceil((line[k + 1 :].min() - along[:, must]) / reach + 1e-9)
         moves_needed = np.maximum(gap, 0).sum(axis=1)
         lb = w.time * (k + first) + w.energy * (created_e + moves_needed)
         alive = np.flatnonzero(~passed & (lb < best_cost))

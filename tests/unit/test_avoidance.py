@@ -263,3 +263,35 @@ def test_of_two_equally_good_sides_the_one_with_more_room_wins():
     ga = evolve(problem, GAParams(), 3)
     assert ga.evaluation.cost[0] == pytest.approx(ev.cost[0])
     assert ga.rule[0, 0] in (FORWARD_LEFT, LEFT)
+
+
+def test_a_drone_out_of_the_obstacles_way_does_not_have_to_pass_it():
+    """Two drones: one on the obstacle's line, one far out to the side and three cells behind.
+    Only the first is in the way; the highest disturbance comes once it is past, with the
+    other still in its formation cell (before, the far drone had to pass the line too)."""
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
+    # Heading north: (north, east) = (forward, right); drone 2 is 6 cells to the right.
+    drones = np.array([[0.0, 0.0], [-3.0 * cell, 6.0 * cell]])
+    obstacle = np.array([4.0 * cell, 0.0])
+    problem = build_problem(drones, obstacle, np.zeros(2), 1.0, 0.3, frame, MIN_SEP, 4.0,
+                            max_horizon=12)  # fmt: skip
+    assert problem.must_pass.tolist() == [True, False]
+    exact = solve_exact(problem)
+    # The far drone flies straight on throughout, and the plan ends before it would have
+    # reached the obstacle's line flying straight on (7 + margin cells ahead of it).
+    assert (exact.rule[1] == FORWARD).all()
+    assert exact.steps < 7
+    ga = evolve(problem, GAParams(), 1)
+    assert ga.evaluation.steps[0] == exact.steps
+    assert ga.evaluation.cost[0] == pytest.approx(exact.fitness)
+
+
+def test_when_the_grid_puts_nobody_in_the_obstacles_way_everyone_passes_it():
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
+    drones = np.array([[0.0, 0.0], [0.0, 2.0 * cell]])
+    obstacle = np.array([5.0 * cell, 9.0 * cell])  # well to the right of both
+    problem = build_problem(drones, obstacle, np.zeros(2), 1.0, 0.0, frame, MIN_SEP, 4.0,
+                            max_horizon=12)  # fmt: skip
+    assert problem.must_pass.tolist() == [True, True]
