@@ -16,12 +16,12 @@ Only the drones the obstacle would meet have to pass it. A drone whose straight-
 cruise never comes within the inflated radius (plus half a cell diagonal, for the rounding of
 its start to a cell) of the obstacle's predicted path — closest approach over all future
 time, not only the grid's horizon — counts as past whenever it is in its formation cell: it
-has nothing to get past, and re-formation will not move it. In a wide
-formation that an obstacle crosses at one wing, the far wing need not wait until the obstacle
-has swept past it (which for a slow crossing took longer than the horizon and left the plan
-unfinished), and the rest of the swarm is free the moment the drones in the obstacle's way are
-past it. If the grid's rounding leaves no drone in the obstacle's way, every drone has to pass
-it, as in the paper.
+has nothing to get past, and re-formation will not move it. In a wide formation that an
+obstacle crosses at one wing, the far wing need not wait until the obstacle has swept past it
+(which for a slow crossing took longer than the horizon and left the plan unfinished), and
+the rest of the swarm is free the moment the drones in the obstacle's way are past it. If
+the grid's rounding leaves no drone in the obstacle's way, every drone has to pass it, as in
+the paper.
 
 "Perpendicular to the swarm's velocity" is the paper's case, an obstacle coming the other
 way. In general the line is perpendicular to the swarm's velocity *relative to the
@@ -182,16 +182,20 @@ def in_the_way(
     return meets if meets.any() else np.ones(len(rel), dtype=bool)
 
 
-def done_at(problem: AvoidanceProblem, pos: np.ndarray) -> np.ndarray:
-    """Per step, is every drone past the obstacle (or, if not in its way, in its formation
-    cell)? ``pos`` ``(..., n, H + 1, 2)`` cell positions; returns ``(..., H + 1)``."""
-    along = pos @ np.asarray(problem.pass_direction)  # (..., n, H+1)
-    past = along > pass_lines(problem)
+def nominal_cells(problem: AvoidanceProblem, steps: np.ndarray) -> np.ndarray:
+    """``(n, T, 2)``: each drone's formation cell (straight on from its start) at ``steps``."""
+    k = np.asarray(steps)
+    return problem.start_cells[:, None, :] + np.stack([k, np.zeros_like(k)], axis=-1)
+
+
+def done_at(problem: AvoidanceProblem, pos: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """Is every drone past the obstacle (or, if not in its way, in its formation cell)?
+    ``pos`` ``(..., n, T, 2)``: cell positions at ``steps`` ``(T,)``; returns ``(..., T)``."""
+    along = pos @ np.asarray(problem.pass_direction)  # (..., n, T)
+    past = along > pass_lines(problem)[steps]
     exempt = ~problem.must_pass_mask()
     if exempt.any():
-        k = np.arange(pos.shape[-2])
-        nominal = problem.start_cells[:, None, :] + np.stack([k, np.zeros_like(k)], axis=1)
-        in_cell = (pos == nominal).all(axis=-1)  # (..., n, H+1)
+        in_cell = (pos == nominal_cells(problem, steps)).all(axis=-1)  # (..., n, T)
         past = past | (in_cell & exempt[:, None])
     return past.all(axis=-2)
 
@@ -312,8 +316,8 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     w = problem.weights
     pos = trajectories(problem, genes)  # (P, n, H+1, 2)
 
-    # Highest disturbance: first step at which every drone is past the obstacle's line.
-    past = done_at(problem, pos)  # (P, H+1)
+    # Highest disturbance: first step at which every drone is done with the obstacle.
+    past = done_at(problem, pos, np.arange(H + 1))  # (P, H+1)
     passed = past.any(axis=1)
     K = np.where(passed, past.argmax(axis=1), H)  # (P,)
     active_steps = np.arange(H + 1)[None, :] <= K[:, None]  # (P, H+1) steps that count

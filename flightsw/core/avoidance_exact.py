@@ -26,6 +26,7 @@ from flightsw.core.avoidance import (
     MOVES,
     STAY,
     AvoidanceProblem,
+    done_at,
     pass_lines,
 )
 
@@ -65,11 +66,10 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     expanded = 0
     for k in range(H + 1):
         along = created @ d  # (S, n)
-        nominal = start + np.array([k, 0])
-        in_cell = (created == nominal[None]).all(axis=2)
-        passed = ((along > line[k]) | (in_cell & ~must[None])).all(axis=1)
+        passed = done_at(problem, created[:, :, None, :], np.array([k]))[:, 0]
         if passed.any():
             idx = np.flatnonzero(passed)
+            nominal = start + np.array([k, 0])
             dev = np.linalg.norm(created[idx] - nominal[None], axis=2).sum(axis=1)
             cost = w.time * k + w.energy * created_e[idx] + w.deviation * dev
             i = int(np.argmin(cost))
