@@ -289,3 +289,13 @@ def test_the_loopback_file_is_what_the_default_builds():
     keys = ("mode", "listen", "connect", "scouting", "transport/link/tx", "transport/shared_memory")
     for key in keys:
         assert json.loads(from_file.get_json(key)) == json.loads(built.get_json(key)), key
+
+
+@pytest.mark.parametrize("name", ["peer_loopback", "router", "multi_machine_peer"])
+def test_shared_memory_is_off_in_every_shipped_config(name):
+    """Zenoh's lazily set-up shared-memory pool stalled every control loop at the first large
+    message (an 8-vehicle plan); the default and every shipped file turn it off."""
+    from_file = zenoh.Config.from_file(str(ROOT / "configs" / "zenoh" / f"{name}.json5"))
+    assert json.loads(from_file.get_json("transport/shared_memory/enabled")) is False
+    built = session_config(1, 7447, Participants(3).all)
+    assert json.loads(built.get_json("transport/shared_memory/enabled")) is False
