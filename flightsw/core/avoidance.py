@@ -5,8 +5,16 @@ zone, aligned with the swarm's direction of travel: cell coordinates are (u, w) 
 right) in cells, from the swarm's reference at the plan's start time. One time step is the
 time to cross one cell at cruise speed, so "straight on" keeps the swarm at cruise.
 
-Each step a drone stays or moves to one of its 8 neighbours: energy 0 (stay), 1 (cardinal),
-2 (inter-cardinal), as in the paper. A candidate solution is a rule (move sequence) per drone.
+Each step a drone stays or moves to one of its 8 neighbours. Energy, as in the paper, is 0
+for a drone that stays in its position, 1 per cardinal and 2 per inter-cardinal move —
+counted in the formation, which moves on one cell a step: a drone's position is its place in
+the formation, so straight on costs 0, a diagonal step (one lane over, keeping up) 1, a
+sideways step or a hover (falling a cell behind) 1 + the lane change, a step back 2 or 3
+(:data:`MOVE_ENERGY`, the L1 length of the move relative to the formation's). Counted on the
+fixed grid instead, a hover would be free and the GA would park every drone whose timing does
+not set the plan's time; yet a hovering multicopter draws more power than one cruising (168 W
+against 163 W at 2 m/s in ``sitl/energy.py``'s model) and has the lost cell to catch up.
+A candidate solution is a rule (move sequence) per drone.
 It is scored by the paper's time — steps until the *highest formation disturbance*, when
 every drone has passed the line through the obstacle's centre perpendicular to the swarm's
 velocity (with the obstacle's radius and the safety distance as margin) — its total energy,
@@ -59,7 +67,9 @@ import numpy as np
 MOVES = np.array(
     [[0, 0], [1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.int64
 )
-MOVE_ENERGY = np.array([0, 1, 2, 1, 2, 1, 2, 1, 2], dtype=np.int64)
+MOVE_ENERGY = np.abs(MOVES - MOVES[1]).sum(axis=1)
+"""Per move, the L1 length of the move relative to the formation's (one cell straight on):
+stay 1, straight on 0, forward diagonal 1, sideways 2, back diagonal 3, back 2."""
 STAY, FORWARD, FORWARD_RIGHT, RIGHT, LEFT, FORWARD_LEFT = 0, 1, 2, 3, 7, 8
 DIAGONAL = MOVE_ENERGY == 2
 

@@ -4,9 +4,9 @@ Dynamic programming over the joint cell positions of all drones, step by step: a
 is kept only with its cheapest energy so far, expanded by every joint move that makes no
 conflict, and closed when every drone has passed the obstacle's line, or is out of its way
 and in its formation cell (the highest disturbance; the time is then fixed and the deviation
-known). Branch and bound prunes states whose lower bound (the time and energy every drone in
-the obstacle's way still needs to pass, flying straight on) cannot beat the best closed state
-or a given upper bound.
+known). Branch and bound prunes states whose lower bound (the energy spent so far and the time
+every drone in the obstacle's way still needs to pass, advancing as fast as a move can)
+cannot beat the best closed state or a given upper bound.
 
 Exponential in the number of drones (9^n joint moves): meant for 2-3 drones and short
 horizons. The cost is the GA's fitness without penalties, so the two are comparable.
@@ -80,16 +80,13 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
             break
         # Lower bound on what an open state still costs. Time: advancing along d as fast as
         # a move can (``reach`` a step), the first step at which every drone in the
-        # obstacle's way is past the (moving) line. Energy: each of them needs at least one
-        # move per ``reach`` between it and the line's nearest position from now on. (The
-        # others may be done in their cells at any step.)
+        # obstacle's way is past the (moving) line. (The others may be done in their cells
+        # at any step.) Energy: what is spent so far; straight on costs nothing more.
         ahead = np.arange(1, H - k + 1)  # steps from now
         u = along[:, must, None] + reach * ahead[None, None, :]  # (S, m, steps)
         past_all = (u > line[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
         first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, H - k + 1)
-        gap = np.ceil((line[k + 1 :].min() - along[:, must]) / reach + 1e-9)
-        moves_needed = np.maximum(gap, 0).sum(axis=1)
-        lb = w.time * (k + first) + w.energy * (created_e + moves_needed)
+        lb = w.time * (k + first) + w.energy * created_e
         alive = np.flatnonzero(~passed & (lb < best_cost))
         if not len(alive):
             break

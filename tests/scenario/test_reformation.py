@@ -180,7 +180,11 @@ def test_unique_leader_of_an_even_v_resumes_the_route():
         8, (69.36086204052135, 126.09581890222867), (-1.3115538839048373, -1.1830317807765944),
         2.7982344584467547, seed=3,
     )  # fmt: skip
-    m = run_fast(s).metrics
+    result = run_fast(s)
+    m = result.metrics
     assert m.completed and m.collisions == 0 and m.leader_changes == 0
+    # The leader (vehicle 1, on the route line) swerved off it, and the swarm still arrives
+    # within 20 s of the undisturbed flight (it may make up the wait on the way).
+    assert np.abs(result.series.pos_ned_m[:, 0, 0]).max() > 2.0
     no_obstacle = run_fast(s.without_obstacles()).metrics
-    assert no_obstacle.mission_time_s < m.mission_time_s < no_obstacle.mission_time_s + 20.0
+    assert no_obstacle.mission_time_s <= m.mission_time_s < no_obstacle.mission_time_s + 20.0

@@ -154,9 +154,11 @@ def test_exact_solver_straight_on_without_obstacle_in_the_way():
                             0.0, frame, MIN_SEP, 4.0, max_horizon=12)  # fmt: skip
     exact = solve_exact(problem)
     w = FitnessWeights()
-    # One drone, 40 m to the side: it passes the line after K straight steps, energy K.
+    # One drone, 40 m to the side: it passes the line after K straight steps, which cost no
+    # energy (it keeps its place in the formation).
     assert (exact.rule == FORWARD).all()
-    assert exact.fitness == pytest.approx((w.time + w.energy) * exact.steps)
+    assert exact.energy == 0
+    assert exact.fitness == pytest.approx(w.time * exact.steps)
 
 
 def test_fitness_history_never_gets_worse():
@@ -295,3 +297,23 @@ def test_when_the_grid_puts_nobody_in_the_obstacles_way_everyone_passes_it():
     problem = build_problem(drones, obstacle, np.zeros(2), 1.0, 0.0, frame, MIN_SEP, 4.0,
                             max_horizon=12)  # fmt: skip
     assert problem.must_pass.tolist() == [True, True]
+
+
+def test_a_drone_whose_timing_does_not_matter_keeps_its_place_instead_of_hovering():
+    """Two drones pass a standing obstacle far off their paths; the one two cells behind sets
+    the plan's time. The one ahead could hover a step and still be past in time: energy
+    counted on the fixed grid made that hover free (and the exact optimum took it, losing a
+    cell to catch up later); counted in the formation, keeping its place is what costs
+    nothing."""
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
+    drones = np.array([[2.0 * cell, 0.0], [0.0, 2.0 * cell]])
+    obstacle = np.array([4.0 * cell, 12.0 * cell])  # well to the right of both
+    problem = build_problem(drones, obstacle, np.zeros(2), 1.0, 0.0, frame, MIN_SEP, 4.0,
+                            max_horizon=12)  # fmt: skip
+    exact = solve_exact(problem)
+    assert (exact.rule == FORWARD).all()
+    assert exact.energy == 0
+    ga = evolve(problem, GAParams(), 1)
+    assert ga.evaluation.cost[0] == pytest.approx(exact.fitness)
+    assert (ga.rule[:, : exact.steps] == FORWARD).all()
