@@ -796,13 +796,20 @@ def _plan_still_safe(
     state: AgentState, planning: PlanningState, confirmed: list[Track], t: float
 ) -> bool:
     """Does the rest of this vehicle's plan keep clear of every obstacle as tracked now?
-    ``confirmed``: the confirmed tracks predicted to ``t``."""
+    ``confirmed``: the confirmed tracks predicted to ``t``.
+
+    Clear means the safety distance plus half the margin a danger zone would give the track's
+    uncertainty now (``k_sigma / 2`` standard deviations carried forward): a plan made on a
+    poor estimate is replaced while there is time to, and one made with the full margin is
+    not replaced at once because the estimate moved a little."""
     plan = planning.adopted
     assert plan is not None
     for track in confirmed:
+        threat = state.mission.threat
         clearance = plan_clearance_m(
-            plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m
-        )
+            plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m,
+            track.P, 0.5 * threat.k_sigma, threat.uncertainty_horizon_s,
+        )  # fmt: skip
         if clearance < state.mission.min_separation_m:
             return False
     return True

@@ -148,9 +148,18 @@ def plan_clearance_m(
     obstacle_ne_m: np.ndarray,
     obstacle_vel_ne_m_s: np.ndarray,
     obstacle_radius_m: float,
+    obstacle_cov: np.ndarray | None = None,
+    k_sigma: float = 0.0,
+    uncertainty_horizon_s: float = math.inf,
 ) -> float:
     """Smallest predicted distance from the vehicle's remaining plan to the obstacle's
-    surface, the obstacle as estimated now (at ``t_s``) moving at constant velocity."""
+    surface, the obstacle as estimated now (at ``t_s``) moving at constant velocity.
+
+    With the estimate's covariance ``obstacle_cov`` ``(4, 4)`` (position, velocity), each
+    point's distance is short of ``k_sigma`` standard deviations of the predicted obstacle
+    position then (the error carried forward at most ``uncertainty_horizon_s``), the same
+    margin a danger zone gets: a plan is seen to become unsafe while there is still time to
+    replace it, not only once the obstacle's mean is within the safety distance."""
     if vehicle_id not in plan.vehicle_ids:
         return math.inf
     wps = np.asarray(plan.waypoints_ne_m[plan.vehicle_ids.index(vehicle_id)], dtype=float)
@@ -163,5 +172,20 @@ def plan_clearance_m(
     future = all_t >= t_s
     if not future.any():
         return math.inf
-    obs = obstacle_ne_m[None, :] + (all_t[future] - t_s)[:, None] * obstacle_vel_ne_m_s[None, :]
-    return float(np.linalg.norm(all_p[future] - obs, axis=1).min() - obstacle_radius_m)
+    dt = all_t[future] - t_s
+    obs = obstacle_ne_m[None, :] + dt[:, None] * obstacle_vel_ne_m_s[None, :]
+    clearance = np.linalg.norm(all_p[future] - obs, axis=1) - obstacle_radius_m
+    if obstacle_cov is not None and k_sigma > 0.0:
+        clearance = clearance - k_sigma * _position_std_m(obstacle_cov, dt, uncertainty_horizon_s)
+    return float(clearance.min())
+
+
+def _position_std_m(cov: np.ndarray, dt_s: np.ndarray, cap_s: float) -> np.ndarray:
+    """Largest standard deviation of a constant-velocity position prediction ``dt_s`` ahead
+    (capped at ``cap_s``), from the state covariance ``cov`` ``(4, 4)``, without process
+    noise: P_pos + τ (P_pv + P_vp) + τ² P_vv, its largest eigenvalue in closed form."""
+    P = np.asarray(cov, dtype=float)
+    tau = np.minimum(np.asarray(dt_s, dtype=float), cap_s)[:, None, None]
+    pos = P[None, :2, :2] + tau * (P[None, :2, 2:] + P[None, 2:, :2]) + tau**2 * P[None, 2:, 2:]
+    a, b, d = pos[:, 0, 0], pos[:, 0, 1], pos[:, 1, 1]
+    return np.sqrt(np.maximum(0.0, 0.5 * (a + d) + np.hypot(0.5 * (a - d), b)))

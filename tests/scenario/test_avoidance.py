@@ -78,3 +78,24 @@ def test_the_leader_lost_in_cruise_holds_and_the_others_fill_the_apex_clear_of_i
     assert m.min_separation_to_lost_m >= s.swarm.min_separation_m
     after = r.series.leader_id[r.series.t_s > 20.0]
     assert lost not in set(after.tolist()) and (after > 0).all()  # the apex is held
+
+
+def test_a_plan_made_on_a_poor_velocity_estimate_is_replaced_in_time():
+    """A large, fast obstacle head-on (6 m, 3 m/s, 4 m right of the route): the first plan is
+    made while the track still has it drifting right at 0.5 m/s; a moment later the track has
+    it straight. Judged by the safety distance to the track's mean alone, that plan stayed
+    "safe" until too late to replace it (the next plans came with conflicts and a drone passed
+    1.5 m from the obstacle's edge); judged with the track's uncertainty, as danger zones are,
+    it is replaced within 0.1 s."""
+    base = scenario("paper_v3")
+    obstacle = msgspec.structs.replace(
+        base.obstacles[0], start_ne_m=[-4.0, 85.5 + 90.0], velocity_ne_m_s=[0.0, -3.0],
+        radius_m=6.0,
+    )  # fmt: skip
+    mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, 150.0])
+    s = msgspec.structs.replace(base, mission=mission, obstacles=[obstacle]).with_method(
+        "cpsr", seed=2
+    )
+    m = run_fast(s).metrics
+    assert_safe(m, s)
+    assert m.plan_epochs <= 3

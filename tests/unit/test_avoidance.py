@@ -24,7 +24,14 @@ from flightsw.core.avoidance import (
 from flightsw.core.avoidance_exact import solve_exact
 from flightsw.core.formation import line_slots_fr_m, v2_slots_fr_m, v_slots_fr_m
 from flightsw.core.ga import GAParams, evolve
-from flightsw.core.planner import PlannerParams, PlanRequest, make_plan, plan_setpoint
+from flightsw.core.messages import PlanMsg
+from flightsw.core.planner import (
+    PlannerParams,
+    PlanRequest,
+    make_plan,
+    plan_clearance_m,
+    plan_setpoint,
+)
 from flightsw.core.tshape import fr_to_ne
 
 MIN_SEP = 2.0
@@ -317,3 +324,22 @@ def test_a_drone_whose_timing_does_not_matter_keeps_its_place_instead_of_hoverin
     ga = evolve(problem, GAParams(), 1)
     assert ga.evaluation.cost[0] == pytest.approx(exact.fitness)
     assert (ga.rule[:, : exact.steps] == FORWARD).all()
+
+
+def test_plan_clearance_is_short_of_the_tracks_uncertainty_carried_forward():
+    """A vehicle flies (0, 0) -> (0, 8) in 4 s past a standing obstacle of radius 1 at
+    (10, 8) whose velocity is known to 0.5 m/s. Without the covariance: 10 - 1 = 9 m. At
+    2 sigma the margin grows by 1 m per second ahead, so the plan's end (4 s ahead, 10 m from
+    the centre) keeps 10 - 1 - 4 = 5 m. With the error carried forward at most 2 s the end
+    keeps 10 - 1 - 2 = 7 m (the point before it, 3 s ahead at √104 m: 7.2 m)."""
+    plan = PlanMsg(
+        sender_id=1, proposer_id=1, epoch=1, score=0.0, t0_s=0.0, step_s=2.0, vehicle_ids=(1,),
+        waypoints_ne_m=(((0.0, 0.0), (0.0, 4.0), (0.0, 8.0)),), obstacle_ne_m=(10.0, 8.0),
+        obstacle_vel_ne_m_s=(0.0, 0.0), obstacle_radius_m=1.0,
+    )  # fmt: skip
+    obstacle, still = np.array([10.0, 8.0]), np.zeros(2)
+    cov = np.diag([0.0, 0.0, 0.25, 0.25])
+    assert plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0) == pytest.approx(9.0)
+    assert plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0, cov, 2.0) == pytest.approx(5.0)
+    capped = plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0, cov, 2.0, 2.0)
+    assert capped == pytest.approx(7.0)
