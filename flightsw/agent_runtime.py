@@ -29,6 +29,7 @@ import math
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -144,11 +145,22 @@ no setpoint timing on 8 vehicles sharing 2 cores, and a saturated computer would
 planner of the share that niceness still leaves it.)"""
 
 
-def _lower_priority() -> None:
-    """Initializer of the planner process."""
+def _planner_process_init(parent_pid: int) -> None:
+    """Initializer of the planner process: a lower priority than the control loop, and an
+    exit as soon as the agent is gone. An agent killed outright (SIGKILL, the OOM killer)
+    cannot shut its pool down, and the planner would otherwise wait for work for ever."""
     if hasattr(os, "nice"):
         with contextlib.suppress(OSError):
             os.nice(PLANNER_NICENESS)
+    threading.Thread(
+        target=_exit_when_orphaned, args=(parent_pid,), name="orphan-watch", daemon=True
+    ).start()
+
+
+def _exit_when_orphaned(parent_pid: int, period_s: float = 0.5) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(period_s)
+    os._exit(0)
 
 
 class Planner:
@@ -158,7 +170,10 @@ class Planner:
         self.params = params
         # spawn, not fork: the parent holds MAVSDK's and Zenoh's native threads.
         self._pool = ProcessPoolExecutor(
-            1, mp_context=multiprocessing.get_context("spawn"), initializer=_lower_priority
+            1,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_planner_process_init,
+            initargs=(os.getpid(),),
         )
         self._pending: Future | None = None
         self._queued: PlanRequest | None = None
