@@ -71,7 +71,8 @@ MOVE_ENERGY = np.abs(MOVES - MOVES[1]).sum(axis=1)
 """Per move, the L1 length of the move relative to the formation's (one cell straight on):
 stay 1, straight on 0, forward diagonal 1, sideways 2, back diagonal 3, back 2."""
 STAY, FORWARD, FORWARD_RIGHT, RIGHT, LEFT, FORWARD_LEFT = 0, 1, 2, 3, 7, 8
-DIAGONAL = MOVE_ENERGY == 2
+DIAGONAL = np.abs(MOVES).sum(axis=1) == 2
+"""The inter-cardinal moves (√2 cells a step)."""
 
 
 @dataclass(frozen=True)

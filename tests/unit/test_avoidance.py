@@ -14,6 +14,7 @@ from flightsw.core.avoidance import (
     FORWARD_LEFT,
     FORWARD_RIGHT,
     LEFT,
+    RIGHT,
     FitnessWeights,
     GridFrame,
     build_problem,
@@ -343,3 +344,18 @@ def test_plan_clearance_is_short_of_the_tracks_uncertainty_carried_forward():
     assert plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0, cov, 2.0) == pytest.approx(5.0)
     capped = plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0, cov, 2.0, 2.0)
     assert capped == pytest.approx(7.0)
+
+
+def test_vehicles_too_slow_for_a_diagonal_may_still_step_sideways():
+    """At 2.5 m/s a diagonal cell step (2.83 m/s) is too fast, a sideways one (2 m/s) is not:
+    only the first is a conflict."""
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)  # 2 m/s
+    problem = build_problem(np.zeros((1, 2)), np.array([40.0, 30.0]), np.zeros(2), 1.0, 0.0,
+                            frame, MIN_SEP, 2.5, max_horizon=10)  # fmt: skip
+    assert not problem.diagonal_allowed
+    straight = np.full((1, problem.horizon), FORWARD, dtype=np.int64)
+    sideways, diagonal = straight.copy(), straight.copy()
+    sideways[:, 0], diagonal[:, 0] = RIGHT, FORWARD_RIGHT
+    ev = evaluate(problem, np.stack([sideways, diagonal]))
+    assert ev.conflicts.tolist() == [0, 1]
