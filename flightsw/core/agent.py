@@ -804,8 +804,8 @@ def _plan_still_safe(
     not replaced at once because the estimate moved a little."""
     plan = planning.adopted
     assert plan is not None
+    threat = state.mission.threat
     for track in confirmed:
-        threat = state.mission.threat
         clearance = plan_clearance_m(
             plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m,
             track.P, 0.5 * threat.k_sigma, threat.uncertainty_horizon_s,

@@ -18,6 +18,7 @@ import numpy as np
 from flightsw.core.avoidance import GridFrame, build_problem, cell_size_m, waypoints_cells
 from flightsw.core.ga import GAParams, evolve
 from flightsw.core.messages import PlanMsg
+from flightsw.core.tracking import predicted_position_std_m
 
 
 @dataclass(frozen=True)
@@ -176,16 +177,5 @@ def plan_clearance_m(
     obs = obstacle_ne_m[None, :] + dt[:, None] * obstacle_vel_ne_m_s[None, :]
     clearance = np.linalg.norm(all_p[future] - obs, axis=1) - obstacle_radius_m
     if obstacle_cov is not None and k_sigma > 0.0:
-        clearance = clearance - k_sigma * _position_std_m(obstacle_cov, dt, uncertainty_horizon_s)
+        clearance -= k_sigma * predicted_position_std_m(obstacle_cov, dt, uncertainty_horizon_s)
     return float(clearance.min())
-
-
-def _position_std_m(cov: np.ndarray, dt_s: np.ndarray, cap_s: float) -> np.ndarray:
-    """Largest standard deviation of a constant-velocity position prediction ``dt_s`` ahead
-    (capped at ``cap_s``), from the state covariance ``cov`` ``(4, 4)``, without process
-    noise: P_pos + τ (P_pv + P_vp) + τ² P_vv, its largest eigenvalue in closed form."""
-    P = np.asarray(cov, dtype=float)
-    tau = np.minimum(np.asarray(dt_s, dtype=float), cap_s)[:, None, None]
-    pos = P[None, :2, :2] + tau * (P[None, :2, 2:] + P[None, 2:, :2]) + tau**2 * P[None, 2:, 2:]
-    a, b, d = pos[:, 0, 0], pos[:, 0, 1], pos[:, 1, 1]
-    return np.sqrt(np.maximum(0.0, 0.5 * (a + d) + np.hypot(0.5 * (a - d), b)))

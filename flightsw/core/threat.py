@@ -35,7 +35,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flightsw.core.tracking import Track, TrackerParams, max_std_m, predict_track, transition
+from flightsw.core.tracking import (
+    Track,
+    TrackerParams,
+    max_std_m,
+    predict_track,
+    predicted_position_std_m,
+    transition,
+)
 
 
 @dataclass(frozen=True)
@@ -101,8 +108,7 @@ def assess(
     tau = float(t_cpa[j])
     F = transition(tau)
     poi = (F @ now.x)[:2]
-    F_err = transition(min(tau, params.uncertainty_horizon_s))
-    sigma = max_std_m((F_err @ now.P @ F_err.T)[:2, :2])
+    sigma = float(predicted_position_std_m(now.P, tau, params.uncertainty_horizon_s))
     danger = track.radius_m + min_separation_m + params.k_sigma * sigma
     settled = max_std_m(now.P[2:, 2:]) <= params.settle_speed_sigma_m_s
     return Threat(

@@ -150,6 +150,18 @@ def max_std_m(P2: np.ndarray) -> float:
     return math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
 
 
+def predicted_position_std_m(P: np.ndarray, dt_s: np.ndarray, cap_s: float) -> np.ndarray:
+    """Largest standard deviation of the position predicted ``dt_s`` ahead (each capped at
+    ``cap_s``) at constant velocity from a state covariance ``P`` ``(4, 4)``, without process
+    noise: the position block of F P Fᵀ, P_pp + τ (P_pv + P_vp) + τ² P_vv, its largest
+    eigenvalue in closed form. ``dt_s`` of any shape; the result has its shape."""
+    P = np.asarray(P, dtype=float)
+    tau = np.minimum(np.asarray(dt_s, dtype=float), cap_s)[..., None, None]
+    pos = P[:2, :2] + tau * (P[:2, 2:] + P[2:, :2]) + tau**2 * P[2:, 2:]
+    a, b, d = pos[..., 0, 0], pos[..., 0, 1], pos[..., 1, 1]
+    return np.sqrt(np.maximum(0.0, 0.5 * (a + d) + np.hypot(0.5 * (a - d), b)))
+
+
 def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
     """The track's state predicted to ``t_s`` (no-op when ``t_s`` is not later)."""
     dt = t_s - track.t_s
