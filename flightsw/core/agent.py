@@ -56,6 +56,7 @@ from flightsw.core.paper_estimate import Motion, filter_motion
 from flightsw.core.planner import (
     PlannerParams,
     PlanRequest,
+    goal_steps,
     plan_clearance_m,
     plan_setpoint,
 )
@@ -526,11 +527,15 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         and mission.orca is None
         and may_request(planning, t)
     ):
-        request = _plan_request(
+        candidate = _plan_request(
             state, planning, threat, tracker, live, pos, vel, go_time, t,
             (ref_ne, ref_vel_ne) if mission.dedicated_leader else None,
         )  # fmt: skip
-        planning = requested(planning, request.epoch, t)
+        # Within a grid cell of the goal there is no plan to make: the vehicles go to their
+        # goal slots, the safety filter keeping them clear of the obstacle.
+        if goal_steps(candidate) >= 1:
+            request = candidate
+            planning = requested(planning, request.epoch, t)
 
     target_ne, target_vel_ne = slot_ne, ref_vel_ne
     if phase is Phase.AVOID and planning.adopted is not None:
@@ -789,6 +794,9 @@ def _plan_request(
         cruise_speed_m_s=mission.route.cruise_speed_m_s,
         max_speed_m_s=mission.max_speed_m_s,
         seed=(mission.seed * 1_000_003 + epoch * 1009 + state.vehicle_id) % (2**32),
+        route_remaining_m=float(
+            (np.asarray(mission.route.goal_ne_m, float) - ref0) @ mission.route.direction_ne
+        ),
     )
 
 

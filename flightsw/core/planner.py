@@ -42,6 +42,21 @@ class PlanRequest:
     cruise_speed_m_s: float
     max_speed_m_s: float
     seed: int
+    route_remaining_m: float = math.inf
+    """How far the reference has left to go along the route from ``t0_s`` to the goal: the
+    plan ends there at the latest (see :func:`goal_steps`)."""
+
+
+def goal_steps(request: PlanRequest) -> int:
+    """Whole grid steps the formation can advance before its reference reaches the goal.
+
+    A plan is no longer than this: it would otherwise fly the swarm past its destination
+    and back (an obstacle drifting along with the swarm may not be passed before the goal;
+    the swarm then keeps clear of it as far as the goal and re-forms on its goal slots)."""
+    cell = cell_size_m(request.min_separation_m)
+    if not math.isfinite(request.route_remaining_m):
+        return 10**6
+    return max(0, math.floor(request.route_remaining_m / cell + 1e-9))
 
 
 @dataclass(frozen=True)
@@ -93,7 +108,7 @@ def make_plan(
         frame,
         request.min_separation_m,
         request.max_speed_m_s,
-        max_horizon=params.max_horizon,
+        max_horizon=max(1, min(params.max_horizon, goal_steps(request))),
     )
     result = evolve(problem, params.ga, request.seed, keep_going)
     steps = int(result.evaluation.steps[0])

@@ -99,3 +99,29 @@ def test_a_plan_made_on_a_poor_velocity_estimate_is_replaced_in_time():
     m = run_fast(s).metrics
     assert_safe(m, s)
     assert m.plan_epochs <= 3
+
+
+def test_an_obstacle_the_swarm_cannot_pass_before_its_goal_does_not_carry_it_past():
+    """A V of twelve; a 5.7 m obstacle comes from behind its right wing and drifts along
+    with it (1.35 m/s east, 1.04 m/s north: variant 13 of ``tools/variants.py --seed 7``).
+    The plans made near the goal used to run their whole horizon: vehicles flew up to 46 m
+    further past the goal than they stand when they arrive, and the mission took 1.65 times
+    the undisturbed one. Plans now end at the goal."""
+    base = scenario("paper_v3")
+    swarm = msgspec.structs.replace(base.swarm, size=12)
+    mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, 140.0], time_limit_s=220.0)
+    obstacle = msgspec.structs.replace(
+        base.obstacles[0], start_ne_m=[-73.06988633733738, 20.828875031627263],
+        velocity_ne_m_s=[1.0436473749570774, 1.3535210835752467], radius_m=5.724740855724898,
+    )  # fmt: skip
+    s = msgspec.structs.replace(
+        base, swarm=swarm, mission=mission, obstacles=[obstacle]
+    ).with_method("cpsr", seed=14)
+    result = run_fast(s)
+    m = result.metrics
+    assert_safe(m, s)
+    undisturbed = run_fast(s.without_obstacles())
+    beyond_m = result.series.pos_ned_m[:, :, 1].max() - 140.0
+    normal_m = undisturbed.series.pos_ned_m[:, :, 1].max() - 140.0
+    assert beyond_m <= normal_m + 4.0
+    assert m.mission_time_s <= 1.15 * undisturbed.metrics.mission_time_s

@@ -29,6 +29,7 @@ from flightsw.core.messages import PlanMsg
 from flightsw.core.planner import (
     PlannerParams,
     PlanRequest,
+    goal_steps,
     make_plan,
     plan_clearance_m,
     plan_setpoint,
@@ -236,6 +237,30 @@ def test_an_obstacle_drifting_along_with_the_swarm_is_passed_within_the_horizon(
     min_pair, min_obs = continuous_check(plan, req)
     assert min_pair >= MIN_SEP - 1e-6
     assert min_obs >= MIN_SEP - 1e-6
+
+
+def test_a_plan_ends_where_the_route_does():
+    """An obstacle ahead, drifting along the route at 1.2 m/s: the swarm cannot pass it before
+    its goal, 3.5 cells ahead. The plan is 3 steps long (the fourth would cross the goal; it
+    used to run the whole horizon, and the swarm flew past its destination and back), no
+    vehicle goes further along the route than its slot at the goal, and it keeps clear."""
+    slots = v_slots_fr_m(3, 8.0)
+    slots = slots - slots.mean(axis=0)
+    cell = cell_size_m(MIN_SEP)
+    req = dataclasses.replace(
+        request(slots, 0.0, (14.0, 0.0), (1.2, 0.0), 2.0), route_remaining_m=3.5 * cell
+    )
+    assert goal_steps(req) == 3
+    plan = make_plan(req, PlannerParams())
+    assert len(plan.waypoints_ne_m[0]) - 1 == 3
+    along_m = np.array(plan.waypoints_ne_m)[:, :, 0]  # heading 0: forward is north
+    assert (along_m <= req.route_remaining_m + slots[:, 0][:, None] + 1e-6).all()
+    min_pair, min_obs = continuous_check(plan, req)
+    assert min_pair >= MIN_SEP - 1e-6
+    assert min_obs >= MIN_SEP - 1e-6
+    # Without a route end the same request is planned for the whole horizon.
+    unbounded = make_plan(dataclasses.replace(req, route_remaining_m=math.inf), PlannerParams())
+    assert len(unbounded.waypoints_ne_m[0]) - 1 > 3
 
 
 @pytest.mark.parametrize("seed", range(3))
