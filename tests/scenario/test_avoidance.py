@@ -125,3 +125,19 @@ def test_an_obstacle_the_swarm_cannot_pass_before_its_goal_does_not_carry_it_pas
     normal_m = undisturbed.series.pos_ned_m[:, :, 1].max() - 140.0
     assert beyond_m <= normal_m + 4.0
     assert m.mission_time_s <= 1.15 * undisturbed.metrics.mission_time_s
+
+
+@pytest.mark.parametrize("north_m", [-1.0, 4.0])
+def test_an_obstacle_met_at_the_goal_is_kept_clear_of(north_m):
+    """A 3 m obstacle head-on at 1 m/s reaches the goal line as the swarm arrives: the last
+    plan ends at the goal, not passed, and the vehicles take their goal slots with the
+    safety filter keeping them clear while it goes through."""
+    base = scenario("paper_v3")
+    obstacle = msgspec.structs.replace(
+        base.obstacles[0], start_ne_m=[north_m, 153.0], velocity_ne_m_s=[0.0, -1.0]
+    )
+    mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, 100.0])
+    s = msgspec.structs.replace(base, mission=mission, obstacles=[obstacle])
+    m = run_fast(s).metrics
+    assert_safe(m, s)
+    assert m.mission_time_s <= run_fast(s.without_obstacles()).metrics.mission_time_s + 10.0
