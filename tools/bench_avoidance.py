@@ -6,7 +6,8 @@
    random encounters for swarms of 3, 8, 16 and 32 (two-layer V), measured side by side.
 2. GA best fitness against generation (mean over the cases, relative to the final best).
 3. Optimality gap of the GA against the exact branch-and-bound solution of the same grid
-   model, on small instances (2 and 3 drones, horizons up to 9 steps).
+   model, on small instances (2 and 3 drones, horizons up to 9 steps), and, for 5, 8 and 16
+   drones, the spread of its default budget over seeds against long runs.
 4. For the paper scenarios: the time from the raised threat to the predicted impact, and
    how much of it the plan leaves (minus the planner's latency and the commit delay).
 """
@@ -97,20 +98,22 @@ def latency_table(cases: int) -> list[dict]:
     return rows
 
 
+def _problem(req: PlanRequest):
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), req.heading_rad, cell, cell / 2.0, 0.0)
+    return build_problem(
+        np.asarray(req.vehicles_ne_m), np.asarray(req.obstacle_ne_m),
+        np.asarray(req.obstacle_vel_ne_m_s), req.obstacle_radius_m, 0.5, frame, MIN_SEP, 4.0,
+    )  # fmt: skip
+
+
 def convergence(cases: int) -> dict:
     out = {}
     for n in (3, 8, 16, 32):
         rng = np.random.default_rng(100 + n)
         curves = []
         for i in range(cases):
-            req = random_request(n, rng, i)
-            cell = cell_size_m(MIN_SEP)
-            frame = GridFrame(np.zeros(2), req.heading_rad, cell, cell / 2.0, 0.0)
-            problem = build_problem(
-                np.asarray(req.vehicles_ne_m), np.asarray(req.obstacle_ne_m),
-                np.asarray(req.obstacle_vel_ne_m_s), req.obstacle_radius_m, 0.5, frame,
-                MIN_SEP, 4.0,
-            )  # fmt: skip
+            problem = _problem(random_request(n, rng, i))
             fixed = GAParams(patience=10**6)  # every generation, to draw the curve
             hist = evolve(problem, fixed, i).best_fitness
             curves.append(np.asarray(hist) / hist[-1])
@@ -136,6 +139,32 @@ def optimality_gap(cases: int) -> dict:
         gaps.append((ga - best) / best)
     return {"cases": cases, "mean_gap": float(np.mean(gaps)), "worst_gap": float(np.max(gaps)),
             "optimal_share": float(np.mean(np.asarray(gaps) < 1e-9))}  # fmt: skip
+
+
+LONG_RUN = GAParams(population=200, generations=150, patience=40)
+"""The reference for larger swarms, where the exact solver cannot go: the best of two long
+GA runs and the runs measured."""
+
+
+def spread_large(cases: int, seeds: int = 5) -> list[dict]:
+    """The GA's default budget over ``seeds`` seeds against :data:`LONG_RUN`, on random
+    encounters of 5, 8 and 16 drones: how far its cost is from the best known, and how
+    often it is within 1 % of it."""
+    rows = []
+    for n in (5, 8, 16):
+        rng = np.random.default_rng(200 + n)
+        gaps = []
+        for i in range(cases):
+            problem = _problem(random_request(n, rng, i))
+            runs = [float(evolve(problem, GAParams(), s).evaluation.cost[0]) for s in range(seeds)]
+            long = [float(evolve(problem, LONG_RUN, 100 + s).evaluation.cost[0]) for s in (0, 1)]
+            best = min(runs + long)
+            gaps += [(c - best) / best if best > 0 else float(c > 0) for c in runs]
+        gaps = np.asarray(gaps)
+        rows.append({"drones": n, "runs": len(gaps), "mean_gap": float(gaps.mean()),
+                     "worst_gap": float(gaps.max()),
+                     "within_1pct": float(np.mean(gaps <= 0.01))})  # fmt: skip
+    return rows
 
 
 def paper_margins() -> list[dict]:
@@ -184,6 +213,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nGA vs exact ({g['cases']} cases, 2-3 drones): mean gap "
           f"{100 * g['mean_gap']:.2f} %, worst {100 * g['worst_gap']:.2f} %, "
           f"optimal in {100 * g['optimal_share']:.0f} %")  # fmt: skip
+    report["spread_large"] = spread_large(max(4, args.gap_cases // 2))
+    print(f"\nGA (5 seeds) vs the best of them and two long runs "
+          f"({LONG_RUN.population} x {LONG_RUN.generations})")  # fmt: skip
+    print(f"{'drones':>6} {'runs':>5} {'mean gap':>9} {'worst gap':>10} {'within 1 %':>11}")
+    for r in report["spread_large"]:
+        print(f"{r['drones']:>6} {r['runs']:>5} {100 * r['mean_gap']:>8.2f}% "
+              f"{100 * r['worst_gap']:>9.1f}% {100 * r['within_1pct']:>10.0f}%")  # fmt: skip
     report["paper_margins"] = paper_margins()
     print(f"\n{'scenario':>9} {'threat s':>9} {'to impact s':>12} {'planner ms':>11} "
           f"{'margin s':>9}")  # fmt: skip
