@@ -1,11 +1,18 @@
-"""Where the dynamic leader changes: paper_v3's swarm against a sweep of head-on encounters.
+"""Where the dynamic leader changes: paper_v3's swarm against a sweep of encounters.
 
-    python tools/leader_changes.py [--seeds 3] [--route-m 150] [--workers 2] [--json FILE]
+    python tools/leader_changes.py [--seeds 3] [--heading-deg 0] [--speeds 0,1,2,2.5,3]
+        [--radii 1,3,6] [--offsets -8,-6,-4,-2,-1,0,1,2,4,6,8] [--route-m 150] [--workers 2]
+        [--json FILE]
 
 The 3-drone V of ``paper_v3`` (cpsr) meets one obstacle coming the other way along the
 route, swept over its offset across the route (north of it, -8..8 m), its radius (1, 3,
 6 m) and its speed (0..3 m/s); it starts where it enters the leader's sensor range about
-30 s after the start, as in ``paper_v3``. Each encounter is flown with ``--seeds`` seeds
+30 s after the start, as in ``paper_v3``. ``--heading-deg`` turns its course that many
+degrees off head-on (positive: coming from the swarm's right, 90: crossing the route
+northwards, 180: overtaking it) about the point where, and the moment when, the head-on
+obstacle meets the swarm's reference (its centroid, at cruise from 2.5 s), so that 0 is the
+head-on sweep and any other heading meets the swarm as early. Each encounter is flown with
+``--seeds`` seeds
 (the seed moves the spawn positions, the sensor noise and the GA). The table gives, per
 speed, how many encounters hand the apex over with every seed, with some, and with none,
 and who took over; collisions are summed. An encounter whose hand-over depends on the seed
@@ -15,6 +22,7 @@ is a near-tie of the planner's scores, not a robust property of the encounter.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections import Counter
@@ -22,6 +30,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import msgspec
+import numpy as np
 from benchlib import ROOT, write_report
 
 from flightsw.core.config import ObstacleConfig, Scenario
@@ -33,13 +42,22 @@ RADII_M = (1.0, 3.0, 6.0)
 SPEEDS_M_S = (0.0, 1.0, 2.0, 2.5, 3.0)
 ENTRY_EAST_M = 85.5
 """Where a standing obstacle enters the leader's range at about 30 s (paper_v3's route)."""
+DEPART_S = 2.5
+"""About when the swarm's reference leaves the start (after the form-up)."""
 
 
 def encounter(base: Scenario, north_m: float, radius_m: float, speed_m_s: float,
-              route_m: float, seed: int) -> Scenario:  # fmt: skip
+              route_m: float, seed: int, heading_deg: float = 0.0) -> Scenario:  # fmt: skip
+    east0_m = ENTRY_EAST_M + 30.0 * speed_m_s  # the head-on obstacle's start
+    cruise = base.swarm.cruise_speed_m_s
+    meet_s = (east0_m + cruise * DEPART_S) / (cruise + speed_m_s)
+    pivot = np.array([north_m, east0_m - speed_m_s * meet_s])
+    h = math.radians(heading_deg)
+    vel = speed_m_s * np.array([math.sin(h), -math.cos(h)])
+    start = pivot - vel * meet_s
     obstacle = ObstacleConfig(
-        start_ne_m=[north_m, ENTRY_EAST_M + 30.0 * speed_m_s],
-        velocity_ne_m_s=[0.0, -speed_m_s],
+        start_ne_m=[float(start[0]), float(start[1])],
+        velocity_ne_m_s=[float(vel[0]), float(vel[1])],
         radius_m=radius_m,
     )
     mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, route_m])
@@ -79,7 +97,11 @@ def summarise(encounters: list[dict]) -> list[dict]:
     return rows
 
 
-def print_table(rows: list[dict], seeds: int) -> None:
+def _floats(text: str) -> tuple[float, ...]:
+    return tuple(float(x) for x in text.split(","))
+
+
+def print_table(rows: list[dict], seeds: int, heading_deg: float = 0.0) -> None:
     head = (f"{'speed m/s':>9} {'encounters':>10} {'every seed':>10} {'some':>5} {'never':>6} "
             f"{'new leader (runs)':>18} {'coll':>5}")  # fmt: skip
     print(head)
@@ -90,23 +112,38 @@ def print_table(rows: list[dict], seeds: int) -> None:
             f"{r['speed_m_s']:>9.1f} {r['encounters']:>10} {r['every_seed']:>10} "
             f"{r['some_seeds']:>5} {r['never']:>6} {takers:>18} {r['collisions']:>5}"
         )
+    course = "Head-on" if heading_deg == 0.0 else f"{heading_deg:g} deg off head-on:"
     print(
-        f"\nHead-on encounters of paper_v3's V, {seeds} seed(s) each; every seed / some / never:"
-        " encounters in which the apex changed hands with every seed, with some, with none."
+        f"\n{course} encounters of paper_v3's V, {seeds} seed(s) each; every seed / some / "
+        "never: encounters in which the apex changed hands with every seed, with some, with none."
     )
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument(
+        "--heading-deg",
+        type=float,
+        default=0.0,
+        help="obstacle course off head-on (deg; positive from the right)",
+    )
+    parser.add_argument("--speeds", type=_floats, default=SPEEDS_M_S, help="m/s, comma-separated")
+    parser.add_argument("--radii", type=_floats, default=RADII_M, help="m, comma-separated")
+    parser.add_argument("--offsets", type=_floats, default=OFFSETS_M,
+                        help="north of the route (m), comma-separated")  # fmt: skip
     parser.add_argument("--route-m", type=float, default=150.0, help="route length (m)")
     parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
     parser.add_argument("--json", type=Path, default=ROOT / "runs" / "leader_changes.json")
     args = parser.parse_args(argv)
     base = load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml")
-    draws = [(n, r, v) for v in SPEEDS_M_S for r in RADII_M for n in OFFSETS_M]
+    draws = [(n, r, v) for v in args.speeds for r in args.radii for n in args.offsets]
     seeds = range(1, args.seeds + 1)
-    scenarios = [encounter(base, n, r, v, args.route_m, s) for n, r, v in draws for s in seeds]
+    scenarios = [
+        encounter(base, n, r, v, args.route_m, s, args.heading_deg)
+        for n, r, v in draws
+        for s in seeds
+    ]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
         runs = list(pool.map(fly, scenarios, chunksize=4))
@@ -116,9 +153,10 @@ def main(argv: list[str] | None = None) -> int:
         for i, (n, r, v) in enumerate(draws)
     ]  # fmt: skip
     rows = summarise(encounters)
-    print_table(rows, args.seeds)
+    print_table(rows, args.seeds, args.heading_deg)
     print(f"{len(scenarios)} missions in {time.perf_counter() - t0:.0f} s wall")
-    write_report(args.json, {"seeds": args.seeds, "route_m": args.route_m, "summary": rows,
+    write_report(args.json, {"seeds": args.seeds, "route_m": args.route_m,
+                             "heading_deg": args.heading_deg, "summary": rows,
                              "encounters": encounters})  # fmt: skip
     return 0
 
