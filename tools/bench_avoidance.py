@@ -34,6 +34,8 @@ from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 
 MIN_SEP = 2.0
+MAX_ACCEL = 2.0
+"""The paper scenarios' vehicles (m/s²): no plan turns sharper than they can."""
 
 
 def random_request(n: int, rng: np.random.Generator, seed: int) -> PlanRequest:
@@ -53,7 +55,7 @@ def random_request(n: int, rng: np.random.Generator, seed: int) -> PlanRequest:
         obstacle_ne_m=(float(obs[0]), float(obs[1])),
         obstacle_vel_ne_m_s=(float(vel[0]), float(vel[1])), obstacle_radius_m=radius,
         uncertainty_margin_m=0.5, min_separation_m=MIN_SEP, cruise_speed_m_s=2.0,
-        max_speed_m_s=4.0, seed=seed,
+        max_speed_m_s=4.0, seed=seed, max_accel_m_s2=MAX_ACCEL,
     )  # fmt: skip
 
 
@@ -104,6 +106,7 @@ def _problem(req: PlanRequest):
     return build_problem(
         np.asarray(req.vehicles_ne_m), np.asarray(req.obstacle_ne_m),
         np.asarray(req.obstacle_vel_ne_m_s), req.obstacle_radius_m, 0.5, frame, MIN_SEP, 4.0,
+        max_accel_m_s2=MAX_ACCEL,
     )  # fmt: skip
 
 
@@ -132,7 +135,7 @@ def optimality_gap(cases: int) -> dict:
         obs = np.array([rng.uniform(16, 24), rng.uniform(-4, 4)])
         vel = np.array([rng.uniform(-2, 0), rng.uniform(-0.5, 0.5)])
         problem = build_problem(drones, obs, vel, rng.uniform(1, 3), 0.3, frame, MIN_SEP, 4.0,
-                                max_horizon=9)  # fmt: skip
+                                max_horizon=9, max_accel_m_s2=MAX_ACCEL)  # fmt: skip
         ga = float(evolve(problem, GAParams(), i).evaluation.cost[0])
         exact = solve_exact(problem, upper_bound=ga + 1e-6)
         best = exact.fitness if exact.rule is not None else ga

@@ -794,6 +794,7 @@ def _plan_request(
         cruise_speed_m_s=mission.route.cruise_speed_m_s,
         max_speed_m_s=mission.max_speed_m_s,
         seed=(mission.seed * 1_000_003 + epoch * 1009 + state.vehicle_id) % (2**32),
+        max_accel_m_s2=mission.route.accel_m_s2,
         route_remaining_m=float(
             (np.asarray(mission.route.goal_ne_m, float) - ref0) @ mission.route.direction_ne
         ),

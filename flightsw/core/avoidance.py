@@ -43,7 +43,11 @@ never do. The conflicts:
 - two drones in one cell; two drones whose moves share a midpoint (they swap cells or cross
   diagonals in one step); a drone moving into the cell another leaves in the same step along
   a different direction (they pass 1/√5 cell apart mid-step);
-- a move faster than the vehicles' maximum speed, a drone leaving the grid.
+- a move faster than the vehicles' maximum speed, a drone leaving the grid;
+- a turn sharper than the vehicles' acceleration allows within a step: consecutive moves
+  (the first one after straight on, the swarm at cruise) whose velocities differ by more
+  than ``max_accel · step``. At 2 m/s and 2 m/s² that is a diagonal step reversed or turned
+  through 135°; a vehicle told to fly one overshoots its plan by metres.
 
 Cell size. Drones sit on cell centres at each step and move in straight lines between them.
 Over every pair of moves that makes none of the conflicts above (enumerated exhaustively in
@@ -73,6 +77,8 @@ stay 1, straight on 0, forward diagonal 1, sideways 2, back diagonal 3, back 2."
 STAY, FORWARD, FORWARD_RIGHT, RIGHT, LEFT, FORWARD_LEFT = 0, 1, 2, 3, 7, 8
 DIAGONAL = np.abs(MOVES).sum(axis=1) == 2
 """The inter-cardinal moves (√2 cells a step)."""
+TURN2 = ((MOVES[:, None, :] - MOVES[None, :, :]) ** 2).sum(axis=2)
+"""``TURN2[a, b]``: squared change of velocity (cells per step) from move a to move b."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +121,9 @@ class AvoidanceProblem:
     pass_direction: tuple[float, float] = (1.0, 0.0)
     """Unit vector (forward, right) the obstacle's line is perpendicular to: a drone has
     passed once its position along it exceeds the obstacle's plus the margin."""
+    max_turn_cells: float = math.inf
+    """The largest change of velocity between consecutive moves, cells per step, that the
+    vehicles' acceleration allows in one step (``max_accel · step_s² / cell``)."""
     must_pass: np.ndarray | None = None
     """``(n,)`` bool: the drones the obstacle would meet flying straight on (see
     :func:`in_the_way`); the others count as past while in their formation cell. None: all."""
@@ -229,6 +238,7 @@ def build_problem(
     max_horizon: int = 60,
     slack_steps: int = 4,
     weights: FitnessWeights | None = None,
+    max_accel_m_s2: float = math.inf,
 ) -> AvoidanceProblem:
     """Lay the grid for one threat. Positions are swarm frame at the plan's start time."""
     start = np.rint(frame.to_cells(drones_ne_m)).astype(np.int64)
@@ -259,6 +269,7 @@ def build_problem(
         horizon=horizon,
         half_width_cells=half_width,
         diagonal_allowed=diagonal_ok,
+        max_turn_cells=max_accel_m_s2 * frame.step_s**2 / frame.cell_m,
         weights=weights or FitnessWeights(),
         pass_direction=direction,
         must_pass=must_pass,
@@ -370,6 +381,10 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     conflicts += (outside & active_steps[:, None, :]).sum(axis=(1, 2))
     if not problem.diagonal_allowed:
         conflicts += (DIAGONAL[genes] & active_moves[:, None, :]).sum(axis=(1, 2))
+    if math.isfinite(problem.max_turn_cells):
+        before = np.concatenate([np.full_like(genes[:, :, :1], FORWARD), genes[:, :, :-1]], 2)
+        sharp = TURN2[before, genes] > problem.max_turn_cells**2 + 1e-9
+        conflicts += (sharp & active_moves[:, None, :]).sum(axis=(1, 2))
 
     fitness = (
         w.time * K

@@ -22,9 +22,11 @@ import numpy as np
 
 from flightsw.core.avoidance import (
     DIAGONAL,
+    FORWARD,
     MOVE_ENERGY,
     MOVES,
     STAY,
+    TURN2,
     AvoidanceProblem,
     done_at,
     pass_lines,
@@ -58,7 +60,9 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     start = problem.start_cells.astype(np.int64)
     must = problem.must_pass_mask()
 
+    turn_limit2 = problem.max_turn_cells**2 + 1e-9
     created = start[None]  # (S, n, 2) joint states of this step, as created
+    created_last = np.full((1, n), FORWARD, dtype=np.int64)  # each drone's last move
     created_e = np.zeros(1, dtype=np.int64)
     history: list[tuple[np.ndarray, np.ndarray]] = []  # per step: (parent, joint move)
     best = ExactResult(math.inf, -1, -1, math.inf, None, 0)
@@ -90,7 +94,7 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         alive = np.flatnonzero(~passed & (lb < best_cost))
         if not len(alive):
             break
-        states, energy = created[alive], created_e[alive]
+        states, energy, last = created[alive], created_e[alive], created_last[alive]
         expanded += len(states)
         nxt = states[:, None, :, :] + jm[None, :, :, :]  # (S, J, n, 2)
         rel = nxt - obs[k + 1]
@@ -98,6 +102,7 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         mid = 0.5 * (nxt + states[:, None]) - 0.5 * (obs[k] + obs[k + 1])
         ok &= ((mid**2).sum(axis=3) >= r2).all(axis=2)
         ok &= (np.abs(nxt[..., 1]) <= problem.half_width_cells).all(axis=2)
+        ok &= (TURN2[last[:, None, :], joint[None, :, :]] <= turn_limit2).all(axis=2)
         if n > 1:
             twice_mid = nxt + states[:, None]
             moving = joint != STAY
@@ -113,14 +118,18 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         local, move = np.nonzero(ok)
         cand = nxt[local, move]
         cand_e = energy[local] + je[move]
-        # Keep the cheapest way into each joint state.
+        # Keep the cheapest way into each joint state (with the last moves, when they limit
+        # the next ones).
         keys = cand.reshape(len(cand), -1)
+        if math.isfinite(problem.max_turn_cells):
+            keys = np.concatenate([keys, joint[move]], axis=1)
         order = np.lexsort((cand_e, *keys.T[::-1]))
         keys, cand, cand_e = keys[order], cand[order], cand_e[order]
         parent, move = alive[local[order]], move[order]
         first = np.ones(len(keys), dtype=bool)
         first[1:] = (keys[1:] != keys[:-1]).any(axis=1)
         created, created_e = cand[first], cand_e[first]
+        created_last = joint[move[first]]
         history.append((parent[first], move[first]))
     if best_at is None:
         return best

@@ -42,6 +42,8 @@ class PlanRequest:
     cruise_speed_m_s: float
     max_speed_m_s: float
     seed: int
+    max_accel_m_s2: float = math.inf
+    """The vehicles' horizontal acceleration limit: no turn in the plan needs more."""
     route_remaining_m: float = math.inf
     """How far the reference has left to go along the route from ``t0_s`` to the goal: the
     plan ends there at the latest (see :func:`goal_steps`)."""
@@ -109,6 +111,7 @@ def make_plan(
         request.min_separation_m,
         request.max_speed_m_s,
         max_horizon=max(1, min(params.max_horizon, goal_steps(request))),
+        max_accel_m_s2=request.max_accel_m_s2,
     )
     result = evolve(problem, params.ga, request.seed, keep_going)
     steps = int(result.evaluation.steps[0])

@@ -141,3 +141,21 @@ def test_an_obstacle_met_at_the_goal_is_kept_clear_of(north_m):
     m = run_fast(s).metrics
     assert_safe(m, s)
     assert m.mission_time_s <= run_fast(s.without_obstacles()).metrics.mission_time_s + 10.0
+
+
+def test_an_obstacle_overtaking_at_the_vehicles_top_speed_is_kept_clear_of():
+    """A 1 m obstacle overtakes the V from behind its right at 4 m/s (its maximum speed),
+    30° off the route (``tools/leader_changes.py --heading-deg 120``, seed 2). The plans
+    reversed a diagonal step, which the vehicles cannot fly at 2 m/s²: the leader
+    overshot its plan by 7 m and passed 1.97 m from the obstacle's edge. No plan turns
+    sharper than the vehicles can any more."""
+    base = scenario("paper_v3")
+    obstacle = msgspec.structs.replace(
+        base.obstacles[0], start_ne_m=[-121.53223166441624, -4.999999999999986],
+        velocity_ne_m_s=[3.464101615137755, 1.9999999999999991], radius_m=1.0,
+    )  # fmt: skip
+    mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, 150.0])
+    s = msgspec.structs.replace(base, mission=mission, obstacles=[obstacle]).with_method(
+        "cpsr", seed=2
+    )
+    assert_safe(run_fast(s).metrics, s)

@@ -384,3 +384,26 @@ def test_vehicles_too_slow_for_a_diagonal_may_still_step_sideways():
     sideways[:, 0], diagonal[:, 0] = RIGHT, FORWARD_RIGHT
     ev = evaluate(problem, np.stack([sideways, diagonal]))
     assert ev.conflicts.tolist() == [0, 1]
+
+
+def test_no_plan_turns_sharper_than_the_vehicles_can():
+    """At 2 m/s cruise and 2 m/s² a vehicle changes its velocity by at most 4.2 m/s in a
+    step (2.12 cells a step): a right-angle corner of diagonal steps (4 m/s) is fine, a
+    diagonal step reversed (5.7 m/s) or turned through 135° is a conflict, the first move
+    counted from cruise."""
+    from flightsw.core.avoidance import MOVES, TURN2
+
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
+    drones = np.array([[0.0, 0.0], [-5.0, -12.0]])
+    problem = build_problem(drones, np.array([40.0, 0.0]), np.zeros(2), 1.0, 0.3, frame,
+                            MIN_SEP, 4.0, max_horizon=4, max_accel_m_s2=2.0)  # fmt: skip
+    assert problem.max_turn_cells == pytest.approx(2.0 * frame.step_s**2 / cell)
+    back_left = int(np.flatnonzero((-MOVES[FORWARD_RIGHT] == MOVES).all(axis=1))[0])
+    genes = np.array([[[FORWARD_RIGHT, FORWARD_LEFT, FORWARD, FORWARD], [FORWARD] * 4]])
+    assert evaluate(problem, genes).conflicts[0] == 0  # a right-angle corner is fine
+    genes[0, 0, 1] = back_left  # the diagonal reversed, then straight on again: two turns
+    assert evaluate(problem, genes).conflicts[0] == 2
+    genes[0, 0, :2] = [back_left, back_left]  # from cruise into a back diagonal and out
+    assert evaluate(problem, genes).conflicts[0] == 2
+    assert TURN2[FORWARD_RIGHT, FORWARD_LEFT] == 4
