@@ -90,6 +90,12 @@ class StackResult:
         )
 
 
+def agent_logs(agents_dir: Path) -> set[Path]:
+    """The agents' flight logs in a run directory. A directory reused by a later run keeps
+    the earlier runs' logs; a run merges only the ones it wrote (the set difference)."""
+    return set(agents_dir.glob("agent*.mcap"))
+
+
 class Stack:
     def __init__(self, options: StackOptions) -> None:
         self.options = options
@@ -174,6 +180,7 @@ class Stack:
             config_file=opts.zenoh_config,
         )
         gcs = GroundStation(session, self.scenario.name)
+        earlier = agent_logs(self.out / "agents")
         try:
             self.start()
             result.failure = self._fly(gcs, progress)
@@ -187,7 +194,7 @@ class Stack:
             session.close()
         result.exit_codes = {name: p.popen.returncode for name, p in self.procs.items()}
         if self.result_path.exists():
-            logs = sorted((self.out / "agents").glob("agent*.mcap"))
+            logs = sorted(agent_logs(self.out / "agents") - earlier)
             result.metrics = merge_into_result(self.result_path, logs)
             self._figures(progress)
         return result

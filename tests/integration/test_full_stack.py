@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -22,10 +23,14 @@ from flightsw.keys import detection_key, plan_key, state_key
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from sitl.launcher import StackOptions, run_stack
+from sitl.log_metrics import agent_metrics
 from tests.conftest import ROOT, SCENARIOS
 from tests.integration.conftest import free_tcp_block, free_udp_block
 
 pytestmark = pytest.mark.slow
+
+GOLDEN_LOG = ROOT / "tests" / "data" / "golden_demo_v3_agent1.mcap"
+"""An agent's log of an earlier demo_v3 flight."""
 
 EXPECTED_CHANNELS = {
     "/flightsw/header",
@@ -106,6 +111,11 @@ def _flight_logs(out: Path) -> dict[int, Path]:
 def test_demo_v3_full_stack_flies_like_the_fast_simulator_and_logs(tmp_path):
     scenario = load_scenario(SCENARIOS / "demo_v3.toml")
     options = stack_options(scenario, tmp_path / "run")
+    # The run directory is reused: an earlier flight's log is there, and stays out of this
+    # flight's result (its plan proposals used to be merged in).
+    (options.out_dir / "agents").mkdir(parents=True)
+    earlier = options.out_dir / "agents" / "agent1-20200101T000000.mcap"
+    shutil.copy(GOLDEN_LOG, earlier)
     garbage = GarbagePublisher(scenario.name, 3, options.zenoh_port)
     garbage.start()
     try:
@@ -127,7 +137,9 @@ def test_demo_v3_full_stack_flies_like_the_fast_simulator_and_logs(tmp_path):
     vel = np.load(options.out_dir / "series.npz")["vel_ned_m_s"]
     assert np.hypot(vel[..., 0], vel[..., 1]).max() <= 1.1 * scenario.swarm.max_speed_m_s
     logs = _flight_logs(options.out_dir)
-    assert sorted(logs) == [1, 2, 3]
+    assert sorted(logs) == [1, 2, 3] and earlier not in logs.values() and earlier.exists()
+    this_flight = agent_metrics(read_flight_log(p) for p in logs.values())
+    assert sorted(m["plan_latency_ms"]) == sorted(this_flight["plan_latency_ms"])
     dropped_total = 0
     for vid, path in logs.items():
         flight = read_flight_log(path)
