@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,9 +37,7 @@ from flightsw.core.agent import (
 from flightsw.core.config import Scenario
 from flightsw.core.messages import StateMsg
 from flightsw.core.planner import make_plan
-from flightsw.errors import UsageError
 from flightsw.flightlog import FlightLog, FlightLogWriter, ManualClock
-from flightsw.scenario_file import scenario_from_mapping
 
 # ---------------------------------------------------------------------------------------------
 # Comparison
@@ -142,66 +139,6 @@ def _array_difference(a: np.ndarray, b: np.ndarray, path: str, rel_tol: float) -
     index = tuple(int(i) for i in np.argwhere(~same)[0])
     where = "".join(f"[{i}]" for i in index)
     return Difference(f"{path}{where}", a[index].item(), b[index].item())
-
-
-# ---------------------------------------------------------------------------------------------
-# Scenario overrides
-
-
-def apply_overrides(scenario: Scenario, assignments: Sequence[str]) -> Scenario:
-    """``scenario`` with ``KEY=VALUE`` assignments applied (dotted keys as in the TOML file,
-    ``method.lambda=0.5``, ``obstacles[0].radius_m=4``; values in TOML syntax, a bare word
-    is a string), validated like a scenario file: errors name the key."""
-    raw = msgspec.to_builtins(scenario)
-    for item in assignments:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise UsageError(f"--set {item!r}: expected KEY=VALUE")
-        _assign(raw, key, _parse_value(text.strip()))
-    return scenario_from_mapping(raw, source="--set")
-
-
-def _parse_value(text: str) -> Any:
-    try:
-        return tomllib.loads(f"value = {text}")["value"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def _key_parts(key: str) -> list[str | int]:
-    parts: list[str | int] = []
-    for token in key.replace("[", ".[").split("."):
-        if not token:
-            continue
-        if token.startswith("[") and token.endswith("]") and token[1:-1].isdigit():
-            parts.append(int(token[1:-1]))
-        elif token.isdigit():
-            parts.append(int(token))
-        else:
-            parts.append(token)
-    return parts
-
-
-def _assign(raw: dict[str, Any], key: str, value: Any) -> None:
-    parts = _key_parts(key)
-    if not parts:
-        raise UsageError(f"--set {key!r}: empty key")
-    node: Any = raw
-    for depth, part in enumerate(parts):
-        last = depth == len(parts) - 1
-        here = ".".join(str(p) for p in parts[: depth + 1])
-        if isinstance(part, int):
-            if not isinstance(node, list) or not 0 <= part < len(node):
-                raise UsageError(f"--set {key}: {here}: no such list element")
-        elif not isinstance(node, dict):
-            raise UsageError(f"--set {key}: {here}: not a table")
-        if last:
-            node[part] = value
-        else:
-            if isinstance(part, str) and part not in node:
-                node[part] = {}  # the loader reports an unknown table by its key
-            node = node[part]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -8,18 +8,15 @@ from pathlib import Path
 
 from flightsw.errors import UsageError
 from flightsw.flightlog import read_flight_log
-from flightsw.replay import apply_overrides, replay, what_if
+from flightsw.overrides import add_set_argument, apply_overrides
+from flightsw.replay import replay, what_if
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", type=Path, metavar="LOG.mcap", help="a vehicle's flight log")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="what-if: change a scenario key (dotted, as in the TOML file: "
+    add_set_argument(
+        parser,
+        "what-if: change a scenario key (dotted, as in the TOML file: "
         "method.lambda=0.5, swarm.min_separation_m=3); repeatable",
     )
     parser.add_argument(

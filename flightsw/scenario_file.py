@@ -6,6 +6,7 @@ Every mistake becomes one :class:`~flightsw.errors.ConfigError` line of the form
 
 from __future__ import annotations
 
+import copy
 import json
 import re
 import tomllib
@@ -15,7 +16,7 @@ from typing import Any
 
 import msgspec
 
-from flightsw.core.config import Scenario
+from flightsw.core.config import Scenario, conditions_preset
 from flightsw.errors import ConfigError
 
 _PATH_RE = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
@@ -61,11 +62,33 @@ def _convert(raw: dict[str, Any], source: str, default_name: str) -> Scenario:
 
 
 def scenario_from_mapping(raw: dict[str, Any], source: str = "<mapping>") -> Scenario:
-    """Validate a scenario given as the TOML file's table (``lambda``, not ``lambda_``)."""
+    """Validate a scenario given as the TOML file's table (``lambda``, not ``lambda_``).
+    A ``sim.conditions`` preset fills the keys the table leaves out."""
+    sim = raw.get("sim")
+    if isinstance(sim, dict) and sim.get("conditions") == "field":
+        raw = apply_conditions(raw, "field", overwrite=False)
     try:
         return msgspec.convert(raw, Scenario)
     except msgspec.ValidationError as exc:
         raise ConfigError(f"{source}: {_describe(str(exc), raw)}") from None
+
+
+def apply_conditions(raw: dict[str, Any], name: str, *, overwrite: bool) -> dict[str, Any]:
+    """A copy of scenario table ``raw`` with preset ``name``'s keys set: all of them
+    (``overwrite``), or only those ``raw`` leaves out. A key whose table is not a table is
+    left for validation to report."""
+    raw = copy.deepcopy(raw)
+    for key, value in conditions_preset(name).items():  # type: ignore[arg-type]
+        *tables, leaf = key.split(".")
+        node: Any = raw
+        for part in tables:
+            if not isinstance(node, dict):
+                break
+            node = node.setdefault(part, {})
+        else:
+            if isinstance(node, dict) and (overwrite or leaf not in node):
+                node[leaf] = value
+    return raw
 
 
 def _describe(message: str, raw: dict[str, Any]) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 import msgspec
 
 from flightsw.errors import UsageError
+from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
 
 
@@ -24,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--method", choices=["cpsr", "unique", "orca"], help="override method.name")
     parser.add_argument("--seed", type=int, help="override method.seed")
+    add_set_argument(parser)
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the metrics as JSON")
     parser.add_argument(
         "--out", type=Path, metavar="DIR", help="write result, time series and plots here"
@@ -48,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario = load_scenario(args.scenario)
+    scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed must be >= 0 (got {args.seed})")
     scenario = scenario.with_method(args.method, args.seed)

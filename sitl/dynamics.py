@@ -9,7 +9,8 @@ vehicle under it, for N vehicles at once (arrays of shape ``(n, 3)``, NED, SI un
 2. velocity loop: ``a_cmd = a_ff + MPC_XY_VEL_P_ACC * (v_cmd - v)``, horizontal acceleration
    clamped to ``MPC_ACC_HOR``, vertical to ``MPC_ACC_UP_MAX`` / ``MPC_ACC_DOWN_MAX``;
 3. the attitude loop and thrust response as a first-order lag of ``tau_s`` on acceleration;
-4. optional process noise: a random acceleration (wind gusts), seeded.
+4. optional process noise: a random acceleration (wind gusts), white or first-order
+   Gauss-Markov with correlation time ``gust_tau_s``, seeded.
 
 Setpoint fields may be NaN, as in MAVLink's SET_POSITION_TARGET: a NaN position component
 means "no position control on that axis" (velocity only), a NaN velocity means no
@@ -41,7 +42,9 @@ class MulticopterParams:
     tau_s: float = 0.1
     """Time constant of the attitude/thrust response (first-order lag on acceleration)."""
     accel_noise_m_s2: float = 0.0
-    """Standard deviation of a white random acceleration (gusts), per axis."""
+    """Standard deviation of a random acceleration (gusts), per axis."""
+    gust_tau_s: float = 0.0
+    """Correlation time of that acceleration; 0: white (drawn anew every step)."""
 
     def with_values(self, **values: float) -> MulticopterParams:
         """A copy with some parameters changed (e.g. from a PARAM_SET)."""
@@ -105,6 +108,8 @@ class Multicopter:
     ) -> None:
         self.n = n
         self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._gust = np.zeros((n, 3))
+        """The correlated part of the disturbance (the world's, not the vehicle's state)."""
         self.set_params(params)
 
     def set_params(self, params: MulticopterParams | list[MulticopterParams]) -> None:
@@ -161,8 +166,20 @@ class Multicopter:
         acc = state.acc_ned_m_s2 + alpha * (acc_cmd - state.acc_ned_m_s2)
         acc_total = acc
         if self._noisy:
-            noise = a["accel_noise_m_s2"][:, None]
-            acc_total = acc + noise * self._rng.standard_normal((self.n, 3))
+            acc_total = acc + self._disturbance(dt_s)
         vel = state.vel_ned_m_s + acc_total * dt_s
         pos = state.pos_ned_m + 0.5 * (state.vel_ned_m_s + vel) * dt_s
         return MulticopterState(pos, vel, acc)
+
+    def _disturbance(self, dt_s: float) -> np.ndarray:
+        """The gust acceleration over the next ``dt_s``, ``(n, 3)``: white where
+        ``gust_tau_s`` is 0, else a Gauss-Markov process of the same standard deviation
+        (exact discretisation)."""
+        a = self._arrays
+        sigma = a["accel_noise_m_s2"][:, None]
+        tau = a["gust_tau_s"][:, None]
+        draw = self._rng.standard_normal((self.n, 3))
+        with np.errstate(divide="ignore"):
+            phi = np.where(tau > 0.0, np.exp(-dt_s / np.where(tau > 0.0, tau, 1.0)), 0.0)
+        self._gust = phi * self._gust + sigma * np.sqrt(1.0 - phi**2) * draw
+        return self._gust

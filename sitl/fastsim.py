@@ -28,15 +28,17 @@ from sitl.result import SimResult
 from sitl.scoring import MissionScorer, TransportStats
 from sitl.sensor import SensorEmulator
 from sitl.spawn import scenario_spawn_ne_m
+from sitl.state_error import StateError
 
 
 def vehicle_params(scenario: Scenario) -> MulticopterParams:
-    """The autopilot limits a scenario asks for (PX4 parameter names)."""
+    """The autopilot limits a scenario asks for (PX4 parameter names), and its gusts."""
     swarm = scenario.swarm
     return MulticopterParams(
         MPC_XY_VEL_MAX=swarm.max_speed_m_s,
         MPC_ACC_HOR=swarm.max_accel_m_s2,
-        accel_noise_m_s2=0.0,
+        accel_noise_m_s2=scenario.sim.gust_accel_m_s2,
+        gust_tau_s=scenario.sim.gust_tau_s,
     )
 
 
@@ -85,13 +87,15 @@ def _run(
     n = scenario.swarm.size
     mission = Mission.from_scenario(scenario)
     seed = scenario.method.seed
-    rng_noise = np.random.default_rng([seed, 1])
     cfg = scenario.sim
     dt = 1.0 / cfg.control_rate_hz
     sub_dt = dt / cfg.physics_substeps
     publish_every = max(1, round(cfg.control_rate_hz / cfg.bus.state_rate_hz))
 
-    bus = InMemoryBus(n, cfg.bus.latency_s, cfg.bus.loss, rng=np.random.default_rng([seed, 2]))
+    bus = InMemoryBus(
+        n, cfg.bus.latency_s, cfg.bus.loss, cfg.bus.jitter_s, rng=np.random.default_rng([seed, 2])
+    )
+    own_error = StateError(cfg, n, np.random.default_rng([seed, 1]))
     world = ObstacleWorld.from_config(scenario.obstacles)
     spawn = scenario_spawn_ne_m(scenario)
     start = np.column_stack([spawn, np.full(n, -mission.altitude_m)])
@@ -114,14 +118,16 @@ def _run(
     for k in range(max_ticks):
         t = k * dt
         bus.deliver(t)
-        measured = truth.pos_ned_m
-        if cfg.position_noise_m > 0.0:
-            measured = measured + rng_noise.normal(0.0, cfg.position_noise_m, measured.shape)
+        measured, measured_vel = truth.pos_ned_m, truth.vel_ned_m_s
+        if own_error.enabled:
+            own_error.advance(dt)
+            measured = measured + own_error.pos_ned_m
+            measured_vel = measured_vel + own_error.vel_ned_m_s
         obstacles_now = world.positions_ne_m(t)
         own_detections: list[list] = [[] for _ in range(n)]
         if sensor.due(t):
             scan = sensor.scan(
-                t, measured[:, :2], truth.vel_ned_m_s[:, :2], headings,
+                t, measured[:, :2], measured_vel[:, :2], headings,
                 obstacles_now, world.radii_m, truth.pos_ned_m[:, :2],
             )  # fmt: skip
             own_detections = scan.detections
@@ -139,7 +145,7 @@ def _run(
                 continue
             inputs = AgentInputs(
                 t_s=t,
-                own=VehicleState(measured[i], truth.vel_ned_m_s[i]),
+                own=VehicleState(measured[i], measured_vel[i]),
                 messages=bus.receive(i),
                 detections=tuple(own_detections[i]),
                 own_plan=ready_plans.pop(i, None),
@@ -188,8 +194,16 @@ def _run(
 
         if scorer.completed:
             break
-        for _ in range(cfg.physics_substeps):
-            truth = vehicles.step(truth, sub_dt, pos_sp, vel_sp)
+        if own_error.enabled:
+            # The autopilot flies its estimate: where it believes the setpoint is reached,
+            # the vehicle is off by the estimate's error.
+            fly_pos, fly_vel = pos_sp - own_error.pos_ned_m, vel_sp - own_error.vel_ned_m_s
+        else:
+            fly_pos, fly_vel = pos_sp, vel_sp
+        for j in range(cfg.physics_substeps):
+            truth = vehicles.step(truth, sub_dt, fly_pos, fly_vel)
+            if j < cfg.physics_substeps - 1:  # the last substep is the next tick's instant
+                scorer.substep(t + (j + 1) * sub_dt, truth.pos_ned_m, active)
 
     return scorer.result(
         TransportStats(

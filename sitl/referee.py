@@ -18,6 +18,10 @@ from flightsw.core.agent import Mission
 from flightsw.core.metrics import d_rms_from_radii_m, slot_errors_m
 from sitl.energy import RotorcraftPowerModel
 
+ABOVE_CRUISE_FACTOR = 1.05
+"""A vehicle flies "above cruise" faster than this times the cruise speed (the margin keeps
+the controller's ripple about cruise out of the count)."""
+
 
 @dataclass
 class Referee:
@@ -42,6 +46,10 @@ class Referee:
     _last_pos: np.ndarray | None = None
     path_length_m: np.ndarray | None = None
     energy_j: np.ndarray | None = None
+    peak_speed_m_s: float = 0.0
+    """Highest horizontal ground speed of any vehicle."""
+    time_above_cruise_s: np.ndarray | None = None
+    """Per vehicle: time flown faster than cruise (by more than 5 %)."""
 
     def __post_init__(self) -> None:
         n = self.mission.size
@@ -50,6 +58,7 @@ class Referee:
         self._goal_slots_ne = self.mission.tshape(goal).slots_ne_m()
         self.path_length_m = np.zeros(n)
         self.energy_j = np.zeros(n)
+        self.time_above_cruise_s = np.zeros(n)
 
     def observe(
         self,
@@ -81,6 +90,48 @@ class Referee:
         self._last_pos = pos.copy()
         self.energy_j += self.power_model.power_w(vel_ned_m_s, acc_ned_m_s2) * dt * act
 
+        self.check_separations(t_s, pos, obstacles_ne_m, obstacle_radii_m, act)
+        speed_h = np.hypot(vel_ned_m_s[:, 0], vel_ned_m_s[:, 1])
+        self.peak_speed_m_s = max(
+            self.peak_speed_m_s, float(np.max(speed_h, where=act, initial=0.0))
+        )
+        above = speed_h > self.mission.route.cruise_speed_m_s * ABOVE_CRUISE_FACTOR
+        self.time_above_cruise_s += dt * (above & act)
+
+        if leader_id and leader_id != self.leader_id:
+            # Changes of the consensus leader after departure (before it, the slots are
+            # the initial ones and a first report is not a change).
+            if self.leader_id and departed:
+                self.leader_changes += 1
+            self.leader_id = leader_id
+
+        tol = self.mission.arrival_tolerance_m
+        flying = ne[act]
+        if self.completed_s is None and self._near_goal(flying, tol):
+            errors, slot_of = slot_errors_m(flying, self._goal_slots_ne)
+            # With a vehicle lost, the goal is the centroid of the slots still held.
+            centre = self._goal_slots_ne[slot_of].mean(axis=0)
+            if errors.max() <= tol and np.linalg.norm(flying.mean(axis=0) - centre) <= tol:
+                self.completed_s = t_s
+        radii = self.mission.model_radii_m
+        return d_rms_from_radii_m(
+            flying.tolist(), [radii[s] for s, a in zip(slots, act, strict=True) if a]
+        )
+
+    def check_separations(
+        self,
+        t_s: float,
+        pos_ned_m: np.ndarray,
+        obstacles_ne_m: np.ndarray,
+        obstacle_radii_m: np.ndarray,
+        act: np.ndarray,
+    ) -> None:
+        """Separations between the ``act``ive vehicles and to the obstacles at one instant:
+        the closest seen and each onset of a violation. Called at every physics substep, so
+        a pass between two control ticks is seen."""
+        pos = np.asarray(pos_ned_m, float)
+        ne = pos[:, :2]
+        n = self.mission.size
         if n >= 2:
             dists = pdist(pos)
             if not act.all():
@@ -119,26 +170,6 @@ class Referee:
                 self.first_obstacle_violation_s = t_s
             self._obstacle_violating = violating
 
-        if leader_id and leader_id != self.leader_id:
-            # Changes of the consensus leader after departure (before it, the slots are
-            # the initial ones and a first report is not a change).
-            if self.leader_id and departed:
-                self.leader_changes += 1
-            self.leader_id = leader_id
-
-        tol = self.mission.arrival_tolerance_m
-        flying = ne[act]
-        if self.completed_s is None and self._near_goal(flying, tol):
-            errors, slot_of = slot_errors_m(flying, self._goal_slots_ne)
-            # With a vehicle lost, the goal is the centroid of the slots still held.
-            centre = self._goal_slots_ne[slot_of].mean(axis=0)
-            if errors.max() <= tol and np.linalg.norm(flying.mean(axis=0) - centre) <= tol:
-                self.completed_s = t_s
-        radii = self.mission.model_radii_m
-        return d_rms_from_radii_m(
-            flying.tolist(), [radii[s] for s, a in zip(slots, act, strict=True) if a]
-        )
-
     def _near_goal(self, flying: np.ndarray, tol: float) -> bool:
         """Cheap test first: the swarm is within its own size of the goal."""
         spread = float(np.abs(self._goal_slots_ne - self._goal_ne).max())
@@ -147,3 +178,44 @@ class Referee:
     @property
     def collisions(self) -> int:
         return self.separation_violations + self.obstacle_violations
+
+
+@dataclass
+class ReformWatch:
+    """When the formation is restored after an obstacle, judged from ground truth alone.
+
+    At each instant the formation's slots are placed about the swarm's true centroid
+    projected on the route line (so a swarm off its route is out of formation, and one
+    that merely lags along it is not: mission time counts the lag), drones are matched to
+    slots by optimal assignment, and the formation is *disturbed* once some drone is more
+    than ``disturbed_m`` from its slot or the true d_rms exceeds it, and *restored* at the
+    first instant after that when every drone is within ``restored_m`` of its slot and the
+    d_rms is under ``restored_m``.
+    """
+
+    mission: Mission
+    restored_m: float = 1.0
+    disturbed_m: float = 2.0
+    disturbed_s: float | None = None
+    restored_s: float | None = None
+
+    def observe(self, t_s: float, flying_ne_m: np.ndarray, since_s: float | None) -> None:
+        """One instant of the ``flying`` vehicles' true positions; nothing is judged before
+        ``since_s`` (the first detection)."""
+        if since_s is None or t_s < since_s or self.restored_s is not None:
+            return
+        ne = np.asarray(flying_ne_m, dtype=float)
+        if len(ne) == 0:
+            return
+        route = self.mission.route
+        start, u = np.asarray(route.start_ne_m, float), route.direction_ne
+        reference = start + u * float((ne.mean(axis=0) - start) @ u)
+        errors, slot_of = slot_errors_m(ne, self.mission.tshape(reference).slots_ne_m())
+        radii = self.mission.model_radii_m
+        d_rms = d_rms_from_radii_m(ne.tolist(), [radii[s] for s in slot_of])
+        worst = max(float(errors.max()), d_rms)
+        if self.disturbed_s is None:
+            if worst > self.disturbed_m:
+                self.disturbed_s = t_s
+        elif worst < self.restored_m:
+            self.restored_s = t_s

@@ -39,8 +39,15 @@ class SimMetrics:
     ideal_time_s: float
     depart_time_s: float | None
     reform_time_s: float | None
-    """From the first detection until every vehicle is back in its slot (None: no
-    re-formation happened)."""
+    """From the first detection until the formation is restored, judged from ground truth:
+    every vehicle within 1 m of its slot and the true d_rms under 1 m, after it was
+    disturbed (``sitl.referee.ReformWatch``; None: not disturbed, or never restored)."""
+    reform_reported_s: float | None
+    """The same as the vehicles report it: from the first detection until every vehicle has
+    left its re-formation phase (None: no vehicle entered one)."""
+    formation_disturbed: bool
+    """Some vehicle left its slot by more than 2 m (or the true d_rms exceeded 2 m) after
+    the first detection."""
     min_separation_m: float | None
     min_obstacle_clearance_m: float | None
     min_separation_to_lost_m: float | None
@@ -52,6 +59,18 @@ class SimMetrics:
     path_length_m: list[float]
     energy_j: list[float]
     energy_model: str
+    peak_speed_m_s: float
+    """Highest horizontal ground speed of any vehicle (truth)."""
+    time_above_cruise_s: list[float]
+    """Per drone: time flown more than 5 % faster than cruise."""
+    cruise_speed_m_s: float
+    max_speed_m_s: float
+    speed_margin: float
+    """max_speed_m_s / cruise_speed_m_s: at 1.0 ground lost is lost for good."""
+    conditions: str
+    """The scenario's ``sim.conditions`` preset (ideal, field)."""
+    registration_lambda: float
+    """The method's TPS regulariser (0: optimal assignment)."""
     sim_time_s: float
     sim_wall_s: float
     realtime_factor: float
@@ -63,8 +82,22 @@ class SimMetrics:
     threat_s: float | None
     track_pos_rmse_m: float | None
     track_vel_rmse_m_s: float | None
+    """The filter's full 2-D velocity error, every matched track of every vehicle."""
     paper_vel_rmse_m_s: float | None
-    """Velocity error of the paper's equation (3) estimate, same ticks and vehicles."""
+    """Equation (3)'s velocity error, the figure to put against the filter's: equal to
+    ``paper_radial_vel_rmse_m_s``, as (3) measures only the speed along the line of sight
+    (results before ``paper_window_s`` differenced consecutive returns and scored that
+    radial-only vector against the full 2-D velocity; a window of one scan interval, 0.1 s
+    at 10 Hz, is that form)."""
+    track_radial_vel_rmse_m_s: float | None
+    """The filter's velocity along the true line of sight from each vehicle to the obstacle,
+    against the true obstacle velocity along it, on exactly the samples (tick, vehicle,
+    track) of ``paper_radial_vel_rmse_m_s``."""
+    paper_radial_vel_rmse_m_s: float | None
+    """Equation (3) from the vehicle's own returns over ``paper_window_s``, against the true
+    obstacle velocity along the same line of sight, wherever the vehicle has one."""
+    paper_window_s: float
+    """The window of equation (3) (``sensor.paper_window_s``)."""
     false_threats: int
     first_obstacle_violation_s: float | None
     obstacle_events: list[ObstacleEvents]
@@ -201,8 +234,9 @@ def summary_of(m: SimMetrics) -> str:
         (
             "track error pos / vel",
             f"{fmt(m.track_pos_rmse_m, ' m')} / "
-            f"{fmt(m.track_vel_rmse_m_s, ' m/s')} (paper eq. 3: "
-            f"{fmt(m.paper_vel_rmse_m_s, ' m/s')})",
+            f"{fmt(m.track_vel_rmse_m_s, ' m/s')} (radial: "
+            f"{fmt(m.track_radial_vel_rmse_m_s, ' m/s')}, paper eq. 3 over "
+            f"{m.paper_window_s:g} s: {fmt(m.paper_radial_vel_rmse_m_s, ' m/s')})",
         ),
         ("path length (mean)", fmt(float(np.mean(m.path_length_m)), " m")),
         ("energy (mean)", fmt(float(np.mean(m.energy_j)) / 1000.0, " kJ")),

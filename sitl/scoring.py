@@ -21,7 +21,7 @@ from flightsw.core.agent import Diagnostics, Mission, Phase
 from flightsw.core.config import Scenario
 from sitl.obstacles import ObstacleWorld
 from sitl.perception_referee import PerceptionReferee
-from sitl.referee import Referee
+from sitl.referee import Referee, ReformWatch
 from sitl.result import ObstacleEvents, SimMetrics, SimResult, SimSeries
 
 DEPARTED_PHASES = frozenset({Phase.CRUISE, Phase.AVOID, Phase.REFORM, Phase.ARRIVED})
@@ -106,6 +106,7 @@ class MissionScorer:
         self.n = scenario.swarm.size
         self.referee = Referee(mission, scenario.swarm.min_separation_m)
         self.perception = PerceptionReferee(self.n, len(world))
+        self.reform_watch = ReformWatch(mission)
         self.highest_disturbance_s: float | None = None
         self.restored_s: float | None = None
         self._reforming_seen = False
@@ -128,6 +129,12 @@ class MissionScorer:
     def saw(self, t_s: float, vehicle: int, labels: list[int]) -> None:
         """Vehicle index ``vehicle``'s sensor returned obstacles ``labels`` at ``t_s``."""
         self.perception.saw(t_s, vehicle, labels)
+
+    def substep(self, t_s: float, pos_ned_m: np.ndarray, active: np.ndarray) -> None:
+        """True positions between two control ticks: separations only."""
+        self.referee.check_separations(
+            t_s, pos_ned_m, self.world.positions_ne_m(t_s), self.world.radii_m, active
+        )
 
     def observe(
         self,
@@ -160,13 +167,17 @@ class MissionScorer:
 
         if diagnostics is not None:
             self.perception.observe(
-                t_s, diagnostics, obstacles_now, self.world.velocities_ne_m_s(t_s)
-            )
+                t_s, diagnostics, obstacles_now, self.world.velocities_ne_m_s(t_s),
+                pos_ned_m[:, :2],
+            )  # fmt: skip
         else:
             k = len(self.world)
             self.perception.pos_err_series.append([math.nan] * k)
             self.perception.vel_err_series.append([math.nan] * k)
             self.perception.held_series.append([0] * k)
+        self.reform_watch.observe(
+            t_s, pos_ned_m[active, :2], _earliest(self.perception.first_detection_s)
+        )
         leader = consensus_leader(leaders)
         departed = any(p in DEPARTED_PHASES for p in phases)
         d_rms = self.referee.observe(
@@ -201,7 +212,11 @@ class MissionScorer:
             mission_time_s=referee.completed_s,
             ideal_time_s=ideal,
             depart_time_s=depart,
-            reform_time_s=_since(self.restored_s, _earliest(perception.first_detection_s)),
+            reform_time_s=_since(
+                self.reform_watch.restored_s, _earliest(perception.first_detection_s)
+            ),
+            reform_reported_s=_since(self.restored_s, _earliest(perception.first_detection_s)),
+            formation_disturbed=self.reform_watch.disturbed_s is not None,
             min_separation_m=referee.min_separation_seen_m if n > 1 and self._t else None,
             min_obstacle_clearance_m=referee.min_obstacle_clearance_m if k and self._t else None,
             min_separation_to_lost_m=_finite(referee.min_separation_to_lost_m),
@@ -212,6 +227,13 @@ class MissionScorer:
             path_length_m=[float(x) for x in referee.path_length_m],
             energy_j=[float(x) for x in referee.energy_j],
             energy_model=referee.power_model.describe(),
+            peak_speed_m_s=referee.peak_speed_m_s,
+            time_above_cruise_s=[float(x) for x in referee.time_above_cruise_s],
+            cruise_speed_m_s=scenario.swarm.cruise_speed_m_s,
+            max_speed_m_s=scenario.swarm.max_speed_m_s,
+            speed_margin=scenario.swarm.max_speed_m_s / scenario.swarm.cruise_speed_m_s,
+            conditions=scenario.sim.conditions,
+            registration_lambda=scenario.method.lambda_,
             sim_time_s=sim_time,
             sim_wall_s=wall,
             realtime_factor=sim_time / wall if wall > 0 else math.inf,
@@ -222,7 +244,10 @@ class MissionScorer:
             threat_s=_earliest(perception.first_threat_s),
             track_pos_rmse_m=perception.track_pos_rmse_m,
             track_vel_rmse_m_s=perception.track_vel_rmse_m_s,
-            paper_vel_rmse_m_s=perception.paper_vel_rmse_m_s,
+            paper_vel_rmse_m_s=perception.paper_radial_vel_rmse_m_s,
+            track_radial_vel_rmse_m_s=perception.track_radial_vel_rmse_m_s,
+            paper_radial_vel_rmse_m_s=perception.paper_radial_vel_rmse_m_s,
+            paper_window_s=scenario.sensor.paper_window_s,
             false_threats=perception.false_threats,
             first_obstacle_violation_s=referee.first_obstacle_violation_s,
             plan_latency_ms=list(stats.plan_latency_ms),

@@ -20,7 +20,8 @@ the fast simulator does in-process for the world around them, this process does 
 
 The world cannot see inside the agents: the metrics that need their diagnostics (track
 errors, threats, plan epochs and latencies, safety interventions, dropped messages) stay
-empty or zero in its result; ``messages_sent`` counts the sensor returns it published.
+empty or zero in its result until the launcher fills them from the agents' flight logs
+(:mod:`sitl.log_metrics`); ``messages_sent`` counts the sensor returns it published.
 :class:`WorldModel` is the world without I/O; :class:`ZenohWorld` connects it to the bus.
 """
 

@@ -30,7 +30,8 @@ from pathlib import Path
 from flightsw.core.agent import Phase
 from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.flightlog import FlightLog, read_flight_log
-from flightsw.replay import apply_overrides, replay
+from flightsw.overrides import apply_overrides
+from flightsw.replay import replay
 from flightsw.scenario_file import load_scenario
 from sitl.launcher import StackOptions, run_stack
 

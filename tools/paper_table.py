@@ -1,14 +1,22 @@
-"""The paper's mission-time comparison, reproduced in the fast simulator beside its numbers.
+"""The paper's mission-time comparison, reproduced in the fast simulator beside its numbers,
+at several speed margins, in ideal and field conditions, over seeds.
 
-    python tools/paper_table.py [--json FILE] [--png FILE] [--workers 2]
+    python tools/paper_table.py [--margins 2.0,1.25,1.1,1.0] [--conditions ideal,field]
+                                [--seeds 10] [--sizes 3,8] [--set KEY=VALUE ...]
+                                [--workers 2] [--json FILE] [--png FILE] [--store FILE]
 
-Flies ``paper_v3`` and ``paper_v8`` without the obstacle (the lower bound), with the planned
-method (cpsr), the unique-leader baseline and the reactive ORCA baseline, and prints our
-mission times and their ratios to the no-obstacle time of the same swarm beside the paper's
-(Fig. "Time for mission completion": No obstacle 166 s, 3-CPSR 181 s, 8-CPSR 198 s, Unique
-213 s), the paper's re-formation times after detection (56 s with 3 drones, 85 s with 8)
-beside ours, and the safety figures. Writes the rows as JSON and a bar chart like the
-paper's figure. Independent missions run side by side in a process pool.
+For each swarm (``paper_v3``, ``paper_v8``), speed margin (``max_speed_m_s`` = margin ×
+``cruise_speed_m_s``; at 1.0 ground lost is lost for good) and conditions preset, every seed
+flies the mission without the obstacle (the lower bound) and with cpsr (λ = 0, optimal
+assignment), cpsr with TPS-RPM (λ = 0.5), the dedicated-leader baseline (unique) and the
+reactive ORCA baseline. Each row gives the mission-time ratio to the no-obstacle flight of
+the same seed (mean, p10, p90, worst) beside the paper's (Fig. "Time for mission
+completion": 3-CPSR 181 s, 8-CPSR 198 s, Unique 213 s over 166 s), and the costs: time lost
+at the goal, extra path per drone, peak speed, time above cruise, energy ratio, re-formation
+time from ground truth beside the paper's 56 s / 85 s (and as the vehicles report it),
+clearances, collisions over all seeds and leader hand-overs. Flights are stored as they
+finish (``--store``, JSON lines): run it again and only missing flights are flown. Writes the
+rows as JSON and a bar chart with p10–p90 error bars.
 """
 
 from __future__ import annotations
@@ -16,174 +24,250 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 from benchlib import ROOT, write_report
+from sweep import costs, fly_keyed, fmt, spread
 
-from flightsw.core.config import MethodName, Scenario
+from flightsw.core.config import Scenario
+from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
-from sitl.fastsim import run_fast
 
-PAPER_TIME_S = {
-    "3-No obstacle": 166.0, "8-No obstacle": 166.0, "3-CPSR": 181.0, "8-CPSR": 198.0,
-    "3-Unique": 213.0,
-}  # fmt: skip
-"""The paper's mission times: one no-obstacle time for the route (its ratio denominator
-for both swarms); its "Unique" is the 3-drone swarm."""
+PAPER_RATIO = {"CPSR": {3: 181.0 / 166.0, 8: 198.0 / 166.0}, "Unique": {3: 213.0 / 166.0}}
+"""The paper's mission times over its no-obstacle 166 s (its "Unique" is the 3-drone swarm)."""
 PAPER_REFORM_S = {3: 56.0, 8: 85.0}
 """The paper's re-formation times after detection, by swarm size."""
-
-KEPT = (
-    "method", "drones", "completed", "mission_time_s", "ideal_time_s", "depart_time_s",
-    "reform_time_s", "collisions", "separation_violations", "obstacle_violations",
-    "min_separation_m", "min_obstacle_clearance_m", "safety_interventions", "leader_changes",
-    "first_detection_s", "threat_s", "highest_disturbance_s", "plan_epochs",
-    "plan_disagreements", "sim_time_s", "sim_wall_s",
-)  # fmt: skip
-"""The metrics a comparison row keeps (the full set is ``SimMetrics``)."""
+TPS_LAMBDA = 0.5
+"""The TPS regulariser of the λ > 0 row (dimensionless, ``flightsw/core/tps.py``)."""
+ROWS = {
+    "No obstacle": ("cpsr", 0.0, False),
+    "CPSR": ("cpsr", 0.0, True),
+    "CPSR-TPS": ("cpsr", TPS_LAMBDA, True),
+    "Unique": ("unique", 0.0, True),
+    "ORCA": ("orca", 0.0, True),
+}
+"""Row label: (method, λ, obstacle)."""
+SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
 
 
 @dataclass(frozen=True)
-class Case:
-    label: str
-    scenario: Scenario
-    baseline: str
-    """Label of the no-obstacle case whose time is this case's ratio denominator."""
+class Cell:
+    """One row of the table: a swarm, a margin, conditions and a method, over seeds."""
+
+    drones: int
+    margin: float
+    conditions: str
+    row: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.drones}-{self.row}"
+
+    def key(self, seed: int) -> str:
+        return f"{self.drones}/{self.margin:g}/{self.conditions}/{self.row}/{seed}"
 
 
-def fly(scenario: Scenario) -> dict:
-    """One mission in the fast simulator: the kept metrics, plus the planner's work."""
-    m = run_fast(scenario).metrics
-    row = {k: v for k, v in m.to_json_dict().items() if k in KEPT}
-    row["plans_made"] = len(m.plan_latency_ms)
-    return row
-
-
-def fly_all(scenarios: list[Scenario], workers: int) -> list[dict]:
-    """Every mission, ``workers`` at a time, in the order given."""
-    if workers <= 1:
-        return [fly(s) for s in scenarios]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(fly, scenarios))
-
-
-def variant(scenario: Scenario, method: MethodName, obstacle: bool) -> Scenario:
-    s = scenario.with_method(method)
+def scenario_for(base: Scenario, cell: Cell, seed: int, overrides: list[str]) -> Scenario:
+    method, lam, obstacle = ROWS[cell.row]
+    speed = cell.margin * base.swarm.cruise_speed_m_s
+    s = apply_overrides(
+        base,
+        [
+            f"sim.conditions={cell.conditions}",
+            f"swarm.max_speed_m_s={speed!r}",
+            f"method.name={method}",
+            f"method.lambda={lam!r}",
+            f"method.seed={seed}",
+            *overrides,
+        ],
+    )
     return s if obstacle else s.without_obstacles()
 
 
-def paper_cases() -> list[Case]:
-    v3 = load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml")
-    v8 = load_scenario(ROOT / "configs" / "scenarios" / "paper_v8.toml")
-    cases = [
-        Case("3-No obstacle", variant(v3, "cpsr", False), "3-No obstacle"),
-        Case("8-No obstacle", variant(v8, "cpsr", False), "8-No obstacle"),
-    ]
-    for method, name in (("cpsr", "CPSR"), ("unique", "Unique"), ("orca", "ORCA")):
-        cases.append(Case(f"3-{name}", variant(v3, method, True), "3-No obstacle"))
-        cases.append(Case(f"8-{name}", variant(v8, method, True), "8-No obstacle"))
-    return cases
+def summarise(cell: Cell, flights: dict[str, dict], seeds: list[int]) -> dict:
+    free = Cell(cell.drones, cell.margin, cell.conditions, "No obstacle")
+    per_seed = []
+    for seed in seeds:
+        m = flights[cell.key(seed)]
+        per_seed.append({**m, **costs(m, flights[free.key(seed)])})
 
+    def col(name: str, worst: str = "max") -> dict:
+        return spread((r[name] for r in per_seed), worst)
 
-def _f(v, spec: str = ".1f") -> str:
-    return "—" if v is None else format(v, spec)
-
-
-def table_rows(cases: list[Case], results: list[dict]) -> list[dict]:
-    by_label = dict(zip((c.label for c in cases), results, strict=True))
-    paper_base = PAPER_TIME_S["3-No obstacle"]
-    rows = []
-    for case, r in zip(cases, results, strict=True):
-        base = by_label[case.baseline]["mission_time_s"]
-        ours = r["mission_time_s"]
-        paper = PAPER_TIME_S.get(case.label)
-        rows.append({
-            "case": case.label,
-            "scenario": case.scenario.name,
-            "paper_time_s": paper,
-            "paper_ratio": None if paper is None else paper / paper_base,
-            "ratio": None if ours is None or base is None else ours / base,
-            "paper_reform_s": PAPER_REFORM_S.get(r["drones"]) if case.scenario.obstacles
-            else None,
-            **r,
-        })  # fmt: skip
-    return rows
+    method = cell.row.split("-")[0]
+    return {
+        "case": cell.label,
+        "drones": cell.drones,
+        "margin": cell.margin,
+        "conditions": cell.conditions,
+        "row": cell.row,
+        "seeds": len(seeds),
+        "completed": sum(r["completed"] for r in per_seed),
+        "paper_ratio": PAPER_RATIO.get(method, {}).get(cell.drones),
+        "paper_reform_s": PAPER_REFORM_S[cell.drones] if cell.row != "No obstacle" else None,
+        "mission_time_s": col("mission_time_s"),
+        "ratio": col("ratio"),
+        "time_lost_s": col("time_lost_s"),
+        "extra_path_m": col("extra_path_m"),
+        "extra_path_pct": col("extra_path_pct"),
+        "peak_speed_m_s": col("peak_speed_m_s"),
+        "time_above_cruise_s": col("time_above_cruise_s"),
+        "energy_ratio": col("energy_ratio"),
+        "reform_time_s": col("reform_time_s"),
+        "reform_reported_s": col("reform_reported_s"),
+        "formation_disturbed": sum(bool(r["formation_disturbed"]) for r in per_seed),
+        "min_obstacle_clearance_m": col("min_obstacle_clearance_m", "min"),
+        "min_separation_m": col("min_separation_m", "min"),
+        "collisions": sum(r["collisions"] for r in per_seed),
+        "handovers": sum(r["leader_changes"] > 0 for r in per_seed),
+        "safety_interventions": col("safety_interventions"),
+        "plans_made": col("plans_made"),
+        "per_seed": per_seed,
+    }
 
 
 def print_table(rows: list[dict]) -> None:
     head = (
-        f"{'case':<14} {'paper s':>7} {'ours s':>7} {'paper ×':>7} {'ours ×':>7} "
-        f"{'p.reform':>8} {'reform':>7} {'coll':>4} {'min sep':>7} {'obs clr':>7} "
-        f"{'safety':>6} {'leader':>6} {'plans':>5} {'wall s':>6}"
+        f"{'case':<15} {'paper×':>6} {'mean×':>6} {'p10':>6} {'p90':>6} {'worst':>6} "
+        f"{'lost s':>6} {'+path m':>7} {'+path%':>6} {'peak':>5} {'>cruise':>7} "
+        f"{'energy×':>7} {'reform':>6} {'rep.':>6} {'clr min':>7} {'sep min':>7} "
+        f"{'coll':>4} {'hand':>4}"
     )
-    print(head)
-    print("-" * len(head))
+    group = None
     for r in rows:
+        if (r["margin"], r["conditions"]) != group:
+            group = (r["margin"], r["conditions"])
+            print(f"\nmargin {r['margin']:g}, {r['conditions']} conditions, {r['seeds']} seeds")
+            print(head)
+            print("-" * len(head))
+        ratio = r["ratio"]
         print(
-            f"{r['case']:<14} {_f(r['paper_time_s']):>7} {_f(r['mission_time_s']):>7} "
-            f"{_f(r['paper_ratio'], '.3f'):>7} {_f(r['ratio'], '.3f'):>7} "
-            f"{_f(r['paper_reform_s']):>8} {_f(r['reform_time_s']):>7} {r['collisions']:>4} "
-            f"{_f(r['min_separation_m'], '.2f'):>7} "
-            f"{_f(r['min_obstacle_clearance_m'], '.2f'):>7} {r['safety_interventions']:>6} "
-            f"{r['leader_changes']:>6} {r['plans_made']:>5} {r['sim_wall_s']:>6.1f}"
+            f"{r['case']:<15} {fmt(r['paper_ratio']):>6} {fmt(ratio['mean']):>6} "
+            f"{fmt(ratio['p10']):>6} {fmt(ratio['p90']):>6} {fmt(ratio['worst']):>6} "
+            f"{fmt(r['time_lost_s']['mean'], '.1f'):>6} "
+            f"{fmt(r['extra_path_m']['mean'], '.1f'):>7} "
+            f"{fmt(r['extra_path_pct']['mean'], '.1f'):>6} "
+            f"{fmt(r['peak_speed_m_s']['mean'], '.2f'):>5} "
+            f"{fmt(r['time_above_cruise_s']['mean'], '.1f'):>7} "
+            f"{fmt(r['energy_ratio']['mean']):>7} {fmt(r['reform_time_s']['mean'], '.1f'):>6} "
+            f"{fmt(r['reform_reported_s']['mean'], '.1f'):>6} "
+            f"{fmt(r['min_obstacle_clearance_m']['worst'], '.2f'):>7} "
+            f"{fmt(r['min_separation_m']['worst'], '.2f'):>7} {r['collisions']:>4} "
+            f"{r['handovers']:>4}"
         )
     print(
-        "\npaper ×, ours ×: mission time / no-obstacle time of the same swarm; reform: first "
-        "detection until every vehicle is back in its slot (— : no re-formation phase); coll: "
-        "pairs closer than min_separation_m (drones or drone-obstacle edge); min sep, obs clr "
-        "in m; safety: safety-filter interventions; leader: leader changes; plans: plans made."
+        "\n×: mission time / no-obstacle time of the same swarm, margin, conditions and seed "
+        "(mean, p10, p90, worst); lost s: time lost at the goal; +path: extra path per drone "
+        "over the no-obstacle flight (m, %); peak: peak speed (m/s); >cruise: time per drone "
+        "above cruise (s); energy×: energy / no-obstacle energy; reform: first detection "
+        "until every vehicle is within 1 m of its slot and the true d_rms is under 1 m (mean "
+        "s; paper: 56 s with 3 drones, 85 s with 8); rep.: the same as the vehicles report "
+        "it; clr min, sep min: worst obstacle clearance and separation over the seeds (m); "
+        "coll: collisions over all seeds; hand: seeds in which the apex changed hands."
     )
 
 
 def plot_bars(rows: list[dict], path: Path) -> None:
-    """Mission time per case, ours beside the paper's where it has one (its Figure "Time
-    for mission completion")."""
+    """Mean mission-time ratio per row with p10–p90 error bars, one panel per margin and
+    conditions, the paper's ratios beside them (its Figure "Time for mission completion")."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    labels = [r["case"] for r in rows]
-    ours = [r["mission_time_s"] if r["mission_time_s"] is not None else np.nan for r in rows]
-    paper = [r["paper_time_s"] if r["paper_time_s"] is not None else np.nan for r in rows]
-    x = np.arange(len(rows))
-    fig, ax = plt.subplots(figsize=(10, 4.8), layout="constrained")
-    bars_p = ax.bar(x - 0.2, paper, 0.4, label="paper", color="#bbbbbb", edgecolor="k")
-    bars_o = ax.bar(x + 0.2, ours, 0.4, label="flightsw (fast simulator)", color="#3b75af")
-    ax.bar_label(bars_p, fmt="%.0f", fontsize=8, padding=2)
-    ax.bar_label(bars_o, fmt="%.0f", fontsize=8, padding=2)
-    ax.set_xticks(x, labels, rotation=20)
-    ax.set_xlabel("scenario (drones-method)")
-    ax.set_ylabel("time for mission completion (s)")
-    ax.set_ylim(0, 1.15 * np.nanmax([*ours, *paper]))
-    ax.set_title("Time for mission completion")
-    ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(loc="upper left")
+    groups = sorted({(r["margin"], r["conditions"]) for r in rows}, key=lambda g: (-g[0], g[1]))
+    conds = sorted({c for _, c in groups})
+    margins = sorted({m for m, _ in groups}, reverse=True)
+    fig, axes = plt.subplots(
+        len(conds), len(margins), figsize=(3.6 * len(margins), 3.4 * len(conds)),
+        squeeze=False, sharey=True, layout="constrained",
+    )  # fmt: skip
+    colours = {"CPSR": "#3b75af", "CPSR-TPS": "#7fb0dd", "Unique": "#d62728", "ORCA": "#2ca02c"}
+    for (margin, cond), ax in (((m, c), axes[conds.index(c)][margins.index(m)]) for m, c in groups):
+        cells = [r for r in rows if (r["margin"], r["conditions"]) == (margin, cond)]
+        cells = [r for r in cells if r["row"] != "No obstacle"]
+        x = np.arange(len(cells))
+        mean = np.array(
+            [np.nan if r["ratio"]["mean"] is None else r["ratio"]["mean"] for r in cells]
+        )
+        lo = np.array([np.nan if r["ratio"]["p10"] is None else r["ratio"]["p10"] for r in cells])
+        hi = np.array([np.nan if r["ratio"]["p90"] is None else r["ratio"]["p90"] for r in cells])
+        ax.bar(
+            x, mean - 1.0, 0.7, bottom=1.0, yerr=[mean - lo, hi - mean], capsize=3,
+            color=[colours[r["row"]] for r in cells], edgecolor="k", linewidth=0.5,
+        )  # fmt: skip
+        for xi, r in zip(x, cells, strict=True):
+            if r["paper_ratio"] is not None:
+                ax.plot([xi - 0.35, xi + 0.35], [r["paper_ratio"]] * 2, "k--", linewidth=1)
+        ax.set_xticks(x, [r["case"] for r in cells], rotation=60, fontsize=7)
+        ax.set_title(f"margin {margin:g}, {cond}", fontsize=9)
+        ax.axhline(1.0, color="k", linewidth=0.5)
+        ax.grid(True, axis="y", alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("mission time / no obstacle")
+    fig.suptitle(
+        "Time for mission completion (bars: mean over seeds, whiskers p10–p90; "
+        "dashed: the paper)", fontsize=10,
+    )  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     print(f"wrote {path}")
 
 
+def _floats(text: str) -> list[float]:
+    return [float(x) for x in text.split(",") if x.strip()]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--margins", type=_floats, default=[2.0, 1.25, 1.1, 1.0])
+    parser.add_argument("--conditions", default="ideal,field")
+    parser.add_argument("--seeds", type=int, default=10, help="seeds 1..N per row")
+    parser.add_argument("--sizes", default="3,8", help="swarm sizes: 3 (paper_v3), 8 (paper_v8)")
+    parser.add_argument("--rows", default=",".join(ROWS), help="rows to fly")
+    add_set_argument(parser, "change a scenario key in every flight; repeatable")
+    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
     parser.add_argument("--json", type=Path, default=ROOT / "runs" / "paper_table.json")
     parser.add_argument("--png", type=Path, default=ROOT / "runs" / "paper_table.png")
-    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
+    parser.add_argument(
+        "--store", type=Path, default=ROOT / "runs" / "paper_table.flights.jsonl",
+        help="flights done so far (JSON lines; delete it to fly everything again)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
 
-    cases = paper_cases()
+    seeds = list(range(1, args.seeds + 1))
+    sizes = [int(x) for x in args.sizes.split(",")]
+    rows = ["No obstacle", *(r for r in args.rows.split(",") if r and r != "No obstacle")]
+    bases = {
+        n: load_scenario(ROOT / "configs" / "scenarios" / f"{SCENARIOS[n]}.toml") for n in sizes
+    }
+    cells = [
+        Cell(n, margin, cond, row)
+        for margin in args.margins
+        for cond in args.conditions.split(",")
+        for n in sizes
+        for row in rows
+    ]
+    flights = {
+        c.key(seed): scenario_for(bases[c.drones], c, seed, args.overrides)
+        for c in cells
+        for seed in seeds
+    }
     wall0 = time.perf_counter()
-    results = fly_all([c.scenario for c in cases], args.workers)
+    results = fly_keyed(flights, args.workers, args.store)
     wall = time.perf_counter() - wall0
-    rows = table_rows(cases, results)
-    print_table(rows)
-    print(f"\n{len(cases)} missions in {wall:.1f} s wall on {args.workers} worker(s)")
-    plot_bars(rows, args.png)
-    write_report(args.json, {"rows": rows, "wall_s": wall, "workers": args.workers})
+    table = [summarise(c, results, seeds) for c in cells]
+    print_table(table)
+    print(
+        f"\n{len(flights)} missions ({wall:.0f} s wall for those not stored) "
+        f"on {args.workers} worker(s)"
+    )
+    plot_bars(table, args.png)
+    report = {"rows": table, "seeds": seeds, "overrides": args.overrides, "tps_lambda": TPS_LAMBDA}
+    write_report(args.json, {**report, "wall_s": wall, "workers": args.workers})
     return 0
 
 

@@ -1,7 +1,7 @@
 """Methods compared over seeded random encounters: mission-time ratios, collisions, safety.
 
     python tools/variants.py [--variants 50] [--seed 2024] [--route-m 140] [--json FILE]
-                             [--workers 2]
+                             [--workers 2] [--margin 2.0] [--set KEY=VALUE ...] [--store FILE]
 
 Each variant is a V of 3, 5, 8, 12 or 16 drones (in turn) flying a route shorter than the
 paper's, and one obstacle drawn at random: its offset across the route (within the
@@ -11,8 +11,13 @@ route just when the reference centroid passes it, about 55 % along the route; dr
 obstacle would start near the formation or barely move relative to the swarm are drawn
 again. Every variant flies without the obstacle, then with cpsr, unique and orca; the
 table gives per method the distribution of mission time / no-obstacle time (median, p90,
-max), collisions, safety-filter interventions and how many missions completed. Variants
-are a pure function of ``--seed``: the same seed gives the same variants.
+max), collisions, safety-filter interventions and how many missions completed, with the
+costs beside the ratio (time lost, extra path, peak speed, time above cruise, energy).
+``--margin`` sets the speed margin (``max_speed_m_s`` = margin × cruise; at 1.0 ground lost
+is lost for good) and ``--set`` changes any scenario key in every flight (``--set
+sim.conditions=field``). Flights are stored as they finish (``--store``): run it again and
+only missing ones are flown. Variants are a pure function of ``--seed``: the same seed
+gives the same variants.
 """
 
 from __future__ import annotations
@@ -26,10 +31,11 @@ from pathlib import Path
 import msgspec
 import numpy as np
 from benchlib import ROOT, write_report
-from paper_table import fly_all
+from sweep import costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import ObstacleConfig, Scenario
 from flightsw.core.formation import formation_slots_fr_m
+from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
 
 SIZES = (3, 5, 8, 12, 16)
@@ -91,62 +97,71 @@ def make_variants(n: int, seed: int, route_m: float) -> list[tuple[Scenario, dic
     return [make_variant(base, i, rng, route_m) for i in range(n)]
 
 
-def _pct(values: list[float], q: float) -> float | None:
-    return float(np.percentile(values, q)) if values else None
-
-
-def _min_known(runs: list[dict], key: str) -> float | None:
-    return min((r[key] for r in runs if r[key] is not None), default=None)
-
-
 def summarise(variants: list[dict]) -> dict:
     out = {}
     for method in METHODS:
         runs = [v[method] for v in variants]
-        ratios = [r["ratio"] for r in runs if r["ratio"] is not None]
+
+        def col(name: str, worst: str = "max", runs=runs) -> dict:
+            return spread((r[name] for r in runs), worst)
+
         out[method] = {
             "runs": len(runs),
             "completed": sum(r["completed"] for r in runs),
-            "ratio_median": _pct(ratios, 50),
-            "ratio_p90": _pct(ratios, 90),
-            "ratio_max": max(ratios, default=None),
+            "ratio": col("ratio"),
+            "ratio_median": spread_median(r["ratio"] for r in runs),
+            "time_lost_s": col("time_lost_s"),
+            "extra_path_m": col("extra_path_m"),
+            "extra_path_pct": col("extra_path_pct"),
+            "peak_speed_m_s": col("peak_speed_m_s"),
+            "time_above_cruise_s": col("time_above_cruise_s"),
+            "energy_ratio": col("energy_ratio"),
             "collisions": sum(r["collisions"] for r in runs),
             "missions_with_collision": sum(r["collisions"] > 0 for r in runs),
             "safety_interventions": sum(r["safety_interventions"] for r in runs),
-            "safety_interventions_median": _pct([r["safety_interventions"] for r in runs], 50),
-            "min_separation_m": _min_known(runs, "min_separation_m"),
-            "min_obstacle_clearance_m": _min_known(runs, "min_obstacle_clearance_m"),
+            "min_separation_m": col("min_separation_m", "min"),
+            "min_obstacle_clearance_m": col("min_obstacle_clearance_m", "min"),
             "threat_raised": sum(r["threat_s"] is not None for r in runs),
+            "handovers": sum(r["leader_changes"] > 0 for r in runs),
         }
     return out
 
 
-def _f(v, spec: str = ".3f") -> str:
-    return "—" if v is None else format(v, spec)
+def spread_median(values) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
 
 
 def print_summary(summary: dict, n: int) -> None:
     head = (
-        f"{'method':<7} {'done':>7} {'ratio med':>9} {'p90':>6} {'max':>6} {'coll':>5} "
-        f"{'w/ coll':>7} {'safety':>6} {'saf med':>7} {'min sep':>7} {'obs clr':>7} "
-        f"{'threat':>6}"
+        f"{'method':<7} {'done':>7} {'mean×':>6} {'med':>6} {'p10':>6} {'p90':>6} {'worst':>6} "
+        f"{'lost s':>6} {'+path%':>6} {'peak':>5} {'>cruise':>7} {'energy×':>7} {'coll':>4} "
+        f"{'safety':>6} {'sep min':>7} {'clr min':>7} {'clr p10':>7} {'hand':>4}"
     )
     print(head)
     print("-" * len(head))
     for method, s in summary.items():
+        r = s["ratio"]
         print(
-            f"{method:<7} {s['completed']:>3}/{s['runs']:<3} {_f(s['ratio_median']):>9} "
-            f"{_f(s['ratio_p90']):>6} {_f(s['ratio_max']):>6} {s['collisions']:>5} "
-            f"{s['missions_with_collision']:>7} {s['safety_interventions']:>6} "
-            f"{_f(s['safety_interventions_median'], '.0f'):>7} "
-            f"{_f(s['min_separation_m'], '.2f'):>7} {_f(s['min_obstacle_clearance_m'], '.2f'):>7} "
-            f"{s['threat_raised']:>6}"
+            f"{method:<7} {s['completed']:>3}/{s['runs']:<3} {fmt(r['mean']):>6} "
+            f"{fmt(s['ratio_median']):>6} {fmt(r['p10']):>6} {fmt(r['p90']):>6} "
+            f"{fmt(r['worst']):>6} {fmt(s['time_lost_s']['mean'], '.1f'):>6} "
+            f"{fmt(s['extra_path_pct']['mean'], '.1f'):>6} "
+            f"{fmt(s['peak_speed_m_s']['mean'], '.2f'):>5} "
+            f"{fmt(s['time_above_cruise_s']['mean'], '.1f'):>7} "
+            f"{fmt(s['energy_ratio']['mean']):>7} {s['collisions']:>4} "
+            f"{s['safety_interventions']:>6} {fmt(s['min_separation_m']['worst'], '.2f'):>7} "
+            f"{fmt(s['min_obstacle_clearance_m']['worst'], '.2f'):>7} "
+            f"{fmt(s['min_obstacle_clearance_m']['p10'], '.2f'):>7} {s['handovers']:>4}"
         )
     print(
-        f"\n{n} variants. ratio: mission time / no-obstacle time of the same variant (missions "
-        "that completed); coll: collision onsets summed; w/ coll: missions with any; safety: "
-        "safety-filter interventions (sum, median per mission); min sep / obs clr: the worst "
-        "over all missions, m; threat: missions in which a threat was raised."
+        f"\n{n} variants. ×: mission time / no-obstacle time of the same variant (missions "
+        "that completed; mean, median, p10, p90, worst); lost s: time lost at the goal; "
+        "+path%: extra path over the no-obstacle flight; peak: peak speed (m/s, mean); "
+        ">cruise: time per drone above cruise (s); energy×: energy / no-obstacle energy; "
+        "coll: collision onsets summed; safety: safety-filter interventions; sep min / clr "
+        "min: the worst over all missions (m), clr p10: the 10th percentile of the per-"
+        "mission obstacle clearance; hand: missions in which the apex changed hands."
     )
 
 
@@ -155,28 +170,41 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", type=int, default=50)
     parser.add_argument("--seed", type=int, default=2024, help="seed of the variant draws")
     parser.add_argument("--route-m", type=float, default=140.0, help="route length (m)")
+    parser.add_argument(
+        "--margin", type=float, default=None, help="speed margin (max speed / cruise)"
+    )
+    add_set_argument(parser, "change a scenario key in every flight; repeatable")
     parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
     parser.add_argument("--json", type=Path, default=ROOT / "runs" / "variants.json")
+    parser.add_argument(
+        "--store", type=Path, default=None,
+        help="keep flights here as they finish (JSON lines) and fly only the missing ones",
+    )  # fmt: skip
     args = parser.parse_args(argv)
 
     made = make_variants(args.variants, args.seed, args.route_m)
-    jobs = []
-    for scenario, _ in made:
-        jobs.append(scenario.without_obstacles().with_method("cpsr"))
-        jobs.extend(scenario.with_method(m) for m in METHODS)
+    overrides = list(args.overrides)
+    if args.margin is not None:
+        speed = args.margin * made[0][0].swarm.cruise_speed_m_s
+        overrides.insert(0, f"swarm.max_speed_m_s={speed!r}")
+    tag = f"{args.seed}/{args.route_m:g}/{'|'.join(overrides)}"
+    flights = {}
+    for i, (scenario, _) in enumerate(made):
+        scenario = apply_overrides(scenario, overrides)
+        flights[f"{tag}/{i}/none"] = scenario.without_obstacles().with_method("cpsr")
+        for m in METHODS:
+            flights[f"{tag}/{i}/{m}"] = scenario.with_method(m)
     wall0 = time.perf_counter()
-    results = fly_all(jobs, args.workers)
+    results = fly_keyed(flights, args.workers, args.store)
     wall = time.perf_counter() - wall0
 
-    per = 1 + len(METHODS)
     variants = []
     for i, (_, draw) in enumerate(made):
-        free, *flown = results[i * per : (i + 1) * per]
-        base = free["mission_time_s"]
+        free = results[f"{tag}/{i}/none"]
         row = {**draw, "no_obstacle": free}
-        for method, r in zip(METHODS, flown, strict=True):
-            t = r["mission_time_s"]
-            row[method] = {**r, "ratio": None if t is None or base is None else t / base}
+        for method in METHODS:
+            flown = results[f"{tag}/{i}/{method}"]
+            row[method] = {**flown, **costs(flown, free)}
         variants.append(row)
     summary = summarise(variants)
     print_summary(summary, len(variants))
@@ -188,13 +216,13 @@ def main(argv: list[str] | None = None) -> int:
             "wall_s": sum(v[k]["sim_wall_s"] for v in rows for k in ("no_obstacle", *METHODS)),
         }
     print(
-        f"{len(jobs)} missions in {wall:.1f} s wall on {args.workers} worker(s); "
+        f"{len(flights)} missions in {wall:.1f} s wall on {args.workers} worker(s); "
         "simulator wall per size: "
         + ", ".join(f"{n}: {b['wall_s']:.0f} s" for n, b in by_size.items())
     )
     report = {
         "seed": args.seed, "route_m": args.route_m, "workers": args.workers, "wall_s": wall,
-        "summary": summary, "by_size": by_size, "variants": variants,
+        "overrides": overrides, "summary": summary, "by_size": by_size, "variants": variants,
     }  # fmt: skip
     write_report(args.json, report)
     return 0

@@ -153,6 +153,7 @@ class Mission:
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
                 bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
+                paper_window_s=scenario.sensor.paper_window_s,
             ),
         )
 
@@ -217,7 +218,8 @@ class TrackView:
     hits: int
     motion: Motion
     paper_v_obs_m_s: float
-    """Equation (3) from this vehicle's own last two returns (NaN if it has none)."""
+    """Equation (3) from this vehicle's own returns, its latest against the latest at least
+    ``TrackerParams.paper_window_s`` older (NaN if it has none that far apart)."""
     paper_vel_ne_m_s: tuple[float, float]
     paper_motion: Motion
 

@@ -114,6 +114,10 @@ class SensorConfig(_Section):
     """A nearer obstacle hides one behind it."""
     carried_by: list[Annotated[int, Meta(ge=1)]] | None = None
     """Vehicle ids that carry the sensor (default: all)."""
+    paper_window_s: PositiveFloat = 1.0
+    """Span over which the paper's equation (3) differences one vehicle's returns: the
+    latest against the latest at least this much older. At or under the scan interval
+    (0.1 s at 10 Hz) it is the consecutive-return form as written."""
 
 
 class ObstacleConfig(_Section):
@@ -149,18 +153,71 @@ class BusConfig(_Section):
     """The in-memory peer bus of the fast simulator."""
 
     latency_s: NonNegativeFloat = 0.0
+    jitter_s: NonNegativeFloat = 0.0
+    """Extra delay per message, uniform in [0, jitter_s]."""
     loss: Probability = 0.0
     state_rate_hz: Annotated[float, Meta(gt=0.0, le=100.0)] = 10.0
 
 
+ConditionsName = Literal["ideal", "field"]
+
+FIELD_CONDITIONS: dict[str, float] = {
+    "sim.position_noise_m": 0.3,
+    "sim.position_noise_tau_s": 10.0,
+    "sim.velocity_noise_m_s": 0.1,
+    "sim.gust_accel_m_s2": 0.5,
+    "sim.gust_tau_s": 2.0,
+    "sim.bus.latency_s": 0.04,
+    "sim.bus.jitter_s": 0.02,
+    "sim.bus.loss": 0.05,
+    "sensor.fov_deg": 120.0,
+    "sensor.dropout": 0.1,
+    "sensor.clutter_per_scan": 0.2,
+}
+"""The ``sim.conditions = "field"`` preset, by dotted scenario key. Why these values:
+``docs/conditions.md``."""
+
+
 class SimConfig(_Section):
-    """The fast simulator: its tick and the vehicles' spawn scatter."""
+    """The simulated world: its tick, the vehicles' spawn scatter and the imperfections of
+    the vehicles' own state, the weather and the bus (all off in ideal conditions)."""
 
     control_rate_hz: Annotated[float, Meta(ge=5.0, le=200.0)] = 20.0
     physics_substeps: Annotated[int, Meta(ge=1, le=50)] = 2
     spawn_jitter_m: NonNegativeFloat = 1.0
+    conditions: ConditionsName = "ideal"
+    """A preset of the imperfections below and in ``[sensor]`` (:data:`FIELD_CONDITIONS`);
+    keys the file sets itself win over the preset."""
     position_noise_m: NonNegativeFloat = 0.0
+    """Error of each vehicle's own position estimate (1 sigma per axis, horizontal). The
+    autopilot flies its estimate, so the vehicle is off by this much, not only its report."""
+    position_noise_tau_s: NonNegativeFloat = 0.0
+    """Correlation time of that error (first-order Gauss-Markov); 0: white, each tick."""
+    velocity_noise_m_s: NonNegativeFloat = 0.0
+    """White error of each vehicle's own velocity estimate (1 sigma per axis, horizontal)."""
+    gust_accel_m_s2: NonNegativeFloat = 0.0
+    """Wind gusts: a random acceleration on every vehicle (1 sigma per axis)."""
+    gust_tau_s: NonNegativeFloat = 0.0
+    """Correlation time of the gusts (first-order Gauss-Markov); 0: white, each substep."""
     bus: BusConfig = msgspec.field(default_factory=BusConfig)
+
+
+def conditions_preset(name: ConditionsName) -> dict[str, float]:
+    """The scenario keys a ``sim.conditions`` preset sets, with their values: the field
+    preset, or for ``ideal`` the same keys at their defaults (every imperfection off)."""
+    if name == "field":
+        return dict(FIELD_CONDITIONS)
+    defaults = {
+        "sim": msgspec.to_builtins(SimConfig()),
+        "sensor": msgspec.to_builtins(SensorConfig()),
+    }
+    ideal = {}
+    for key in FIELD_CONDITIONS:
+        node = defaults
+        for part in key.split("."):
+            node = node[part]
+        ideal[key] = node
+    return ideal
 
 
 class Scenario(_Section):

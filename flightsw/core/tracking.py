@@ -68,6 +68,8 @@ class TrackerParams:
     stale_s: float = 2.0
     reorder_lag_s: float = 0.25
     max_tracks: int = 64
+    paper_window_s: float = 1.0
+    """Window of the paper's equation (3) beside the filter (``SensorConfig.paper_window_s``)."""
 
     @property
     def gate_chi2(self) -> float:
@@ -273,7 +275,8 @@ def _update(
     )
     paper = dict(track.paper)
     for det in dets:
-        paper[det.sender_id] = paper_estimate(track.paper.get(det.sender_id), det)
+        previous = track.paper.get(det.sender_id)
+        paper[det.sender_id] = paper_estimate(previous, det, params.paper_window_s)
     return Track(
         track_id=track.track_id,
         x=x,

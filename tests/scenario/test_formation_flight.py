@@ -79,9 +79,11 @@ def test_cli_writes_json_and_plot(tmp_path, capsys):
     code = main([
         "sim", str(SCENARIOS / "demo_v3.toml"), "--fast", "--no-obstacle",
         "--seed", "3", "--method", "unique", "--json", str(js), "--out", str(out),
+        "--set", "swarm.max_speed_m_s=2.5",
     ])  # fmt: skip
     assert code == 0
     data = json.loads(js.read_text())
+    assert data["max_speed_m_s"] == 2.5
     assert data.keys() >= REQUIRED_KEYS
     assert data["method"] == "unique" and data["completed"] is True
     assert data["min_obstacle_clearance_m"] is None and data["reform_time_s"] is None

@@ -25,8 +25,19 @@ def test_every_drone_holds_the_obstacle(paper_v3_result):
     assert events.held_by == [1, 2, 3]
     assert m.track_pos_rmse_m < 0.5
     assert m.track_vel_rmse_m_s < 0.5
-    assert m.paper_vel_rmse_m_s > 5 * m.track_vel_rmse_m_s
     assert m.false_threats == 0 and m.messages_dropped == 0
+
+
+def test_filter_beats_the_papers_equation_3_on_the_same_samples(paper_v3_result):
+    """Against the fair form of (3): differenced over 1 s, radial speed against the true
+    radial speed, the filter's velocity projected on the same line of sight, same samples."""
+    m = paper_v3_result.metrics
+    assert m.paper_window_s == 1.0
+    assert m.paper_vel_rmse_m_s == m.paper_radial_vel_rmse_m_s
+    # A working baseline: near its range-noise floor, sqrt(2) * 0.2 m / 1 s = 0.28 m/s.
+    assert 0.25 < m.paper_radial_vel_rmse_m_s < 0.45
+    # Measured: 0.32 against 0.052 m/s, 6.3 times.
+    assert m.paper_radial_vel_rmse_m_s > 4.0 * m.track_radial_vel_rmse_m_s
 
 
 def test_followers_know_the_obstacle_before_they_see_it(paper_v3_result):

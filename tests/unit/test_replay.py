@@ -14,7 +14,8 @@ from flightsw.cli import main
 from flightsw.core.agent import Setpoint
 from flightsw.errors import ConfigError, UsageError
 from flightsw.flightlog import read_flight_log
-from flightsw.replay import REPLAY_REL_TOL, apply_overrides, first_difference, replay
+from flightsw.overrides import apply_overrides
+from flightsw.replay import REPLAY_REL_TOL, first_difference, replay
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import FastSimOptions, run_fast
 from tests.conftest import SCENARIOS

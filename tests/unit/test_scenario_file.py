@@ -154,6 +154,24 @@ def test_cli_prints_one_line_and_exits_2(tmp_path, capsys):
     assert f"{bad}: swarm.cruise_speed_m_s" in err
 
 
+@pytest.mark.parametrize(
+    ("assignment", "expected"),
+    [
+        ("swarm.max_speed_m_s=1", "--set: swarm.max_speed_m_s: must be >= swarm.cruise_speed_m_s"),
+        ("swarm.max_sped_m_s=3", "--set: swarm.max_sped_m_s: unknown key (allowed here: size,"),
+        ("method.name=fast", "--set: method.name: Invalid enum value 'fast' (allowed: 'cpsr'"),
+        ("swarm.size", "--set 'swarm.size': expected KEY=VALUE"),
+    ],
+)
+def test_cli_set_mistakes_are_one_line_naming_the_key(tmp_path, capsys, assignment, expected):
+    good = tmp_path / "good.toml"
+    good.write_text(GOOD)
+    assert main(["sim", str(good), "--fast", "--set", assignment]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0
+    assert expected in err
+
+
 def test_cli_process_has_no_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(GOOD.replace("size = 3", "size = 3\ncolour = 'red'"))

@@ -1,0 +1,130 @@
+"""What the comparison tools share: flights keyed and stored as they finish, costs against
+the no-obstacle flight, and spread over seeds.
+
+A flight is one fast-simulator mission, named by a key that says everything that makes it
+(case, margin, conditions, seed). :func:`fly_keyed` flies the flights a store does not hold
+yet, ``workers`` at a time, and appends each result to the store (JSON lines) the moment it
+finishes: an interrupted sweep started again flies only what is missing, and a finished
+flight is never flown twice. :func:`costs` sets a flight beside its no-obstacle twin (the
+same swarm, margin, conditions and seed); :func:`spread` sums a column up over seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+from rich.progress import MofNCompleteColumn, Progress
+
+from flightsw.core.config import Scenario
+from sitl.fastsim import run_fast
+
+DROPPED = ("plan_latency_ms", "obstacle_events", "energy_model")
+"""Metrics a sweep does not keep per flight (long lists, constant text)."""
+
+
+def fly(scenario: Scenario) -> dict:
+    """One mission in the fast simulator: its metrics, plus the planner's work."""
+    m = run_fast(scenario).metrics
+    row = {k: v for k, v in m.to_json_dict().items() if k not in DROPPED}
+    row["plans_made"] = len(m.plan_latency_ms)
+    row["plan_latency_max_ms"] = max(m.plan_latency_ms, default=None)
+    return row
+
+
+def fly_all(scenarios: list[Scenario], workers: int) -> list[dict]:
+    """Every mission, ``workers`` at a time, in the order given (nothing stored)."""
+    if workers <= 1:
+        return [fly(s) for s in scenarios]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(fly, scenarios))
+
+
+def load_store(path: Path | None) -> dict[str, dict]:
+    """The flights a store holds, by key. A torn last line (a killed sweep) is ignored."""
+    if path is None or not path.exists():
+        return {}
+    done = {}
+    for line in path.read_text().splitlines():
+        try:
+            item = json.loads(line)
+        except ValueError:
+            continue
+        done[item["key"]] = item["metrics"]
+    return done
+
+
+def fly_keyed(flights: dict[str, Scenario], workers: int, store: Path | None) -> dict[str, dict]:
+    """The metrics of every flight in ``flights`` (key -> scenario), flying only those the
+    store lacks and appending each to it as it finishes, with a progress bar (time left)."""
+    done = load_store(store)
+    todo = [k for k in flights if k not in done]
+    if store is not None:
+        store.parent.mkdir(parents=True, exist_ok=True)
+    if len(todo) < len(flights):
+        print(f"{len(flights) - len(todo)} of {len(flights)} flights already in {store}")
+    columns = (*Progress.get_default_columns(), MofNCompleteColumn())
+    with Progress(*columns, transient=False) as bar:
+        task = bar.add_task("flights", total=len(todo))
+
+        def keep(key: str, metrics: dict) -> None:
+            done[key] = metrics
+            if store is not None:
+                with store.open("a") as f:
+                    f.write(json.dumps({"key": key, "metrics": metrics}) + "\n")
+            bar.advance(task)
+
+        if workers <= 1:
+            for key in todo:
+                keep(key, fly(flights[key]))
+        elif todo:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = {pool.submit(fly, flights[k]): k for k in todo}
+                for future in as_completed(futures):
+                    keep(futures[future], future.result())
+    return {k: done[k] for k in flights}
+
+
+def costs(flown: dict, free: dict) -> dict:
+    """The cost columns of ``flown`` against its no-obstacle twin ``free``."""
+    t, t0 = flown["mission_time_s"], free["mission_time_s"]
+    path = np.asarray(flown["path_length_m"], float)
+    path0 = np.asarray(free["path_length_m"], float)
+    energy, energy0 = sum(flown["energy_j"]), sum(free["energy_j"])
+    extra = path - path0
+    return {
+        "ratio": None if t is None or t0 is None else t / t0,
+        "time_lost_s": None if t is None or t0 is None else t - t0,
+        "extra_path_m": float(extra.mean()),
+        "extra_path_max_m": float(extra.max()),
+        "extra_path_pct": float(100.0 * extra.sum() / path0.sum()),
+        "peak_speed_m_s": flown["peak_speed_m_s"],
+        "time_above_cruise_s": float(np.mean(flown["time_above_cruise_s"])),
+        "energy_ratio": energy / energy0 if energy0 > 0 else None,
+    }
+
+
+def _known(values: Iterable[float | None]) -> list[float]:
+    return [float(v) for v in values if v is not None and math.isfinite(v)]
+
+
+def spread(values: Iterable[float | None], worst: str = "max") -> dict:
+    """Mean, p10, p90 and worst (``max`` or ``min``) of the known values, and how many."""
+    v = _known(values)
+    if not v:
+        return {"n": 0, "mean": None, "p10": None, "p90": None, "worst": None}
+    return {
+        "n": len(v),
+        "mean": float(np.mean(v)),
+        "p10": float(np.percentile(v, 10)),
+        "p90": float(np.percentile(v, 90)),
+        "worst": max(v) if worst == "max" else min(v),
+    }
+
+
+def fmt(value: float | None, spec: str = ".3f") -> str:
+    return "—" if value is None else format(value, spec)
