@@ -421,7 +421,7 @@ def plot_formation(run: Run, path: Path, window_s: tuple[float, float] | None = 
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)
     if run.agents:
-        _registration_panel(axes[1], run, "e_tps", "E_TPS (–)")
+        _registration_panel(axes[1], run, "e_tps", "E_TPS bending tr(wᵀΦw) (–)")
         _registration_panel(axes[2], run, "temperature_m2", "temperature (m²)")
     for i, ax in enumerate(axes):
         _events(ax, run, labels=i == 0)
