@@ -333,40 +333,40 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
                 new_tracks.append(_new_track(scan[i], next_id, params))
                 next_id += 1
     kept = list(state.tracks)
+    now = list(tracks)  # every track at t, for the duplicate test
     for j, indices in given.items():
         dets = [scan[i] for i in indices]
-        kept[j] = _update(tracks[j], dets, z_all[indices], R_all[indices], params)
+        kept[j] = now[j] = _update(tracks[j], dets, z_all[indices], R_all[indices], params)
     return replace(
         state,
-        tracks=_merge_duplicates(kept + new_tracks, t, params),
+        tracks=_merge_duplicates(kept + new_tracks, now + new_tracks, params),
         next_id=next_id,
         gated_out=gated_out,
     )
 
 
-def _merge_duplicates(tracks: list[Track], t_s: float, params: TrackerParams) -> tuple:
+def _merge_duplicates(tracks: list[Track], now: list[Track], params: TrackerParams) -> tuple:
     """Drop a track that is statistically the same obstacle as a stronger one.
 
     Several observers may each start a track on a new obstacle in the same instant, and a
     chance outlier may seed one beside a true track. Tracks are compared by the Mahalanobis
     distance of their predicted states (position and velocity, so two obstacles crossing
     each other stay two) under their summed covariances; the one with fewer hits (then the
-    younger) goes.
+    younger) goes. ``now`` holds the same tracks predicted to the instant of the scan.
     """
     if len(tracks) < 2:
         return tuple(tracks)
-    now = [predict_track(tr, t_s, params) for tr in tracks]
+    # Every pair at once (k² small solves in one call: with clutter, tens of tentative
+    # tracks are alive and the pairwise loop dominated the tracker's time).
+    x = np.stack([tr.x for tr in now])  # (k, 4)
+    P = np.stack([tr.P for tr in now])  # (k, 4, 4)
+    y = x[:, None, :] - x[None, :, :]
+    S = P[:, None, :, :] + P[None, :, :, :]
+    d2 = np.einsum("ijd,ijd->ij", y, np.linalg.solve(S, y[..., None])[..., 0])
     order = sorted(range(len(tracks)), key=lambda i: (-tracks[i].hits, tracks[i].track_id))
     kept: list[int] = []
     for i in order:
-        same = False
-        for k in kept:
-            y = now[i].x - now[k].x
-            S = now[i].P + now[k].P
-            if float(y @ np.linalg.solve(S, y)) <= params.state_gate_chi2:
-                same = True
-                break
-        if not same:
+        if not any(d2[i, k] <= params.state_gate_chi2 for k in kept):
             kept.append(i)
     return tuple(tracks[i] for i in sorted(kept))
 
