@@ -228,6 +228,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=10, help="seeds 1..N per row")
     parser.add_argument("--sizes", default="3,8", help="swarm sizes: 3 (paper_v3), 8 (paper_v8)")
     parser.add_argument("--rows", default=",".join(ROWS), help="rows to fly")
+    parser.add_argument(
+        "--skip", default="", help="cases not to fly, e.g. 8-CPSR-TPS (comma-separated)"
+    )
     add_set_argument(parser, "change a scenario key in every flight; repeatable")
     parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
     parser.add_argument("--json", type=Path, default=ROOT / "runs" / "paper_table.json")
@@ -250,6 +253,7 @@ def main(argv: list[str] | None = None) -> int:
         for cond in args.conditions.split(",")
         for n in sizes
         for row in rows
+        if f"{n}-{row}" not in args.skip.split(",")
     ]
     flights = {
         c.key(seed): scenario_for(bases[c.drones], c, seed, args.overrides)

@@ -17,7 +17,11 @@ Phases (the paper's Global Routine, Algorithm 1):
 - ``arrived``: the reference has stopped at the goal and the vehicle is in its slot.
 
 The reference is the same function of time for every vehicle (the route's profile from the
-agreed departure time), so the swarm never waits for any one vehicle. While a plan is flown,
+agreed departure time), so the swarm never waits for any one vehicle — but for ground it could
+never make up: with little speed margin (at 1.0 the vehicles cruise at their top speed), while
+the swarm re-forms, the reference goes no further than the rearmost vehicle can still follow
+to its slot before the goal (:func:`_reference_gives_way`); every vehicle computes it from
+the same states. While a plan is flown,
 every vehicle registers the plan's waypoints onto the formation on that reference
 (:mod:`flightsw.core.reform`): slots, and with the apex the leader, move to whoever the
 registration gives them, with hysteresis.
@@ -59,6 +63,7 @@ from flightsw.core.planner import (
     goal_steps,
     plan_clearance_m,
     plan_setpoint,
+    recoverable_m,
 )
 from flightsw.core.reform import ReformParams, Registration, advance, start_registration
 from flightsw.core.route import RouteProfile
@@ -79,7 +84,13 @@ from flightsw.core.tracking import (
     predict_track,
 )
 from flightsw.core.tshape import TShape, fr_to_ne, heading_rad
-from flightsw.core.unique import LEADER_ID, follower_target, leader_lag_s, off_slot_line_m
+from flightsw.core.unique import (
+    LEADER_ID,
+    follower_target,
+    leader_lag_s,
+    off_slot_line_m,
+    route_time_at_s,
+)
 from flightsw.core.validate import check_message
 
 
@@ -119,6 +130,8 @@ class Mission:
     dedicated_leader: bool = False
     """The unique-leader baseline: vehicle 1 leads throughout, followers keep their slot
     relative to it, and its route clock waits for it after an avoidance."""
+    cell_margin_m: float = 1.0
+    """The avoidance grid's room for tracking error (cell = √2 (separation + it))."""
     orca: OrcaParams | None = None
     """Reactive ORCA toward fixed slots instead of plans (the orca baseline); None: off."""
     lambda_: float = 0.0
@@ -149,7 +162,19 @@ class Mission:
             reassign=scenario.method.name == "cpsr",
             dedicated_leader=scenario.method.name == "unique",
             lambda_=scenario.method.lambda_,
-            orca=OrcaParams() if scenario.method.name == "orca" else None,
+            orca=OrcaParams(
+                time_horizon_s=scenario.method.orca_time_horizon_s,
+                margin_m=scenario.method.orca_margin_m,
+            )
+            if scenario.method.name == "orca"
+            else None,
+            threat=ThreatParams(k_sigma=scenario.method.danger_k_sigma),
+            safety=SafetyParams(
+                margin_m=max(
+                    SafetyParams.margin_m, 2.0 * math.sqrt(2.0) * scenario.swarm.position_sigma_m
+                )
+            ),
+            cell_margin_m=scenario.method.cell_margin_m,
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
                 bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
@@ -281,7 +306,8 @@ class AgentState:
     registration: Registration | None = None
     """The assignment held along the latest plan flown (cpsr)."""
     lag_s: float = 0.0
-    """Route time the dedicated leader has waited (unique baseline; 0 otherwise)."""
+    """Route time the reference has given up: the dedicated leader's waits (unique baseline),
+    or the ground the swarm could not make up after a plan (cpsr, :func:`_reference_gives_way`)."""
     leader_waits: bool = False
     """The dedicated leader's route clock stood still at the last step (unique baseline)."""
     last_t_s: float | None = None
@@ -507,11 +533,22 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
 
     slot, registration = state.slot, state.registration
     if mission.reassign and Phase.AVOID in (phase, state.phase) and go_time is not None:
-        registration = _register(state, planning.adopted, registration, live, go_time, t)
+        registration = _register(state, planning.adopted, registration, live, go_time + lag, t)
         own = registration.slot_of(state.vehicle_id) if registration is not None else None
         slot = own if own is not None else slot
     elif mission.reassign and phase in (Phase.CRUISE, Phase.REFORM) and go_time is not None:
         slot = _slot_without_lost(state, slot, live)
+    giving_way = False
+    if (
+        mission.reassign
+        and go_time is not None
+        and state.last_t_s is not None
+        and (
+            phase is Phase.REFORM
+            or (phase is Phase.CRUISE and any(m.phase == Phase.REFORM.value for m in live.values()))
+        )
+    ):
+        lag, giving_way = _reference_gives_way(state, lag, own_ne, live, slot, go_time, t)
     leader_waits = False
     if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
         leader_waits = _leader_waits(state, phase, own_ne, ref_ne, confirmed, t)
@@ -531,7 +568,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     ):
         candidate = _plan_request(
             state, planning, threat, tracker, live, pos, vel, go_time, t,
-            (ref_ne, ref_vel_ne) if mission.dedicated_leader else None,
+            (ref_ne, ref_vel_ne) if mission.dedicated_leader else None, lag,
         )  # fmt: skip
         # Within a grid cell of the goal there is no plan to make: the vehicles go to their
         # goal slots, the safety filter keeping them clear of the obstacle.
@@ -540,6 +577,8 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
             planning = requested(planning, request.epoch, t)
 
     target_ne, target_vel_ne = slot_ne, ref_vel_ne
+    if phase is Phase.REFORM and giving_way:
+        target_ne = _lane_return_target(mission, own_ne, slot_ne, ref_vel_ne)
     if phase is Phase.AVOID and planning.adopted is not None:
         on_plan = plan_setpoint(planning.adopted, state.vehicle_id, t)
         if on_plan is not None:
@@ -618,6 +657,77 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
 
 
+def _reference_gives_way(
+    state: AgentState,
+    lag_s: float,
+    own_ne: tuple[float, ...],
+    live: Mapping[int, StateMsg],
+    slot: int,
+    go_time: float,
+    t: float,
+) -> tuple[float, bool]:
+    """The reference's route-clock lag after this tick (cpsr, while the swarm re-forms), and
+    whether the reference is giving up ground (or within a metre of it).
+
+    The reference (the desired centroid) goes no further along the route than the rearmost
+    vehicle's slot allows: the position each vehicle implies for it (its distance along the
+    route less its slot's forward offset), the least of them, plus the ground that vehicle
+    can still make up before the goal at its spare speed (:func:`recoverable_m`). Ground it
+    cannot make up delays the mission anyway; given up, the formation is restored at once
+    instead of at the goal. With the vehicles cruising at their top speed none can be made
+    up; with a margin of 2 the cap binds only for a vehicle far behind near the goal. The
+    clock never runs backward nor faster than time, and each vehicle computes it from the
+    same states (its peers' predicted to now), so they agree to the states' age."""
+    mission = state.mission
+    route = mission.route
+    u = route.direction_ne
+    start = np.asarray(route.start_ne_m, dtype=float)
+    forward = mission.slots_fr_m[:, 0]
+    implied = float((np.asarray(own_ne[:2]) - start) @ u) - float(forward[slot])
+    for m in live.values():
+        if not 0 <= m.slot < len(forward):
+            continue
+        dt = t - m.t_s
+        ne = np.array(m.pos_ned_m[:2]) + dt * np.array(m.vel_ned_m_s[:2])
+        implied = min(implied, float((ne - start) @ u) - float(forward[m.slot]))
+    tau_now = t - go_time - lag_s
+    along_now, _ = route.distance_m(tau_now)
+    allowance = recoverable_m(
+        mission.max_speed_m_s, route.cruise_speed_m_s, route.length_m - along_now
+    )
+    cap = implied + allowance
+    if along_now <= cap:
+        return lag_s, along_now > cap - 1.0
+    tau_before = (state.last_t_s if state.last_t_s is not None else t) - go_time - lag_s
+    tau = max(tau_before, route_time_at_s(route, cap))
+    return t - go_time - min(tau, tau_now), True
+
+
+def _lane_return_target(
+    mission: Mission, own_ne: tuple[float, ...], slot_ne: np.ndarray, ref_vel_ne: np.ndarray
+) -> np.ndarray:
+    """The re-formation setpoint of a vehicle short of spare speed: its slot, with the error
+    across the route cut to what the speed left over from keeping up along it allows (the
+    position loop's gain turns the error into velocity), and at least the angle
+    ``ReformParams.lane_return_deg``. Left to the position loop, a vehicle 12 m off its lane
+    at top speed would fly back nearly square to the route and lose most of its progress,
+    which the whole formation then gives up."""
+    u = mission.route.direction_ne
+    across = np.array([-u[1], u[0]])
+    gain = mission.safety.position_gain
+    error = np.asarray(slot_ne, dtype=float) - np.asarray(own_ne[:2], dtype=float)
+    e_along, e_across = float(error @ u), float(error @ across)
+    v_along = float(np.asarray(ref_vel_ne) @ u) + gain * e_along
+    v_max = mission.max_speed_m_s
+    v_across = max(
+        math.sqrt(max(0.0, v_max**2 - v_along**2)),
+        v_max * math.sin(math.radians(mission.reform.lane_return_deg)),
+    )
+    limit = v_across / gain
+    cut = e_across - max(-limit, min(limit, e_across))
+    return np.asarray(slot_ne, dtype=float) - cut * across
+
+
 def _slot_without_lost(state: AgentState, slot: int, live: Mapping[int, StateMsg]) -> int:
     """After a vehicle is lost, the live ones fill the front slots, the apex first
     (:mod:`flightsw.core.membership`); nothing changes while the live vehicles already hold
@@ -646,7 +756,8 @@ def _register(
     go_time: float,
     t: float,
 ) -> Registration | None:
-    """Registration along the adopted plan, up to ``t`` (see :mod:`flightsw.core.reform`).
+    """Registration along the adopted plan, up to ``t`` (see :mod:`flightsw.core.reform`);
+    ``go_time``: the departure plus the route time the reference has given up.
 
     A new plan starts from the slots held when it was adopted: those of the previous
     registration if it had the same vehicles, else the slots the vehicles broadcast (an
@@ -670,7 +781,7 @@ def _register(
         return registration
     return advance(
         registration, plan, t, go_time, mission.route, mission.slots_fr_m,
-        mission.heading_rad, mission.lambda_, mission.reform,
+        mission.heading_rad, mission.lambda_, mission.reform, mission.max_speed_m_s,
     )  # fmt: skip
 
 
@@ -758,16 +869,18 @@ def _plan_request(
     go_time: float | None,
     t: float,
     reference: tuple[np.ndarray, np.ndarray] | None = None,
+    lag_s: float = 0.0,
 ) -> PlanRequest:
     """Everything the planner needs, predicted for the plan's start. ``reference``: the
     reference's position and velocity now when it is not the route's clock (the unique
-    baseline's, which follows its leader or waits for it)."""
+    baseline's, which follows its leader or waits for it); ``lag_s``: route time the
+    reference has given up."""
     mission = state.mission
     t0 = t + mission.planner.commit_delay_s
     if reference is not None:
         ref0 = reference[0] + reference[1] * (t0 - t)
     elif go_time is not None:
-        ref0, _ = mission.route.reference(t0 - go_time)
+        ref0, _ = mission.route.reference(t0 - go_time - lag_s)
     else:
         ref0 = np.asarray(mission.route.start_ne_m, float)
     ids = sorted([state.vehicle_id, *live])
@@ -797,6 +910,7 @@ def _plan_request(
         max_speed_m_s=mission.max_speed_m_s,
         seed=(mission.seed * 1_000_003 + epoch * 1009 + state.vehicle_id) % (2**32),
         max_accel_m_s2=mission.route.accel_m_s2,
+        cell_margin_m=mission.cell_margin_m,
         route_remaining_m=float(
             (np.asarray(mission.route.goal_ne_m, float) - ref0) @ mission.route.direction_ne
         ),

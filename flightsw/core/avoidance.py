@@ -49,6 +49,23 @@ never do. The conflicts:
   than ``max_accel · step``. At 2 m/s and 2 m/s² that is a diagonal step reversed or turned
   through 135°; a vehicle told to fly one overshoots its plan by metres.
 
+Slow steps. A diagonal cell step at cruise is √2 × cruise; with less speed margin than that
+(``max_speed_m_s < √2 · cruise``) it cannot be flown in a cruise step. A step in which some
+drone moves diagonally then lasts longer, ``slow_factor`` cruise steps (the least multiple of
+1/4 that brings the diagonal within the top speed: 1.5 at margin 1.0, 1.25 at 1.25), and the
+whole swarm flies it slower: the drones' paths, and with them every conflict between drones,
+are those of the cruise grid, only the obstacle (predicted to each step's time) moves further
+in such a step. The plan's time counts it, in cruise steps. Counting the diagonal as a conflict
+instead left only sideways steps, each of which drops that drone a whole cell behind the
+formation: at margin 1.0 (cruise at top speed) ground that is never made up.
+
+Lost ground. With little speed margin the formation cannot make up, before its goal, what the
+plan leaves it behind its reference; the reference gives that ground up and the mission is
+late by it. The fitness counts it (``FitnessWeights.lost_ground``, per cell beyond what the
+swarm can still make up, :attr:`AvoidanceProblem.recoverable_cells`): the ground the rearmost
+drone is behind the formation on the reference, the drones matched to the formation's depths
+front to front (reassignment absorbs what the depths of the slots differ by).
+
 Cell size. Drones sit on cell centres at each step and move in straight lines between them.
 Over every pair of moves that makes none of the conflicts above (enumerated exhaustively in
 the tests), two drones come no closer than ``cell/√2`` mid-step (a diagonal move past a drone
@@ -97,6 +114,10 @@ class FitnessWeights:
     fast and frugal plans (passing either side of an obstacle just off the route) the one
     with more room is flown, whatever the noise in the track."""
     clearance_cap_cells: float = 2.0
+    lost_ground: float = 10.0
+    """Per cell of ground the reference has to give up after the plan (beyond
+    :attr:`AvoidanceProblem.recoverable_cells`): a cruise step of mission time, as heavy as a
+    step of the plan's time."""
 
 
 @dataclass(frozen=True)
@@ -116,7 +137,8 @@ class AvoidanceProblem:
     half_width_cells: int
     """The grid spans w in [-half_width, half_width]."""
     diagonal_allowed: bool
-    """False when a diagonal move (√2 cells per step) would exceed the maximum speed."""
+    """False when a diagonal move (√2 cells per step) would exceed the maximum speed even in a
+    slow step (:attr:`slow_factor`)."""
     weights: FitnessWeights = field(default_factory=FitnessWeights)
     pass_direction: tuple[float, float] = (1.0, 0.0)
     """Unit vector (forward, right) the obstacle's line is perpendicular to: a drone has
@@ -127,6 +149,15 @@ class AvoidanceProblem:
     must_pass: np.ndarray | None = None
     """``(n,)`` bool: the drones the obstacle would meet flying straight on (see
     :func:`in_the_way`); the others count as past while in their formation cell. None: all."""
+    slow_factor: float = 1.0
+    """How many cruise steps a step lasts in which some drone moves diagonally: 1 when a
+    diagonal step at cruise is within the top speed, else the swarm slows down for that step
+    (see the module's notes). The obstacle then moves at constant velocity: its cells at
+    fractional cruise steps lie on the line through ``obstacle_cells``."""
+    recoverable_cells: float = math.inf
+    """Ground (cells) the formation can still make up after the plan before its goal, flying
+    faster than cruise; any more the reference gives up (scored by
+    ``FitnessWeights.lost_ground``). Infinite: none is ever lost."""
 
     def must_pass_mask(self) -> np.ndarray:
         if self.must_pass is None:
@@ -176,11 +207,38 @@ def pass_direction(obstacle_vel_cells_per_step: np.ndarray) -> tuple[float, floa
     return (float(rel[0] / norm), float(rel[1] / norm))
 
 
-def pass_lines(problem: AvoidanceProblem) -> np.ndarray:
-    """``(H + 1,)`` where, along :attr:`AvoidanceProblem.pass_direction`, a drone is past
-    the obstacle at each step."""
+def pass_lines(problem: AvoidanceProblem, elapsed_steps: np.ndarray | None = None) -> np.ndarray:
+    """Where, along :attr:`AvoidanceProblem.pass_direction`, a drone is past the obstacle:
+    ``(H + 1,)`` at each cruise step, or at ``elapsed_steps`` (any shape, cruise steps)."""
     d = np.asarray(problem.pass_direction)
-    return problem.obstacle_cells @ d + problem.pass_margin_cells
+    obs = problem.obstacle_cells if elapsed_steps is None else obstacle_at(problem, elapsed_steps)
+    return obs @ d + problem.pass_margin_cells
+
+
+def obstacle_at(problem: AvoidanceProblem, elapsed_steps: np.ndarray) -> np.ndarray:
+    """The obstacle's centre ``(..., 2)`` at ``elapsed_steps`` (any shape, cruise steps from
+    the plan's start), moving at the constant velocity of ``obstacle_cells``."""
+    oc = problem.obstacle_cells
+    vel = (oc[-1] - oc[0]) / (len(oc) - 1) if len(oc) > 1 else np.zeros(2)
+    return oc[0] + np.asarray(elapsed_steps, dtype=float)[..., None] * vel
+
+
+def diagonal_slow_factor(step_speed_m_s: float, max_speed_m_s: float) -> float:
+    """Cruise steps a step with a diagonal move lasts, for cells crossed at
+    ``step_speed_m_s`` (cruise): 1 if the diagonal (√2 × that) is within ``max_speed_m_s``,
+    else the least multiple of 1/4 that brings it within; ``math.inf`` beyond 2 (no diagonal)."""
+    diagonal = math.sqrt(2.0) * step_speed_m_s
+    if diagonal <= max_speed_m_s + 1e-9:
+        return 1.0
+    factor = math.ceil(4.0 * diagonal / max_speed_m_s - 1e-9) / 4.0
+    return factor if factor <= 2.0 else math.inf
+
+
+def step_durations(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
+    """``(P, H)``: how many cruise steps each step of candidates ``genes`` ``(P, n, H)``
+    lasts (:attr:`AvoidanceProblem.slow_factor` where some drone moves diagonally)."""
+    slow = DIAGONAL[genes].any(axis=1)
+    return np.where(slow, problem.slow_factor, 1.0)
 
 
 def in_the_way(
@@ -208,11 +266,15 @@ def nominal_cells(problem: AvoidanceProblem, steps: np.ndarray) -> np.ndarray:
     return problem.start_cells[:, None, :] + np.stack([k, np.zeros_like(k)], axis=-1)
 
 
-def done_at(problem: AvoidanceProblem, pos: np.ndarray, steps: np.ndarray) -> np.ndarray:
+def done_at(
+    problem: AvoidanceProblem, pos: np.ndarray, steps: np.ndarray, lines: np.ndarray | None = None
+) -> np.ndarray:
     """Is every drone past the obstacle (or, if not in its way, in its formation cell)?
-    ``pos`` ``(..., n, T, 2)``: cell positions at ``steps`` ``(T,)``; returns ``(..., T)``."""
+    ``pos`` ``(..., n, T, 2)``: cell positions at ``steps`` ``(T,)``; returns ``(..., T)``.
+    ``lines``: the pass lines then (broadcast against ``(..., n, T)``), when the steps do not
+    all last a cruise step; by default :func:`pass_lines` at ``steps``."""
     along = pos @ np.asarray(problem.pass_direction)  # (..., n, T)
-    past = along > pass_lines(problem)[steps]
+    past = along > (pass_lines(problem)[steps] if lines is None else lines)
     exempt = ~problem.must_pass_mask()
     if exempt.any():
         in_cell = (pos == nominal_cells(problem, steps)).all(axis=-1)  # (..., n, T)
@@ -239,8 +301,11 @@ def build_problem(
     slack_steps: int = 4,
     weights: FitnessWeights | None = None,
     max_accel_m_s2: float = math.inf,
+    recoverable_m: float = math.inf,
 ) -> AvoidanceProblem:
-    """Lay the grid for one threat. Positions are swarm frame at the plan's start time."""
+    """Lay the grid for one threat. Positions are swarm frame at the plan's start time.
+    ``recoverable_m``: ground the formation can still make up after the plan (see
+    :attr:`AvoidanceProblem.recoverable_cells`)."""
     start = np.rint(frame.to_cells(drones_ne_m)).astype(np.int64)
     obs0 = frame.to_cells(obstacle_ne_m)
     vel_cells = frame.to_cells(np.asarray(obstacle_ne_m) + obstacle_vel_ne_m_s) - obs0  # per s
@@ -260,7 +325,7 @@ def build_problem(
     steps = np.arange(horizon + 1)[:, None]
     spread = int(np.abs(start[:, 1]).max()) if len(start) else 0
     half_width = spread + math.ceil(2.0 * inflated + abs(obs0[1])) + 2
-    diagonal_ok = math.sqrt(2.0) * frame.cell_m / frame.step_s <= max_speed_m_s + 1e-9
+    slow = diagonal_slow_factor(frame.cell_m / frame.step_s, max_speed_m_s)
     return AvoidanceProblem(
         start_cells=start,
         obstacle_cells=obs0 + steps * vel_steps,
@@ -268,11 +333,13 @@ def build_problem(
         pass_margin_cells=pass_margin,
         horizon=horizon,
         half_width_cells=half_width,
-        diagonal_allowed=diagonal_ok,
+        diagonal_allowed=math.isfinite(slow),
         max_turn_cells=max_accel_m_s2 * frame.step_s**2 / frame.cell_m,
         weights=weights or FitnessWeights(),
         pass_direction=direction,
         must_pass=must_pass,
+        slow_factor=slow if math.isfinite(slow) else 1.0,
+        recoverable_cells=recoverable_m / frame.cell_m,
     )
 
 
@@ -289,6 +356,11 @@ class Evaluation:
     passed: np.ndarray
     tie_break: np.ndarray
     """The clearance tie-breaker's part of ``fitness`` (at most ``FitnessWeights.clearance``)."""
+    elapsed_steps: np.ndarray | None = None
+    """Time to the highest disturbance in cruise steps (``steps`` but for slow steps)."""
+    lost_ground_cells: np.ndarray | None = None
+    """Ground the rearmost drone is then behind the formation on the reference (cells, the
+    drones matched to the formation's depths front to front; 0 if none is behind)."""
 
     @property
     def cost(self) -> np.ndarray:
@@ -337,24 +409,36 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     H = problem.horizon
     w = problem.weights
     pos = trajectories(problem, genes)  # (P, n, H+1, 2)
+    slow = problem.slow_factor != 1.0
+    durations = step_durations(problem, genes) if slow else np.ones((P, H))  # (P, H)
+    elapsed = np.concatenate([np.zeros((P, 1)), np.cumsum(durations, axis=1)], axis=1)
+    # The obstacle at each step's time: the same for every candidate unless steps slow down.
+    obs = obstacle_at(problem, elapsed) if slow else problem.obstacle_cells[None]  # (P|1, H+1, 2)
+    lines = pass_lines(problem, elapsed)[:, None, :] if slow else None
 
     # Highest disturbance: first step at which every drone is done with the obstacle.
-    past = done_at(problem, pos, np.arange(H + 1))  # (P, H+1)
+    past = done_at(problem, pos, np.arange(H + 1), lines)  # (P, H+1)
     passed = past.any(axis=1)
     K = np.where(passed, past.argmax(axis=1), H)  # (P,)
     active_steps = np.arange(H + 1)[None, :] <= K[:, None]  # (P, H+1) steps that count
     active_moves = active_steps[:, 1:]  # move k leads into step k+1
+    elapsed_k = elapsed[np.arange(P), K]  # (P,) cruise steps
 
     energy = (MOVE_ENERGY[genes] * active_moves[:, None, :]).sum(axis=(1, 2))
     nominal = problem.start_cells[None, :, :] + np.stack([K, np.zeros_like(K)], 1)[:, None, :]
     at_k = pos[np.arange(P), :, K, :]  # (P, n, 2)
     deviation = np.linalg.norm(at_k - nominal, axis=2).sum(axis=1)
+    # Behind the formation on the reference (one cell a cruise step from the start cells),
+    # the drones matched to its depths front to front: the least ground the rearmost one can
+    # be behind a slot, for the depths of the slots (the bottleneck matching on a line).
+    depths = np.sort(problem.start_cells[:, 0])[::-1].astype(float)  # (n,)
+    front_first = -np.sort(-at_k[..., 0], axis=1)  # (P, n)
+    lost = np.maximum(0.0, (elapsed_k[:, None] + depths[None, :] - front_first).max(axis=1))
 
     # Conflicts, counted over the steps that count.
     conflicts = np.zeros(P, dtype=np.int64)
-    obs = problem.obstacle_cells
     r2 = problem.inflated_radius_cells**2
-    rel = pos - obs[None, None, :, :]
+    rel = pos - obs[:, None, :, :]
     d2_obs = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (P, n, H+1)
     rel_mid = 0.5 * (rel[:, :, 1:, :] + rel[:, :, :-1, :])  # both move linearly in a step
     d2_mid = rel_mid[..., 0] ** 2 + rel_mid[..., 1] ** 2  # (P, n, H)
@@ -383,27 +467,63 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
         conflicts += (DIAGONAL[genes] & active_moves[:, None, :]).sum(axis=(1, 2))
     if math.isfinite(problem.max_turn_cells):
         before = np.concatenate([np.full_like(genes[:, :, :1], FORWARD), genes[:, :, :-1]], 2)
-        sharp = TURN2[before, genes] > problem.max_turn_cells**2 + 1e-9
+        if slow:
+            sharp = _sharp_turns(problem, before, genes, durations)
+        else:
+            sharp = TURN2[before, genes] > problem.max_turn_cells**2 + 1e-9
         conflicts += (sharp & active_moves[:, None, :]).sum(axis=(1, 2))
 
     fitness = (
-        w.time * K
+        w.time * elapsed_k
         + w.energy * energy
         + w.deviation * deviation
         + w.conflict * conflicts
         + w.not_passed * (~passed)
         + w.clearance * cramped
+        + w.lost_ground * np.maximum(0.0, lost - problem.recoverable_cells)
     )
     return Evaluation(
-        fitness.astype(float), K, energy, deviation, conflicts, passed, w.clearance * cramped
+        fitness.astype(float),
+        K,
+        energy,
+        deviation,
+        conflicts,
+        passed,
+        w.clearance * cramped,
+        elapsed_k,
+        lost,
     )
+
+
+def _sharp_turns(
+    problem: AvoidanceProblem, before: np.ndarray, genes: np.ndarray, durations: np.ndarray
+) -> np.ndarray:
+    """``(P, n, H)``: move k turns sharper than the acceleration allows, the steps lasting
+    ``durations`` ``(P, H)`` cruise steps (the first move counted from cruise): the change of
+    velocity within the shorter of the two steps."""
+    d_before = np.concatenate([np.ones_like(durations[:, :1]), durations[:, :-1]], axis=1)
+    v_before = MOVES[before] / d_before[:, None, :, None]
+    v_now = MOVES[genes] / durations[:, None, :, None]
+    change2 = ((v_now - v_before) ** 2).sum(axis=-1)
+    limit = problem.max_turn_cells * np.minimum(durations, d_before)[:, None, :]
+    return change2 > limit**2 + 1e-9
 
 
 def side_moves(diagonal_allowed: bool) -> tuple[int, int]:
     """The moves that shift a drone one lane (right, left): diagonal ones keep its forward
-    progress; when the vehicles are too slow for a diagonal step, sideways ones (the drone
-    falls back a cell, as the paper's leader slows down while it deviates)."""
+    progress (in a slow step when the vehicles have less than √2 × cruise, the swarm slowing
+    down with it); when the vehicles cannot fly a diagonal step at all, sideways ones (the
+    drone falls back a cell, as the paper's leader slows down while it deviates)."""
     return (FORWARD_RIGHT, FORWARD_LEFT) if diagonal_allowed else (RIGHT, LEFT)
+
+
+def lane_moves(problem: AvoidanceProblem) -> tuple[int, ...]:
+    """Every move that shifts a drone one lane: :func:`side_moves`, and the sideways ones too
+    when a diagonal slows the swarm down (one drone dropping a cell back may then cost less)."""
+    moves = side_moves(problem.diagonal_allowed)
+    if problem.diagonal_allowed and problem.slow_factor != 1.0:
+        moves = (*moves, RIGHT, LEFT)
+    return moves
 
 
 def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.ndarray:

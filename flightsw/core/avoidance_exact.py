@@ -9,7 +9,9 @@ every drone in the obstacle's way still needs to pass, advancing as fast as a mo
 cannot beat the best closed state or a given upper bound.
 
 Exponential in the number of drones (9^n joint moves): meant for 2-3 drones and short
-horizons. The cost is the GA's fitness without penalties, so the two are comparable.
+horizons. The cost is the GA's fitness without penalties, so the two are comparable. With
+slow steps (:attr:`~flightsw.core.avoidance.AvoidanceProblem.slow_factor`) a state also
+carries the time elapsed, on which the obstacle's position depends.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from flightsw.core.avoidance import (
     TURN2,
     AvoidanceProblem,
     done_at,
+    obstacle_at,
     pass_lines,
 )
 
@@ -51,9 +54,13 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         joint = joint[~DIAGONAL[joint].any(axis=1)]
     jm = MOVES[joint]  # (J, n, 2)
     je = MOVE_ENERGY[joint].sum(axis=1)  # (J,)
+    slow = problem.slow_factor != 1.0
+    jd = np.where(DIAGONAL[joint].any(axis=1), problem.slow_factor, 1.0)  # (J,) step lengths
     obs = problem.obstacle_cells
     line = pass_lines(problem)
     d = np.asarray(problem.pass_direction)
+    line_rate = float((obstacle_at(problem, 1.0) - obstacle_at(problem, 0.0)) @ d)
+    depths = np.sort(problem.start_cells[:, 0])[::-1].astype(float)
     # The most a move can advance a drone along d (1 cell straight on in the paper's case).
     reach = float(np.max(MOVES[~DIAGONAL | problem.diagonal_allowed] @ d))
     r2 = problem.inflated_radius_cells**2
@@ -64,18 +71,27 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     created = start[None]  # (S, n, 2) joint states of this step, as created
     created_last = np.full((1, n), FORWARD, dtype=np.int64)  # each drone's last move
     created_e = np.zeros(1, dtype=np.int64)
+    created_s = np.zeros(1)  # cruise steps elapsed
     history: list[tuple[np.ndarray, np.ndarray]] = []  # per step: (parent, joint move)
     best = ExactResult(math.inf, -1, -1, math.inf, None, 0)
     best_cost, best_at = upper_bound, None
     expanded = 0
     for k in range(H + 1):
         along = created @ d  # (S, n)
-        passed = done_at(problem, created[:, :, None, :], np.array([k]))[:, 0]
+        lines = pass_lines(problem, created_s)[:, None, None] if slow else None
+        passed = done_at(problem, created[:, :, None, :], np.array([k]), lines)[:, 0]
         if passed.any():
             idx = np.flatnonzero(passed)
             nominal = start + np.array([k, 0])
             dev = np.linalg.norm(created[idx] - nominal[None], axis=2).sum(axis=1)
-            cost = w.time * k + w.energy * created_e[idx] + w.deviation * dev
+            front_first = -np.sort(-created[idx][..., 0], axis=1)
+            lost = np.maximum(
+                0.0, (created_s[idx, None] + depths[None, :] - front_first).max(axis=1)
+            )
+            cost = (
+                w.time * created_s[idx] + w.energy * created_e[idx] + w.deviation * dev
+                + w.lost_ground * np.maximum(0.0, lost - problem.recoverable_cells)
+            )  # fmt: skip
             i = int(np.argmin(cost))
             if cost[i] < best_cost:
                 best_cost = float(cost[i])
@@ -86,23 +102,46 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         # a move can (``reach`` a step), the first step at which every drone in the
         # obstacle's way is past the (moving) line. (The others may be done in their cells
         # at any step.) Energy: what is spent so far; straight on costs nothing more.
-        ahead = np.arange(1, H - k + 1)  # steps from now
-        u = along[:, must, None] + reach * ahead[None, None, :]  # (S, m, steps)
-        past_all = (u > line[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
-        first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, H - k + 1)
-        lb = w.time * (k + first) + w.energy * created_e
+        if slow:
+            # Steps last a cruise step or more: in the time left the drones advance along d
+            # at most ``reach`` a cruise step, while the line moves on at ``line_rate``.
+            behind = line[0] + line_rate * created_s[:, None] - along[:, must]  # (S, m)
+            closing = reach - line_rate
+            need = np.where(behind < 0.0, 0.0, behind / closing if closing > 1e-12 else np.inf)
+            lb = w.time * (created_s + np.maximum(1.0, need.max(axis=1))) + w.energy * created_e
+        else:
+            ahead = np.arange(1, H - k + 1)  # steps from now
+            u = along[:, must, None] + reach * ahead[None, None, :]  # (S, m, steps)
+            past_all = (u > line[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
+            first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, H - k + 1)
+            lb = w.time * (k + first) + w.energy * created_e
         alive = np.flatnonzero(~passed & (lb < best_cost))
         if not len(alive):
             break
         states, energy, last = created[alive], created_e[alive], created_last[alive]
+        elapsed = created_s[alive]
         expanded += len(states)
         nxt = states[:, None, :, :] + jm[None, :, :, :]  # (S, J, n, 2)
-        rel = nxt - obs[k + 1]
+        if slow:
+            after = elapsed[:, None] + jd[None, :]  # (S, J)
+            obs_next = obstacle_at(problem, after)[:, :, None, :]
+            obs_mid = obstacle_at(problem, elapsed[:, None] + 0.5 * jd[None, :])[:, :, None, :]
+        else:
+            obs_next, obs_mid = obs[k + 1], 0.5 * (obs[k] + obs[k + 1])
+        rel = nxt - obs_next
         ok = ((rel**2).sum(axis=3) >= r2).all(axis=2)
-        mid = 0.5 * (nxt + states[:, None]) - 0.5 * (obs[k] + obs[k + 1])
+        mid = 0.5 * (nxt + states[:, None]) - obs_mid
         ok &= ((mid**2).sum(axis=3) >= r2).all(axis=2)
         ok &= (np.abs(nxt[..., 1]) <= problem.half_width_cells).all(axis=2)
-        ok &= (TURN2[last[:, None, :], joint[None, :, :]] <= turn_limit2).all(axis=2)
+        if slow:
+            d_last = np.where(DIAGONAL[last].any(axis=1), problem.slow_factor, 1.0)  # (S,)
+            v_last = MOVES[last] / d_last[:, None, None]  # (S, n, 2)
+            v_now = jm / jd[:, None, None]  # (J, n, 2)
+            change2 = ((v_now[None] - v_last[:, None]) ** 2).sum(axis=3)  # (S, J, n)
+            limit = problem.max_turn_cells * np.minimum(d_last[:, None], jd[None, :])
+            ok &= (change2 <= (limit**2 + 1e-9)[:, :, None]).all(axis=2)
+        else:
+            ok &= (TURN2[last[:, None, :], joint[None, :, :]] <= turn_limit2).all(axis=2)
         if n > 1:
             twice_mid = nxt + states[:, None]
             moving = joint != STAY
@@ -118,17 +157,20 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         local, move = np.nonzero(ok)
         cand = nxt[local, move]
         cand_e = energy[local] + je[move]
+        cand_s = elapsed[local] + jd[move]
         # Keep the cheapest way into each joint state (with the last moves, when they limit
-        # the next ones).
+        # the next ones, and the time elapsed, when steps may be slow).
         keys = cand.reshape(len(cand), -1)
         if math.isfinite(problem.max_turn_cells):
             keys = np.concatenate([keys, joint[move]], axis=1)
+        if slow:
+            keys = np.concatenate([keys, np.rint(4 * cand_s).astype(np.int64)[:, None]], axis=1)
         order = np.lexsort((cand_e, *keys.T[::-1]))
-        keys, cand, cand_e = keys[order], cand[order], cand_e[order]
+        keys, cand, cand_e, cand_s = keys[order], cand[order], cand_e[order], cand_s[order]
         parent, move = alive[local[order]], move[order]
         first = np.ones(len(keys), dtype=bool)
         first[1:] = (keys[1:] != keys[:-1]).any(axis=1)
-        created, created_e = cand[first], cand_e[first]
+        created, created_e, created_s = cand[first], cand_e[first], cand_s[first]
         created_last = joint[move[first]]
         history.append((parent[first], move[first]))
     if best_at is None:

@@ -46,6 +46,10 @@ class SwarmConfig(_Section):
     cruise_speed_m_s: PositiveFloat = 2.0
     max_speed_m_s: PositiveFloat = 4.0
     max_accel_m_s2: PositiveFloat = 2.0
+    position_sigma_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.0
+    """How far off each vehicle's own position estimate may be (1 sigma per horizontal
+    axis, as its autopilot states it): the safety filter keeps 2 sigma of the difference of
+    two such errors beyond ``min_separation_m`` (at least its 0.5 m margin)."""
 
     def __post_init__(self) -> None:
         _check_finite(
@@ -147,6 +151,16 @@ class MethodConfig(_Section):
     # `lambda` is a Python keyword: the field is lambda_ in code, `lambda` in the file.
     lambda_: Annotated[float, Meta(ge=0.0)] = msgspec.field(default=0.0, name="lambda")
     seed: Annotated[int, Meta(ge=0)] = 1
+    cell_margin_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 1.0
+    """cpsr, unique: the avoidance grid's cell is √2 (``swarm.min_separation_m`` + this), the
+    room left for a vehicle tracking its waypoints off."""
+    danger_k_sigma: Annotated[float, Meta(ge=0.0, le=10.0)] = 2.0
+    """cpsr, unique: the danger zone reaches this many standard deviations of the track's
+    position error beyond the obstacle's radius and the separation."""
+    orca_margin_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.25
+    """orca: added to half the separation for each vehicle's radius and to an obstacle's."""
+    orca_time_horizon_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 5.0
+    """orca: how far ahead a conflict with a peer or an obstacle is avoided."""
 
 
 class BusConfig(_Section):
@@ -162,6 +176,7 @@ class BusConfig(_Section):
 ConditionsName = Literal["ideal", "field"]
 
 FIELD_CONDITIONS: dict[str, float] = {
+    "swarm.position_sigma_m": 0.3,
     "sim.position_noise_m": 0.3,
     "sim.position_noise_tau_s": 10.0,
     "sim.velocity_noise_m_s": 0.1,
@@ -208,6 +223,7 @@ def conditions_preset(name: ConditionsName) -> dict[str, float]:
     if name == "field":
         return dict(FIELD_CONDITIONS)
     defaults = {
+        "swarm": msgspec.to_builtins(SwarmConfig(size=1)),
         "sim": msgspec.to_builtins(SimConfig()),
         "sensor": msgspec.to_builtins(SensorConfig()),
     }

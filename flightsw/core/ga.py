@@ -27,6 +27,7 @@ from flightsw.core.avoidance import (
     AvoidanceProblem,
     Evaluation,
     evaluate,
+    lane_moves,
     seed_rules,
     side_moves,
 )
@@ -64,12 +65,15 @@ def _random_rules(rng: np.random.Generator, count: int, n: int, horizon: int) ->
     return genes
 
 
-def _shift_bank(horizon: int, max_shift: int, diagonal_allowed: bool) -> np.ndarray:
-    """Every single-drone rule "straight, shift k cells to one side, straight", ``(B, H)``."""
+def _shift_bank(
+    horizon: int, max_shift: int, diagonal_allowed: bool, moves: tuple[int, ...] | None = None
+) -> np.ndarray:
+    """Every single-drone rule "straight, shift k cells to one side, straight", ``(B, H)``,
+    shifting by ``moves`` (by default :func:`side_moves`)."""
     bank = []
     for k in range(max_shift + 1):
         for start in range(max(1, horizon - k)):
-            for move in side_moves(diagonal_allowed):
+            for move in moves or side_moves(diagonal_allowed):
                 rule = np.full(horizon, FORWARD, dtype=np.int64)
                 rule[start : start + k] = move
                 bank.append(rule)
@@ -89,7 +93,7 @@ def evolve(
     ev = evaluate(problem, pop)
     history = [float(ev.fitness.min())]
     max_shift = max(2, int(np.ceil(2 * problem.inflated_radius_cells)) + 2)
-    bank = _shift_bank(H, max_shift, problem.diagonal_allowed)
+    bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
     stale = 0
     gen = 0
     for gen in range(1, params.generations + 1):

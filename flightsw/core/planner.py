@@ -15,7 +15,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightsw.core.avoidance import GridFrame, build_problem, cell_size_m, waypoints_cells
+from flightsw.core.avoidance import (
+    AvoidanceProblem,
+    GridFrame,
+    build_problem,
+    cell_size_m,
+    step_durations,
+    waypoints_cells,
+)
 from flightsw.core.ga import GAParams, evolve
 from flightsw.core.messages import PlanMsg
 from flightsw.core.tracking import predicted_position_std_m
@@ -47,6 +54,8 @@ class PlanRequest:
     route_remaining_m: float = math.inf
     """How far the reference has left to go along the route from ``t0_s`` to the goal: the
     plan ends there at the latest (see :func:`goal_steps`)."""
+    cell_margin_m: float = 1.0
+    """The grid's cell is √2 (``min_separation_m`` + this): room for tracking error."""
 
 
 def goal_steps(request: PlanRequest) -> int:
@@ -55,10 +64,24 @@ def goal_steps(request: PlanRequest) -> int:
     A plan is no longer than this: it would otherwise fly the swarm past its destination
     and back (an obstacle drifting along with the swarm may not be passed before the goal;
     the swarm then keeps clear of it as far as the goal and re-forms on its goal slots)."""
-    cell = cell_size_m(request.min_separation_m)
+    cell = cell_size_m(request.min_separation_m, request.cell_margin_m)
     if not math.isfinite(request.route_remaining_m):
         return 10**6
     return max(0, math.floor(request.route_remaining_m / cell + 1e-9))
+
+
+def recoverable_m(max_speed_m_s: float, cruise_speed_m_s: float, route_left_m: float) -> float:
+    """Ground a vehicle behind its slot can make up before the reference, with
+    ``route_left_m`` of the route left, reaches the goal: at its spare speed (top speed −
+    cruise) all the way. None when the vehicles cruise at their top speed; without end on an
+    endless route. What it cannot make up delays the mission anyway, so the reference may give
+    that much up without delaying it (``flightsw.core.agent``)."""
+    spare = max(0.0, max_speed_m_s - cruise_speed_m_s)
+    if spare == 0.0:
+        return 0.0
+    if not math.isfinite(route_left_m):
+        return math.inf
+    return spare * max(0.0, route_left_m) / cruise_speed_m_s
 
 
 @dataclass(frozen=True)
@@ -93,7 +116,7 @@ def make_plan(
         def keep_going(_generation: int) -> bool:
             return clock() < deadline
 
-    cell = cell_size_m(request.min_separation_m)
+    cell = cell_size_m(request.min_separation_m, request.cell_margin_m)
     frame = GridFrame(
         origin_ne_m=np.asarray(request.reference_ne_m, dtype=float),
         heading_rad=request.heading_rad,
@@ -101,6 +124,7 @@ def make_plan(
         step_s=cell / request.cruise_speed_m_s,
         t0_s=request.t0_s,
     )
+    horizon = max(1, min(params.max_horizon, goal_steps(request)))
     problem = build_problem(
         np.asarray(request.vehicles_ne_m, dtype=float),
         np.asarray(request.obstacle_ne_m, dtype=float),
@@ -110,12 +134,17 @@ def make_plan(
         frame,
         request.min_separation_m,
         request.max_speed_m_s,
-        max_horizon=max(1, min(params.max_horizon, goal_steps(request))),
+        max_horizon=horizon,
         max_accel_m_s2=request.max_accel_m_s2,
-    )
+        recoverable_m=recoverable_m(
+            request.max_speed_m_s, request.cruise_speed_m_s,
+            request.route_remaining_m - horizon * cell,
+        ),
+    )  # fmt: skip
     result = evolve(problem, params.ga, request.seed, keep_going)
     steps = int(result.evaluation.steps[0])
     cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))
+    cells, step_s = timed_waypoints_cells(problem, result.rule, cells, frame.step_s)
     ne = frame.to_ne_m(cells)  # (n, K+1, 2)
     return PlanMsg(
         sender_id=request.proposer_id,
@@ -123,7 +152,7 @@ def make_plan(
         epoch=request.epoch,
         score=float(result.evaluation.fitness[0]),
         t0_s=request.t0_s,
-        step_s=frame.step_s,
+        step_s=step_s,
         vehicle_ids=request.vehicle_ids,
         waypoints_ne_m=tuple(tuple((float(p[0]), float(p[1])) for p in row) for row in ne),
         obstacle_ne_m=request.obstacle_ne_m,
@@ -131,6 +160,32 @@ def make_plan(
         obstacle_radius_m=request.obstacle_radius_m,
         generations=result.generations,
     )
+
+
+def timed_waypoints_cells(
+    problem: AvoidanceProblem, rule: np.ndarray, cells: np.ndarray, step_s: float
+) -> tuple[np.ndarray, float]:
+    """The plan's cells ``(n, K + 1, 2)`` at equal intervals, and the interval (s).
+
+    Steps all last ``step_s`` unless some are slow (:attr:`AvoidanceProblem.slow_factor`,
+    a multiple of 1/4): the path is then sampled every ``step_s / q`` (``q`` the least that
+    makes every step a whole number of samples), straight between the grid's cells, so that
+    a plan stays waypoints at one interval."""
+    k = cells.shape[1] - 1
+    factor = problem.slow_factor
+    if factor == 1.0 or k == 0:
+        return cells, step_s
+    durations = step_durations(problem, rule[None, :, :k])[0]  # (K,) cruise steps
+    q = next(q for q in (1, 2, 4) if abs(factor * q - round(factor * q)) < 1e-9)
+    if (durations == 1.0).all():
+        return cells, step_s
+    at = np.concatenate([[0.0], np.cumsum(durations)]) * q  # each cell's sample index
+    samples = np.arange(round(at[-1]) + 1, dtype=float)
+    fine = np.stack(
+        [np.stack([np.interp(samples, at, c[:, 0]), np.interp(samples, at, c[:, 1])], axis=-1)
+         for c in cells]
+    )  # fmt: skip
+    return fine, step_s / q
 
 
 def plan_end_s(plan: PlanMsg) -> float:

@@ -16,6 +16,16 @@ assignments at the same sample times, whatever their tick times or message delay
 λ = 0: the optimal assignment (E_TPS = Σ‖x_i − v_π(i)‖², no bending, zero temperature).
 λ > 0: TPS-RPM with deterministic annealing proposes the candidate; its bending energy and
 final temperature are reported.
+
+Ground that cannot be made up. A vehicle behind its slot catches up at its spare speed (top
+speed − cruise); what it cannot make up before the goal the reference gives up
+(``flightsw.core.agent``), and the mission is late by it. Where some vehicle would be short
+of its slot so (with little speed margin), the optimal assignment (λ = 0) puts first the
+ground the rearmost one is short, and among the assignments that leave it least the one of
+least Σ‖x_i − v_π(i)‖², and the hysteresis compares assignments by that sum plus ``n`` times
+the square of that ground: a wing that kept going takes the slot ahead of the drone the
+swerve left behind, the apex too. Reassignment absorbs at most what the slots differ in
+depth; the reference gives up the rest.
 """
 
 from __future__ import annotations
@@ -25,10 +35,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
-from flightsw.core.assignment import active_slots_fr_m, assign_slots
+from flightsw.core.assignment import (
+    active_slots_fr_m,
+    assign_cost_matrix,
+    assign_slots,
+    squared_distances_m2,
+)
 from flightsw.core.messages import PlanMsg
-from flightsw.core.planner import plan_end_s, plan_setpoint
+from flightsw.core.planner import plan_end_s, plan_setpoint, recoverable_m
 from flightsw.core.registration import Assignment, ReassignParams, reassign
 from flightsw.core.route import RouteProfile
 from flightsw.core.tps import TpsRpmParams, tps_rpm
@@ -47,6 +63,13 @@ class ReformParams:
     """Re-formation is done when the vehicle is this close to its slot (m) ..."""
     done_d_rms_m: float = 1.0
     """... and the d_rms of the swarm it knows is below this (m)."""
+    lane_return_deg: float = 15.0
+    """While the reference gives up ground (the vehicles cannot catch up with it, see
+    ``flightsw.core.agent``), a vehicle short of spare speed returns to its slot's lane at
+    this angle to the route at least, keeping the rest of its speed along it: at top speed a
+    vehicle flying at θ to the route loses ``1 − cos θ`` of its progress, which the whole
+    formation gives up (back across 12 m at 15°: 1.6 m in 24 s; as the position loop would
+    fly it, nearly square to the route: about 10 m)."""
 
 
 @dataclass(frozen=True)
@@ -109,12 +132,15 @@ def advance(
     heading_rad: float,
     lam: float,
     params: ReformParams,
+    max_speed_m_s: float = math.inf,
 ) -> Registration:
     """Process every sample time of ``plan`` up to ``t_s`` not processed yet.
 
     ``slots_fr_m`` ``(m, 2)``: the formation's slots (forward, right) about its centroid;
     the model is the first ``n`` of them re-centred (``n`` vehicles in the plan), placed on
-    the route's reference (``go_time_s`` is the departure) at each sample time."""
+    the route's reference (``go_time_s`` is the departure, and the route time the reference
+    has given up) at each sample time. ``max_speed_m_s``: the vehicles' top speed, for the
+    ground a vehicle behind its slot cannot make up (none without limit)."""
     times = sample_times_s(plan, params.period_s, t_s)
     if len(times) <= reg.samples:
         return reg
@@ -127,8 +153,20 @@ def advance(
         scene = np.array([plan_setpoint(plan, vid, t)[0] for vid in plan.vehicle_ids])
         ref, _ = route.reference(t - go_time_s)
         slots_ne = ref + model_ne
-        candidate, e_tps, temperature = _candidate(scene, slots_ne, lam)
-        held, changed = reassign(held, scene, slots_ne, t, params.hysteresis, candidate)
+        left_m = route.length_m - route.distance_m(t - go_time_s)[0]
+        short = short_of_slots_m(
+            scene, slots_ne, route.direction_ne,
+            recoverable_m(max_speed_m_s, route.cruise_speed_m_s, left_m),
+        )  # fmt: skip
+        cost = None
+        if lam == 0.0 and (short > 0.0).any():
+            candidate, cost = (
+                _ground_first(scene, slots_ne, short),
+                _ground_first_cost(scene, slots_ne, short),
+            )
+        else:
+            candidate, e_tps, temperature = _candidate(scene, slots_ne, lam)
+        held, changed = reassign(held, scene, slots_ne, t, params.hysteresis, candidate, cost)
         if changed and samples > 0:
             changed_at = t
         samples += 1
@@ -143,6 +181,50 @@ def advance(
         temperature_m2=temperature,
         changed_at_s=changed_at,
     )
+
+
+def short_of_slots_m(
+    scene_ne_m: np.ndarray, slots_ne_m: np.ndarray, direction_ne: np.ndarray, recoverable: float
+) -> np.ndarray:
+    """``(n, m)``: how far each vehicle would be behind each slot along the route beyond the
+    ``recoverable`` ground it can still make up (0 if not)."""
+    behind = (np.asarray(slots_ne_m)[None, :, :] - np.asarray(scene_ne_m)[:, None, :]) @ np.asarray(
+        direction_ne
+    )
+    return np.maximum(0.0, behind - recoverable)
+
+
+def _ground_first(scene_ne_m: np.ndarray, slots_ne_m: np.ndarray, short: np.ndarray) -> np.ndarray:
+    """The assignment of least ``Σ‖x_i − v_π(i)‖²`` among those that leave the rearmost
+    vehicle least ground short (``short`` ``(n, n)``): the least such ground is found by
+    bisection over its values, each a test of whether a perfect matching within it exists."""
+    n = len(scene_ne_m)
+    sq = squared_distances_m2(scene_ne_m, slots_ne_m)[:, :n]
+    values = np.unique(short)
+    lo, hi = 0, len(values) - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        over = (short > values[mid]).astype(float)
+        rows, cols = linear_sum_assignment(over)
+        if over[rows, cols].sum() == 0.0:
+            hi = mid
+        else:
+            lo = mid + 1
+    barred = short > values[lo] + 1e-9
+    return assign_cost_matrix(np.where(barred, sq + (sq.max() + 1.0) * n, sq))
+
+
+def _ground_first_cost(scene_ne_m: np.ndarray, slots_ne_m: np.ndarray, short: np.ndarray):
+    """The hysteresis' cost of an assignment when some vehicle may be short of its slot:
+    ``Σ‖x_i − v_π(i)‖² + n · (max_i short[i, π(i)])²``."""
+    sq = squared_distances_m2(scene_ne_m, slots_ne_m)
+    n = len(scene_ne_m)
+
+    def cost_m2(slot_of_drone: np.ndarray) -> float:
+        idx = np.arange(n), np.asarray(slot_of_drone, dtype=int)
+        return float(sq[idx].sum() + n * short[idx].max() ** 2)
+
+    return cost_m2
 
 
 def _candidate(

@@ -20,6 +20,7 @@ a slot past the front ``n``) and is replaced at once, whatever the dwell time.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -121,13 +122,15 @@ def reassign(
     t_s: float,
     params: ReassignParams | None = None,
     candidate: np.ndarray | None = None,
+    cost_m2: Callable[[np.ndarray], float] | None = None,
 ) -> tuple[Assignment, bool]:
     """The assignment to hold at ``t_s`` and whether it changed.
 
     ``positions_ne_m`` ``(n, 2)``, ``slots_ne_m`` ``(m, 2)`` (the TShape's slots, swarm
     frame). ``candidate`` ``(n,)`` is a proposed assignment (e.g. from :func:`tps_rpm`);
     by default the optimal one of :func:`assign_slots`. An invalid or missing ``prev`` is
-    replaced by the candidate at once; otherwise the rules of :class:`ReassignParams`.
+    replaced by the candidate at once; otherwise the rules of :class:`ReassignParams`, the
+    two compared by ``cost_m2(slot_of_drone)`` (by default ``Σ_i ‖x_i − v_π(i)‖²``).
     Pure: the caller keeps the returned state (it also carries the challenger, so keep it
     even when ``changed`` is False).
     """
@@ -140,11 +143,18 @@ def reassign(
     else:
         new = np.asarray(candidate, dtype=int)
         new_cost = assignment_cost_m2(pos, slots, new)
+    if cost_m2 is None:
+
+        def cost_m2(slot_of_drone: np.ndarray) -> float:
+            return assignment_cost_m2(pos, slots, slot_of_drone)
+
+    else:
+        new_cost = cost_m2(new)
     if prev is None or not assignment_is_valid(prev.slot_of_drone, n, m, params.subset):
         return Assignment(slot_of_drone=new, adopted_s=t_s), True
     if np.array_equal(new, prev.slot_of_drone):
         return _without_challenger(prev), False
-    held_cost = assignment_cost_m2(pos, slots, prev.slot_of_drone)
+    held_cost = cost_m2(prev.slot_of_drone)
     gain = held_cost - new_cost
     beats = gain > params.relative_margin * held_cost and gain > (
         params.absolute_margin_m2_per_drone * n

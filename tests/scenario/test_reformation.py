@@ -57,6 +57,34 @@ def test_the_unique_baseline_really_waits_for_its_leader(name):
     assert ahead.max() <= cell_size_m(s.swarm.min_separation_m) + 0.1
 
 
+def at_top_speed(s):
+    """The scenario with its vehicles cruising at their top speed (speed margin 1.0)."""
+    swarm = msgspec.structs.replace(s.swarm, max_speed_m_s=s.swarm.cruise_speed_m_s)
+    return msgspec.structs.replace(s, swarm=swarm)
+
+
+def test_cruising_at_top_speed_the_swarm_re_forms_on_a_reference_that_gives_way():
+    """At margin 1.0 no vehicle makes up the ground its swerve cost. The swarm used to chase
+    slots 12-14 m ahead of it in re-formation from the plan's end to the goal, 128 s, and
+    never re-formed (``reform_time_s`` None); now the reference gives up what the rearmost
+    vehicle cannot make up, the formation is restored within a minute of the detection and
+    flown on to the goal, and the swerve costs less than 3 % of the mission time."""
+    s = at_top_speed(scenario("paper_v3"))
+    result = run_fast(s)
+    m, series = result.metrics, result.series
+    assert m.completed and m.collisions == 0
+    assert m.min_separation_m >= s.swarm.min_separation_m
+    assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
+    assert (series.phase == "reform").any()
+    assert m.reform_time_s is not None and m.reform_time_s < 60.0
+    restored = m.first_detection_s + m.reform_time_s
+    after = series.t_s > restored
+    assert not np.isin(series.phase[after], ["avoid", "reform"]).any()
+    assert np.nanmax(series.d_rms_m[after]) < 1.0  # the formation, restored, stays so
+    no_obstacle = run_fast(s.without_obstacles()).metrics
+    assert m.mission_time_s <= 1.03 * no_obstacle.mission_time_s
+
+
 # --- a plan that leaves the leader behind the wing -----------------------------------------
 
 

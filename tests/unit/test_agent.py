@@ -1,5 +1,8 @@
 """The pure step function: form up, agree a departure, cruise, arrive."""
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 
@@ -125,3 +128,49 @@ def test_a_peer_gone_silent_stays_a_hazard_where_it_stopped(mission):
     assert out.diagnostics.safety_active
     toward = float(out.setpoint.vel_ned_m_s[:2] @ mission.route.direction_ne)
     assert toward <= 0.5  # it does not fly on into the hovering vehicle
+
+
+def _reforming(mission, behind_m, t=30.0):
+    """Vehicle 1 re-forming ``behind_m`` behind its slot (and 6 m off its lane), its peers
+    in their slots, ``t`` s after departure, and the inputs of its next tick."""
+    state = dataclasses.replace(
+        initial_state(mission, 1), phase=Phase.REFORM, go_time_s=0.0, last_t_s=t - 0.05
+    )
+    ref, vel = mission.route.reference(t)
+    u = mission.route.direction_ne
+    across = np.array([-u[1], u[0]])
+    slot = mission.tshape(ref).slot_ne_m(0)
+    own = slot - behind_m * u + 6.0 * across
+    peers = []
+    for vid in (2, 3):
+        ne = mission.tshape(ref).slot_ne_m(vid - 1)
+        peers.append(StateMsg(
+            sender_id=vid, t_s=t, pos_ned_m=(ne[0], ne[1], -mission.altitude_m),
+            vel_ned_m_s=(vel[0], vel[1], 0.0), phase="reform", slot=vid - 1, ready=False,
+            go_time_s=0.0,
+        ))  # fmt: skip
+    v = np.append(vel, 0.0)
+    own_state = VehicleState(np.array([own[0], own[1], -mission.altitude_m]), v)
+    return state, StepInputs(t, own_state, tuple(peers))
+
+
+def test_at_top_speed_cruise_the_reference_gives_way_to_a_vehicle_left_behind(mission):
+    """Cruising at its top speed, a vehicle 10 m behind its slot after a plan can never
+    catch up: the reference (the same for every vehicle: it goes by their states) stops for
+    it instead of running on, and the vehicle turns back to its lane at a shallow angle.
+    With twice the cruise speed to spare it catches up, and the reference runs on."""
+    at_top = dataclasses.replace(mission, max_speed_m_s=mission.route.cruise_speed_m_s)
+    state, inputs = _reforming(at_top, 10.0)
+    new, out = step(state, inputs)
+    assert new.lag_s == pytest.approx(0.05)  # the route clock stood still this tick
+    ref_now, _ = at_top.route.reference(inputs.t_s - new.lag_s)
+    assert np.allclose(out.diagnostics.reference_ne_m, ref_now)
+    # Back to the lane at no more than the top speed's share left over (and 15° at least):
+    u = at_top.route.direction_ne
+    error = out.setpoint.pos_ned_m[:2] - inputs.own.pos_ned_m[:2]
+    across = abs(float(error @ np.array([-u[1], u[0]])))
+    assert across * at_top.safety.position_gain <= 2.0 * math.sin(math.radians(15.0)) + 1e-9
+
+    state, inputs = _reforming(mission, 10.0)
+    new, out = step(state, inputs)
+    assert new.lag_s == 0.0

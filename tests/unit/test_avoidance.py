@@ -21,6 +21,7 @@ from flightsw.core.avoidance import (
     cell_size_m,
     evaluate,
     pass_direction,
+    step_durations,
 )
 from flightsw.core.avoidance_exact import solve_exact
 from flightsw.core.formation import line_slots_fr_m, v2_slots_fr_m, v_slots_fr_m
@@ -371,19 +372,99 @@ def test_plan_clearance_is_short_of_the_tracks_uncertainty_carried_forward():
     assert capped == pytest.approx(7.0)
 
 
-def test_vehicles_too_slow_for_a_diagonal_may_still_step_sideways():
-    """At 2.5 m/s a diagonal cell step (2.83 m/s) is too fast, a sideways one (2 m/s) is not:
-    only the first is a conflict."""
+def test_vehicles_too_slow_for_a_diagonal_at_cruise_fly_it_in_a_slow_step():
+    """At 2.5 m/s a diagonal cell step at cruise (2.83 m/s) is too fast, a sideways one
+    (2 m/s) is not: the step with the diagonal lasts 1.25 cruise steps for the whole swarm
+    (2.26 m/s), and neither is a conflict."""
     cell = cell_size_m(MIN_SEP)
     frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)  # 2 m/s
     problem = build_problem(np.zeros((1, 2)), np.array([40.0, 30.0]), np.zeros(2), 1.0, 0.0,
                             frame, MIN_SEP, 2.5, max_horizon=10)  # fmt: skip
-    assert not problem.diagonal_allowed
+    assert problem.diagonal_allowed and problem.slow_factor == 1.25
     straight = np.full((1, problem.horizon), FORWARD, dtype=np.int64)
     sideways, diagonal = straight.copy(), straight.copy()
     sideways[:, 0], diagonal[:, 0] = RIGHT, FORWARD_RIGHT
     ev = evaluate(problem, np.stack([sideways, diagonal]))
-    assert ev.conflicts.tolist() == [0, 1]
+    assert ev.conflicts.tolist() == [0, 0]
+    assert step_durations(problem, np.stack([sideways, diagonal]))[:, 0].tolist() == [1.0, 1.25]
+
+
+def test_cruising_at_top_speed_a_lane_change_costs_the_formation_half_a_cell_not_one():
+    """Cruising at the top speed (margin 1.0) nothing flies a diagonal cell step at cruise
+    (√2 × cruise): the step with one lasts 1.5 cruise steps for the whole swarm (the diagonal
+    at 0.94 × cruise, straight on at 2/3 of it). One lane over by a diagonal then leaves the
+    formation half a cell behind its reference; by a step sideways, the one drone a whole
+    cell behind it, ground it never makes up at top speed."""
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)  # 2 m/s
+    problem = build_problem(np.zeros((1, 2)), np.array([40.0, 30.0]), np.zeros(2), 1.0, 0.0,
+                            frame, MIN_SEP, 2.0, max_horizon=10)  # fmt: skip
+    assert problem.diagonal_allowed and problem.slow_factor == 1.5
+    assert problem.recoverable_cells == math.inf  # (build_problem's default: an endless route)
+    straight = np.full((1, problem.horizon), FORWARD, dtype=np.int64)
+    sideways, diagonal = straight.copy(), straight.copy()
+    sideways[:, 0], diagonal[:, 0] = RIGHT, FORWARD_RIGHT
+    ev = evaluate(problem, np.stack([straight, sideways, diagonal]))
+    assert ev.conflicts.tolist() == [0, 0, 0]
+    assert ev.lost_ground_cells.tolist() == pytest.approx([0.0, 1.0, 0.5])
+    k = int(ev.steps[0])
+    assert ev.elapsed_steps.tolist() == pytest.approx([k, ev.steps[1], ev.steps[2] + 0.5])
+
+
+def test_cruising_at_top_speed_a_plan_is_conflict_free_never_too_fast_and_loses_little():
+    """The paper's V at margin 1.0 (2 m/s cruise and top speed) against an obstacle in the
+    way of all three: no segment of the plan is faster than the top speed, it keeps every
+    separation, and it leaves the formation less than a cell behind its reference per two
+    lanes the widest swerve crosses (by steps sideways, a cell per lane: 3 cells here)."""
+    slots = v_slots_fr_m(3, 8.0)
+    slots = slots - slots.mean(axis=0)
+    heading = 0.3
+    req = dataclasses.replace(
+        request(slots, heading, (slots[:, 0].max() + 24.0, -0.5), (-1.0, 0.0), 3.0),
+        max_speed_m_s=2.0, max_accel_m_s2=2.0, uncertainty_margin_m=4.5,
+    )  # fmt: skip
+    plan = make_plan(req, PlannerParams())
+    assert plan.score < 1000.0  # no conflict penalty in the winning rule
+    wps = np.asarray(plan.waypoints_ne_m)  # (n, K + 1, 2)
+    speeds = np.linalg.norm(np.diff(wps, axis=1), axis=2) / plan.step_s
+    assert speeds.max() <= req.max_speed_m_s + 1e-9
+    min_pair, min_obs = continuous_check(plan, req)
+    assert min_pair >= MIN_SEP
+    assert min_obs >= MIN_SEP
+    u = np.array([math.cos(heading), math.sin(heading)])
+    across = np.array([-math.sin(heading), math.cos(heading)])
+    duration_s = (wps.shape[1] - 1) * plan.step_s
+    behind_m = (wps[:, 0] @ u) + req.cruise_speed_m_s * duration_s - (wps[:, -1] @ u)
+    cell = cell_size_m(MIN_SEP)
+    lanes = np.rint(np.abs((wps[:, -1] - wps[:, 0]) @ across) / cell)
+    assert lanes.max() >= 2
+    assert behind_m.max() < 0.5 * lanes.max() * cell + 1e-6
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_ga_is_close_to_the_exact_optimum_cruising_at_top_speed(seed):
+    """With slow steps (margin 1.0) and lost ground scored as mission time (no route left
+    to make it up), the exact solver's rule costs what it says under the GA's fitness, and
+    the GA comes within 5 % of it."""
+    rng = np.random.default_rng(200 + seed)
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
+    drones = np.array([[0.0, 0.0], [-5.0, 5.0]]) + rng.normal(0, 0.3, (2, 2))
+    obs = np.array([rng.uniform(16, 22), rng.uniform(-3, 3)])
+    vel = np.array([rng.uniform(-2, 0), 0.0])
+    problem = build_problem(drones, obs, vel, rng.uniform(1, 2.5), 0.3, frame, MIN_SEP, 2.0,
+                            max_horizon=8, max_accel_m_s2=2.0, recoverable_m=0.0)  # fmt: skip
+    assert problem.slow_factor == 1.5 and problem.recoverable_cells == 0.0
+    ga = evolve(problem, GAParams(), seed)
+    exact = solve_exact(problem)
+    assert exact.rule is not None
+    padded = np.pad(exact.rule, ((0, 0), (0, problem.horizon - exact.rule.shape[1])),
+                    constant_values=FORWARD)  # fmt: skip
+    check = evaluate(problem, padded[None])
+    assert check.conflicts[0] == 0
+    assert check.cost[0] == pytest.approx(exact.fitness)
+    assert exact.fitness <= ga.evaluation.cost[0] + 1e-9
+    assert ga.evaluation.cost[0] <= 1.05 * exact.fitness
 
 
 def test_no_plan_turns_sharper_than_the_vehicles_can():
