@@ -178,10 +178,10 @@ def plot_bars(rows: list[dict], path: Path) -> None:
     import numpy as np
 
     groups = sorted({(r["margin"], r["conditions"]) for r in rows}, key=lambda g: (-g[0], g[1]))
-    conds = sorted({c for _, c in groups})
+    conds = sorted({c for _, c in groups}, key=lambda c: (c != "ideal", c))
     margins = sorted({m for m, _ in groups}, reverse=True)
     fig, axes = plt.subplots(
-        len(conds), len(margins), figsize=(3.6 * len(margins), 3.4 * len(conds)),
+        len(conds), len(margins), figsize=(max(5.5, 3.6 * len(margins)), 3.4 * len(conds)),
         squeeze=False, sharey=True, layout="constrained",
     )  # fmt: skip
     colours = {"CPSR": "#3b75af", "CPSR-TPS": "#7fb0dd", "Unique": "#d62728", "ORCA": "#2ca02c"}
@@ -208,9 +208,9 @@ def plot_bars(rows: list[dict], path: Path) -> None:
     for ax in axes[:, 0]:
         ax.set_ylabel("mission time / no obstacle")
     fig.suptitle(
-        "Time for mission completion (bars: mean over seeds, whiskers p10–p90; "
-        "dashed: the paper)", fontsize=10,
-    )  # fmt: skip
+        "Time for mission completion\nbars: mean over seeds, whiskers p10–p90; dashed: the paper",
+        fontsize=9,
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
