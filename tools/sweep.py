@@ -36,14 +36,6 @@ def fly(scenario: Scenario) -> dict:
     return row
 
 
-def fly_all(scenarios: list[Scenario], workers: int) -> list[dict]:
-    """Every mission, ``workers`` at a time, in the order given (nothing stored)."""
-    if workers <= 1:
-        return [fly(s) for s in scenarios]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(fly, scenarios))
-
-
 def load_store(path: Path | None) -> dict[str, dict]:
     """The flights a store holds, by key. A torn last line (a killed sweep) is ignored."""
     if path is None or not path.exists():

@@ -1,0 +1,51 @@
+"""The comparison tools' shared sweep: a stored flight is never flown again, a torn store
+line is ignored, and the costs are taken against the no-obstacle twin."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+
+import pytest
+
+from tests.conftest import ROOT
+
+if str(ROOT / "tools") not in sys.path:
+    sys.path.insert(0, str(ROOT / "tools"))
+sweep = importlib.import_module("sweep")
+
+
+class NotAScenario:
+    """Flying this fails: a flight the store holds must not be flown."""
+
+
+def test_stored_flights_are_not_flown_again_and_a_torn_line_is_ignored(tmp_path):
+    store = tmp_path / "flights.jsonl"
+    done = {"mission_time_s": 100.0}
+    store.write_text(json.dumps({"key": "a", "metrics": done}) + "\n" + '{"key": "b", "met')
+    assert sweep.load_store(store) == {"a": done}
+    assert sweep.fly_keyed({"a": NotAScenario()}, workers=1, store=store) == {"a": done}
+    with pytest.raises(Exception):  # noqa: B017 - any failure: the missing one is flown
+        sweep.fly_keyed({"a": NotAScenario(), "c": NotAScenario()}, workers=1, store=store)
+
+
+def test_costs_against_the_no_obstacle_twin():
+    free = {"mission_time_s": 100.0, "path_length_m": [100.0, 100.0], "energy_j": [10.0, 10.0]}
+    flown = {
+        "mission_time_s": 104.0, "path_length_m": [103.0, 101.0], "energy_j": [11.0, 10.0],
+        "peak_speed_m_s": 2.5, "time_above_cruise_s": [4.0, 2.0],
+    }  # fmt: skip
+    c = sweep.costs(flown, free)
+    assert c["ratio"] == pytest.approx(1.04) and c["time_lost_s"] == pytest.approx(4.0)
+    assert c["extra_path_m"] == pytest.approx(2.0) and c["extra_path_max_m"] == pytest.approx(3.0)
+    assert c["extra_path_pct"] == pytest.approx(2.0)
+    assert c["energy_ratio"] == pytest.approx(1.05)
+    assert c["time_above_cruise_s"] == pytest.approx(3.0)
+
+
+def test_spread_reports_mean_percentiles_and_the_worst_of_the_known_values():
+    s = sweep.spread([1.0, None, 3.0, 2.0])
+    assert s["n"] == 3 and s["mean"] == pytest.approx(2.0) and s["worst"] == 3.0
+    assert sweep.spread([1.0, 3.0], worst="min")["worst"] == 1.0
+    assert sweep.spread([None])["mean"] is None
