@@ -174,7 +174,11 @@ def plot_curves(points: list[dict], path: Path) -> None:
 
     panels = sorted({(p["drones"], p["margin"], p["conditions"]) for p in points})
     fig, axes = plt.subplots(
-        1, len(panels), figsize=(4.2 * len(panels), 3.8), squeeze=False, layout="constrained"
+        1,
+        len(panels),
+        figsize=(max(5.5, 4.2 * len(panels)), 4.0),
+        squeeze=False,
+        layout="constrained",
     )
     colours = {"cpsr": "#3b75af", "unique": "#d62728", "orca": "#2ca02c"}
     for ax, (n, margin, cond) in zip(axes[0], panels, strict=True):
@@ -206,7 +210,10 @@ def plot_curves(points: list[dict], path: Path) -> None:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     axes[0][0].set_ylabel("mission time / no obstacle")
-    fig.suptitle("Mission time against clearance, each method's safety margin swept", fontsize=10)
+    fig.suptitle(
+        "Mission time against clearance, each method's safety margin swept\n"
+        "points: mean over seeds; whiskers: p10–p90", fontsize=9,
+    )  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
