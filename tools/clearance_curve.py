@@ -26,10 +26,10 @@ import time
 from pathlib import Path
 
 from benchlib import ROOT, write_report
-from sweep import costs, fly_keyed, fmt, spread
+from sweep import at_margin, costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import Scenario
-from flightsw.overrides import add_set_argument, apply_overrides
+from flightsw.overrides import add_set_argument
 from flightsw.scenario_file import load_scenario
 
 SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
@@ -56,19 +56,6 @@ SETTINGS["unique"] = SETTINGS["cpsr"]
 
 def setting_label(setting: dict[str, float]) -> str:
     return ",".join(f"{k}={v:g}" for k, v in setting.items())
-
-
-def flight(base: Scenario, margin: float, cond: str, seed: int, extra: list[str]) -> Scenario:
-    speed = margin * base.swarm.cruise_speed_m_s
-    return apply_overrides(
-        base,
-        [
-            f"sim.conditions={cond}",
-            f"swarm.max_speed_m_s={speed!r}",
-            f"method.seed={seed}",
-            *extra,
-        ],
-    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
             for cond in conds:
                 group = f"{n}/{margin:g}/{cond}"
                 for seed in seeds:
-                    free = flight(bases[n], margin, cond, seed, args.overrides)
+                    free = at_margin(bases[n], margin, cond, seed, args.overrides)
                     flights[f"{group}/none/{seed}"] = free.without_obstacles()
                 for method in methods:
                     for setting in SETTINGS[method]:
@@ -112,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
                         extra += [f"method.{k}={v!r}" for k, v in setting.items()]
                         for seed in seeds:
                             key = f"{group}/{method}/{setting_label(setting)}/{seed}"
-                            flights[key] = flight(
+                            flights[key] = at_margin(
                                 bases[n], margin, cond, seed, [*extra, *args.overrides]
                             )
                         groups.append((n, margin, cond, method, setting))

@@ -28,10 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from benchlib import ROOT, write_report
-from sweep import costs, fly_keyed, fmt, spread
+from sweep import at_margin, cost_spreads, costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import Scenario
-from flightsw.overrides import add_set_argument, apply_overrides
+from flightsw.overrides import add_set_argument
 from flightsw.scenario_file import load_scenario
 
 PAPER_RATIO = {"CPSR": {3: 181.0 / 166.0, 8: 198.0 / 166.0}, "Unique": {3: 213.0 / 166.0}}
@@ -70,18 +70,8 @@ class Cell:
 
 def scenario_for(base: Scenario, cell: Cell, seed: int, overrides: list[str]) -> Scenario:
     method, lam, obstacle = ROWS[cell.row]
-    speed = cell.margin * base.swarm.cruise_speed_m_s
-    s = apply_overrides(
-        base,
-        [
-            f"sim.conditions={cell.conditions}",
-            f"swarm.max_speed_m_s={speed!r}",
-            f"method.name={method}",
-            f"method.lambda={lam!r}",
-            f"method.seed={seed}",
-            *overrides,
-        ],
-    )
+    extra = [f"method.name={method}", f"method.lambda={lam!r}", *overrides]
+    s = at_margin(base, cell.margin, cell.conditions, seed, extra)
     return s if obstacle else s.without_obstacles()
 
 
@@ -108,12 +98,7 @@ def summarise(cell: Cell, flights: dict[str, dict], seeds: list[int]) -> dict:
         "paper_reform_s": PAPER_REFORM_S[cell.drones] if cell.row != "No obstacle" else None,
         "mission_time_s": col("mission_time_s"),
         "ratio": col("ratio"),
-        "time_lost_s": col("time_lost_s"),
-        "extra_path_m": col("extra_path_m"),
-        "extra_path_pct": col("extra_path_pct"),
-        "peak_speed_m_s": col("peak_speed_m_s"),
-        "time_above_cruise_s": col("time_above_cruise_s"),
-        "energy_ratio": col("energy_ratio"),
+        **cost_spreads(per_seed),
         "reform_time_s": col("reform_time_s"),
         "reform_reported_s": col("reform_reported_s"),
         "formation_disturbed": sum(bool(r["formation_disturbed"]) for r in per_seed),

@@ -21,6 +21,7 @@ import numpy as np
 from rich.progress import MofNCompleteColumn, Progress
 
 from flightsw.core.config import Scenario
+from flightsw.overrides import apply_overrides
 from sitl.fastsim import run_fast
 
 DROPPED = ("plan_latency_ms", "obstacle_events", "energy_model")
@@ -98,6 +99,35 @@ def costs(flown: dict, free: dict) -> dict:
         "time_above_cruise_s": float(np.mean(flown["time_above_cruise_s"])),
         "energy_ratio": energy / energy0 if energy0 > 0 else None,
     }
+
+
+COST_COLUMNS = (
+    "time_lost_s", "extra_path_m", "extra_path_pct", "peak_speed_m_s", "time_above_cruise_s",
+    "energy_ratio",
+)  # fmt: skip
+"""The columns :func:`costs` adds, summed up over seeds by :func:`cost_spreads`."""
+
+
+def cost_spreads(runs: list[dict]) -> dict:
+    """:func:`spread` of every cost column over ``runs`` (flights with :func:`costs` merged)."""
+    return {name: spread(r[name] for r in runs) for name in COST_COLUMNS}
+
+
+def at_margin(
+    base: Scenario, margin: float, conditions: str, seed: int, extra: list[str]
+) -> Scenario:
+    """``base`` at a speed margin (``max_speed_m_s`` = margin × cruise), in a conditions
+    preset, with a seed and further ``--set`` assignments."""
+    speed = margin * base.swarm.cruise_speed_m_s
+    return apply_overrides(
+        base,
+        [
+            f"sim.conditions={conditions}",
+            f"swarm.max_speed_m_s={speed!r}",
+            f"method.seed={seed}",
+            *extra,
+        ],
+    )
 
 
 def _known(values: Iterable[float | None]) -> list[float]:

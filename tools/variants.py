@@ -31,7 +31,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 from benchlib import ROOT, write_report
-from sweep import costs, fly_keyed, fmt, spread
+from sweep import cost_spreads, costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import ObstacleConfig, Scenario
 from flightsw.core.formation import formation_slots_fr_m
@@ -110,12 +110,7 @@ def summarise(variants: list[dict]) -> dict:
             "completed": sum(r["completed"] for r in runs),
             "ratio": col("ratio"),
             "ratio_median": spread_median(r["ratio"] for r in runs),
-            "time_lost_s": col("time_lost_s"),
-            "extra_path_m": col("extra_path_m"),
-            "extra_path_pct": col("extra_path_pct"),
-            "peak_speed_m_s": col("peak_speed_m_s"),
-            "time_above_cruise_s": col("time_above_cruise_s"),
-            "energy_ratio": col("energy_ratio"),
+            **cost_spreads(runs),
             "collisions": sum(r["collisions"] for r in runs),
             "missions_with_collision": sum(r["collisions"] > 0 for r in runs),
             "safety_interventions": sum(r["safety_interventions"] for r in runs),

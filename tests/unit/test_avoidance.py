@@ -140,19 +140,26 @@ def small_problem(seed):
                          max_horizon=9)  # fmt: skip
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_ga_is_close_to_the_exact_optimum_on_small_problems(seed):
-    problem = small_problem(seed)
-    ga = evolve(problem, GAParams(), seed)
+def exact_rule_checked(problem):
+    """The exact solver's rule, padded to the horizon and evaluated by the GA's fitness: it
+    has no conflict and costs what the solver says."""
     exact = solve_exact(problem)
     assert exact.rule is not None
-    # The exact rule costs the same under the GA's own fitness (without its clearance
-    # tie-breaker), and no more than the GA's best.
     padded = np.pad(exact.rule, ((0, 0), (0, problem.horizon - exact.rule.shape[1])),
                     constant_values=FORWARD)  # fmt: skip
     check = evaluate(problem, padded[None])
     assert check.conflicts[0] == 0
     assert check.cost[0] == pytest.approx(exact.fitness)
+    return exact, check
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ga_is_close_to_the_exact_optimum_on_small_problems(seed):
+    problem = small_problem(seed)
+    ga = evolve(problem, GAParams(), seed)
+    # The exact rule costs the same under the GA's own fitness (without its clearance
+    # tie-breaker), and no more than the GA's best.
+    exact, check = exact_rule_checked(problem)
     assert 0.0 <= check.tie_break[0] <= problem.weights.clearance
     assert exact.fitness <= ga.evaluation.cost[0] + 1e-9
     assert ga.evaluation.cost[0] <= 1.05 * exact.fitness
@@ -456,13 +463,7 @@ def test_ga_is_close_to_the_exact_optimum_cruising_at_top_speed(seed):
                             max_horizon=8, max_accel_m_s2=2.0, recoverable_m=0.0)  # fmt: skip
     assert problem.slow_factor == 1.5 and problem.recoverable_cells == 0.0
     ga = evolve(problem, GAParams(), seed)
-    exact = solve_exact(problem)
-    assert exact.rule is not None
-    padded = np.pad(exact.rule, ((0, 0), (0, problem.horizon - exact.rule.shape[1])),
-                    constant_values=FORWARD)  # fmt: skip
-    check = evaluate(problem, padded[None])
-    assert check.conflicts[0] == 0
-    assert check.cost[0] == pytest.approx(exact.fitness)
+    exact, _ = exact_rule_checked(problem)
     assert exact.fitness <= ga.evaluation.cost[0] + 1e-9
     assert ga.evaluation.cost[0] <= 1.05 * exact.fitness
 
