@@ -2,7 +2,7 @@
 
     python tools/leader_changes.py [--seeds 3] [--heading-deg 0] [--speeds 0,1,2,2.5,3]
         [--radii 1,3,6] [--offsets -8,-6,-4,-2,-1,0,1,2,4,6,8] [--route-m 150] [--workers 2]
-        [--json FILE]
+        [--set KEY=VALUE] [--json FILE]
 
 The 3-drone V of ``paper_v3`` (cpsr) meets one obstacle coming the other way along the
 route, swept over its offset across the route (north of it, -8..8 m), its radius (1, 3,
@@ -34,6 +34,7 @@ import numpy as np
 from benchlib import ROOT, write_report
 
 from flightsw.core.config import ObstacleConfig, Scenario
+from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 
@@ -135,8 +136,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--route-m", type=float, default=150.0, help="route length (m)")
     parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
     parser.add_argument("--json", type=Path, default=ROOT / "runs" / "leader_changes.json")
+    add_set_argument(parser)
     args = parser.parse_args(argv)
-    base = load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml")
+    base = apply_overrides(
+        load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml"), args.overrides
+    )
     draws = [(n, r, v) for v in args.speeds for r in args.radii for n in args.offsets]
     seeds = range(1, args.seeds + 1)
     scenarios = [

@@ -178,6 +178,7 @@ class Mission:
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
                 bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
+                observer_sigma_m=scenario.swarm.position_sigma_m,
                 paper_window_s=scenario.sensor.paper_window_s,
             ),
         )

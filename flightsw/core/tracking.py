@@ -15,9 +15,11 @@ Around the filter:
 - gating: a detection may update a track only if its squared Mahalanobis distance to the
   track's prediction is under the chi-square gate (2 dof);
 - association: the detections of one scan (one observer, one time) and the tracks are
-  matched by an optimal assignment (scipy) of Mahalanobis costs under the gate; a detection
-  that fits no track starts a tentative one;
-- confirmation: M hits within a window; a tentative track that does not make it is dropped;
+  matched by the most likely assignment (scipy) under the gate (cost ``d² + ln det S``); a
+  detection that fits no track starts a tentative one. A return is placed from where its
+  observer believes it is, so the observer's own position error adds to its covariance;
+- confirmation: M hits from one observer within a window; a tentative track that does not
+  make it is dropped;
   a confirmed track is dropped when no detection has refreshed it for ``stale_s``;
 - radius: from the edge bearings, ``R = D sin((θ_right − θ_left) / 2)``, averaged over hits;
 - out-of-order input: detections are held for ``reorder_lag_s`` and processed in time order;
@@ -54,6 +56,11 @@ H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 class TrackerParams:
     range_sigma_m: float = 0.2
     bearing_sigma_rad: float = 0.01
+    observer_sigma_m: float = 0.0
+    """How far off an observer's belief of its own position may be (1 sigma per axis). A
+    return is placed from where its observer believes it is, so this error adds to the
+    return's: without it, a track many observers have refined rejects the returns of the
+    one whose estimate has drifted, and they seed a second track beside the first."""
     accel_sigma_m_s2: float = 0.3
     """Process noise: white acceleration of the obstacle (a CV target that may turn gently)."""
     initial_speed_sigma_m_s: float = 3.0
@@ -64,7 +71,10 @@ class TrackerParams:
     confirm_hits: int = 5
     confirm_window_s: float = 1.0
     """M of the M-of-N rule and the time N scans take: with 0.5 false returns per scan,
-    3 hits in 0.6 s still let clutter through; 5 in 1 s did not in our benchmark."""
+    3 hits in 0.6 s still let clutter through; 5 in 1 s did not in our benchmark. The M
+    hits must come from one observer: a tentative track's gate is metres wide (its speed
+    is unknown), and eight observers' false returns together fill it five times a second
+    often enough to confirm phantoms in a long flight; one observer's rarely do."""
     stale_s: float = 2.0
     reorder_lag_s: float = 0.25
     max_tracks: int = 64
@@ -103,6 +113,8 @@ class Track:
     radius_n: int
     paper: Mapping[int, PaperEstimate] = field(default_factory=dict)
     """The paper's estimate, per observing vehicle id (latest)."""
+    observer_hits: Mapping[int, int] = field(default_factory=dict)
+    """Returns given to the track, per observing vehicle id."""
 
     @property
     def radius_m(self) -> float:
@@ -172,13 +184,14 @@ def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
     x, P = kf_predict(track.x, track.P, transition(dt), process_noise(dt, params.accel_sigma_m_s2))
     return Track(
         track.track_id, x, 0.5 * (P + P.T), t_s, track.first_s, track.last_hit_s, track.hits,
-        track.confirmed, track.radius_sum_m, track.radius_n, track.paper,
+        track.confirmed, track.radius_sum_m, track.radius_n, track.paper, track.observer_hits,
     )  # fmt: skip
 
 
 def measurements(dets: list[DetectionMsg], params: TrackerParams) -> tuple[np.ndarray, np.ndarray]:
     """Converted Cartesian positions ``(m, 2)`` of detections and their covariances
-    ``(m, 2, 2)``: ``R = J diag(σ_r², σ_b²) Jᵀ`` with J the Jacobian of the conversion."""
+    ``(m, 2, 2)``: ``R = J diag(σ_r², σ_b²) Jᵀ + σ_o² I`` with J the Jacobian of the conversion
+    and σ_o the observer's own position error."""
     r = np.array([d.range_m for d in dets])
     b = np.array([d.bearing_rad for d in dets])
     obs = np.array([d.observer_ne_m for d in dets])
@@ -190,6 +203,8 @@ def measurements(dets: list[DetectionMsg], params: TrackerParams) -> tuple[np.nd
     R[:, 0, 0] = c * c * vr + s * s * rr
     R[:, 1, 1] = s * s * vr + c * c * rr
     R[:, 0, 1] = R[:, 1, 0] = c * s * (vr - rr)
+    R[:, 0, 0] += params.observer_sigma_m**2
+    R[:, 1, 1] += params.observer_sigma_m**2
     return z, R
 
 
@@ -216,15 +231,20 @@ def radius_from_edges_m(det: DetectionMsg) -> float:
     return det.range_m * math.sin(min(abs(half), 0.5 * math.pi))
 
 
-def mahalanobis_costs(tracks: list[Track], z: np.ndarray, R: np.ndarray) -> np.ndarray:
+def mahalanobis_costs(
+    tracks: list[Track], z: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Squared Mahalanobis distances ``(m, T)`` of measurements ``z`` ``(m, 2)`` (covariances
-    ``R`` ``(m, 2, 2)``) to each track's predicted position."""
+    ``R`` ``(m, 2, 2)``) to each track's predicted position, and ``ln det S`` of each pair's
+    innovation covariance ``(m, T)``."""
     cost = np.empty((len(z), len(tracks)))
+    logdet = np.empty((len(z), len(tracks)))
     for j, tr in enumerate(tracks):
         y = z - tr.x[:2]
-        S_inv = _inv2(tr.P[:2, :2][None] + R)
-        cost[:, j] = np.einsum("mi,mij,mj->m", y, S_inv, y)
-    return cost
+        S = tr.P[:2, :2][None] + R
+        cost[:, j] = np.einsum("mi,mij,mj->m", y, _inv2(S), y)
+        logdet[:, j] = np.log(S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0])
+    return cost, logdet
 
 
 def _new_track(det: DetectionMsg, track_id: int, params: TrackerParams) -> Track:
@@ -244,6 +264,7 @@ def _new_track(det: DetectionMsg, track_id: int, params: TrackerParams) -> Track
         radius_sum_m=radius_from_edges_m(det),
         radius_n=1,
         paper={det.sender_id: paper_estimate(None, det)},
+        observer_hits={det.sender_id: 1},
     )
 
 
@@ -269,14 +290,15 @@ def _update(
         R = 0.5 * (R + R.T)
     x, P = kf_update(track.x, track.P, z, R, H)
     t = dets[0].t_s
-    hits = track.hits + len(dets)
-    confirmed = track.confirmed or (
-        hits >= params.confirm_hits and t - track.first_s <= params.confirm_window_s
-    )
-    paper = dict(track.paper)
+    paper, observer_hits = dict(track.paper), dict(track.observer_hits)
     for det in dets:
         previous = track.paper.get(det.sender_id)
         paper[det.sender_id] = paper_estimate(previous, det, params.paper_window_s)
+        observer_hits[det.sender_id] = observer_hits.get(det.sender_id, 0) + 1
+    confirmed = track.confirmed or (
+        max(observer_hits.values()) >= params.confirm_hits
+        and t - track.first_s <= params.confirm_window_s
+    )
     return Track(
         track_id=track.track_id,
         x=x,
@@ -284,23 +306,30 @@ def _update(
         t_s=t,
         first_s=track.first_s,
         last_hit_s=t,
-        hits=hits,
+        hits=track.hits + len(dets),
         confirmed=confirmed,
         radius_sum_m=track.radius_sum_m + sum(radius_from_edges_m(d) for d in dets),
         radius_n=track.radius_n + len(dets),
         paper=paper,
+        observer_hits=observer_hits,
     )
 
 
-def _associate(cost: np.ndarray, gate: float) -> dict[int, int]:
-    """Optimal one-to-one assignment of one observer's returns (rows) to tracks (columns)
-    under the gate: ``{row: column}``."""
+def _associate(cost: np.ndarray, logdet: np.ndarray, gate: float) -> dict[int, int]:
+    """Most likely one-to-one assignment of one observer's returns (rows) to tracks
+    (columns) under the gate: ``{row: column}``.
+
+    Gated on the Mahalanobis distance ``d²``, ranked by the negative log likelihood
+    ``d² + ln det S``: by ``d²`` alone a vague new track (a clutter return's, metres of
+    uncertainty) outbids the sharp track of the obstacle the return came from, and grows
+    into a phantom beside it."""
     if cost.shape[1] == 0:
         return {}
+    nll = np.where(cost <= gate, cost + logdet, np.inf)
     if cost.shape[0] == 1:  # the common case: one return per observer and scan
-        j = int(np.argmin(cost[0]))
-        return {0: j} if cost[0, j] <= gate else {}
-    rows, cols = linear_sum_assignment(np.where(cost <= gate, cost, 1e9))
+        j = int(np.argmin(nll[0]))
+        return {0: j} if np.isfinite(nll[0, j]) else {}
+    rows, cols = linear_sum_assignment(np.where(np.isfinite(nll), nll, 1e9))
     pairs = zip(rows, cols, strict=True)
     return {int(r): int(c) for r, c in pairs if cost[r, c] <= gate}
 
@@ -311,7 +340,7 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
     tracks = [predict_track(tr, t, params) for tr in state.tracks]
     gate = params.gate_chi2
     z_all, R_all = measurements(scan, params)
-    cost_all = mahalanobis_costs(tracks, z_all, R_all)
+    cost_all, logdet_all = mahalanobis_costs(tracks, z_all, R_all)
     by_observer: dict[int, list[int]] = {}
     for i, det in enumerate(scan):
         by_observer.setdefault(det.sender_id, []).append(i)
@@ -320,7 +349,7 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
     new_tracks: list[Track] = []
     for indices in by_observer.values():
         cost = cost_all[indices]
-        assigned = _associate(cost, gate)
+        assigned = _associate(cost, logdet_all[indices], gate)
         for k, i in enumerate(indices):
             if k in assigned:
                 given.setdefault(assigned[k], []).append(i)

@@ -2,6 +2,7 @@
 
 import math
 
+import msgspec
 import numpy as np
 import pytest
 from filterpy.common import Q_discrete_white_noise
@@ -173,3 +174,62 @@ def test_a_second_return_inside_a_tracks_gate_does_not_seed_a_track():
     assert after.gated_out == state.gated_out + 1
     assert after.next_id == state.next_id, "no tentative track was started"
     assert [tr.track_id for tr in after.tracks] == [track.track_id]
+
+
+def _drifted_observer_returns(params):
+    """Three observers refine one track for 3 s; then a fourth, whose own position estimate
+    has drifted 1 m (3 sigma of a 0.3 m error), reports the same obstacle for 1 s."""
+    obstacle = ((30.0, 0.0), (0.0, 0.0))
+    observers = ((0.0, 0.0), (-6.0, -6.0), (6.0, -6.0))
+    state, t = fly([obstacle], 3.0, observers=observers, params=params)
+    believed, actual = (-1.0, -10.0), (0.0, -10.0)  # the return is placed from `believed`
+    started = state.next_id
+    dets = []
+    for k in range(10):
+        tk = t + (k + 1) / RATE
+        true = detection(actual, (30.0, 0.0), tk, sender_id=4, seq=2000 + k)
+        dets.append(msgspec.structs.replace(true, observer_ne_m=believed))
+        state = ingest(state, [dets[-1]], tk, params)
+    return ingest(state, [], t + 2.0 + params.reorder_lag_s, params), started
+
+
+def test_an_observer_whose_own_estimate_drifted_does_not_seed_a_second_track():
+    state, started = _drifted_observer_returns(TrackerParams(observer_sigma_m=0.3))
+    (track,) = state.tracks
+    assert track.observer_hits[4] == 10, "every return of the drifted observer joined it"
+    assert state.next_id == started, "no tentative track was started beside it"
+    # Without the observer's error in the returns' covariance, they miss the sharp track's
+    # gate and start tracks one metre beside the real one.
+    state, started = _drifted_observer_returns(TrackerParams(observer_sigma_m=0.0))
+    assert state.next_id > started
+
+
+def test_a_return_goes_to_the_sharp_track_it_came_from_not_to_a_vague_one():
+    state, t = fly([((30.0, 0.0), (0.0, 0.0))], 3.0, observers=((0.0, 0.0), (0.0, -8.0)))
+    (sharp,) = confirmed_tracks(state, t, PARAMS)
+    # A false return 5 m away starts a tentative track (speed unknown: metres of gate).
+    t1 = t + 0.1
+    state = ingest(state, [detection((0.0, 0.0), (30.0, 5.0), t1, seq=3000)], t1, PARAMS)
+    t2 = t1 + 0.8
+    # The obstacle's next return, 0.4 m off (noise), fits both gates; by d² alone the vague
+    # track is the nearer.
+    ret = detection((0.0, 0.0), (30.0, 0.4), t2, sender_id=1, seq=3001)
+    after = ingest(state, [ret], t2 + PARAMS.reorder_lag_s, PARAMS)
+    by_id = {tr.track_id: tr for tr in after.tracks}
+    assert by_id[sharp.track_id].last_hit_s == pytest.approx(t2)
+    assert all(tr.hits == 1 for tr in after.tracks if tr.track_id != sharp.track_id)
+
+
+def test_false_returns_of_many_observers_do_not_add_up_to_a_track():
+    # Five observers each report a false return at the same spot over 1 s: one each. A
+    # real obstacle gives each observer a return every scan.
+    spot = (20.0, 3.0)
+    dets = [
+        detection((0.0, 3.0 * o), spot, 0.1 * o, sender_id=o + 1, seq=4000 + o) for o in range(5)
+    ]
+    state = ingest(TrackerState(), dets, 0.5 + PARAMS.reorder_lag_s, PARAMS)
+    assert not confirmed_tracks(state, 0.6, PARAMS)
+    assert state.tracks[0].hits == 5, "the returns went to one tentative track"
+    one = [detection((0.0, 0.0), spot, 0.1 * k, seq=5000 + k) for k in range(5)]
+    state = ingest(TrackerState(), one, 0.5 + PARAMS.reorder_lag_s, PARAMS)
+    assert len(confirmed_tracks(state, 0.6, PARAMS)) == 1
