@@ -918,6 +918,11 @@ def _plan_request(
     )
 
 
+PLAN_WORSE_TOLERANCE_M = 0.5
+"""How much closer than a plan was made to pass its obstacle the live track may show it,
+before the plan counts as unsafe when it was made short of the safety distance."""
+
+
 def _plan_still_safe(
     state: AgentState, planning: PlanningState, confirmed: list[Track], t: float
 ) -> bool:
@@ -927,11 +932,33 @@ def _plan_still_safe(
     Clear means the safety distance plus half the margin a danger zone would give the track's
     uncertainty now (``k_sigma / 2`` standard deviations carried forward): a plan made on a
     poor estimate is replaced while there is time to, and one made with the full margin is
-    not replaced at once because the estimate moved a little."""
+    not replaced at once because the estimate moved a little.
+
+    A plan made short of the safety distance (the best there was: the obstacle was seen late
+    or comes fast) is held to what it was made for, less :data:`PLAN_WORSE_TOLERANCE_M`, on
+    the track of its own obstacle: judged by the safety distance it would be replaced at
+    once, and its replacement, made for a start a commit delay later, again, so no plan
+    ever started while the obstacle closed in."""
     plan = planning.adopted
     assert plan is not None
     threat = state.mission.threat
+    own_obstacle = np.asarray(plan.obstacle_ne_m) + (t - plan.t0_s) * np.asarray(
+        plan.obstacle_vel_ne_m_s
+    )
+    planned = plan_clearance_m(
+        plan, state.vehicle_id, t, own_obstacle, np.asarray(plan.obstacle_vel_ne_m_s),
+        plan.obstacle_radius_m,
+    )  # fmt: skip
+    short = planned < state.mission.min_separation_m
     for track in confirmed:
+        if short and np.linalg.norm(track.x[:2] - own_obstacle) <= plan.obstacle_radius_m:
+            # Like with like: the plan's clearance is of the mean estimate it was made for.
+            clearance = plan_clearance_m(
+                plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m
+            )
+            if clearance < planned - PLAN_WORSE_TOLERANCE_M:
+                return False
+            continue
         clearance = plan_clearance_m(
             plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m,
             track.P, 0.5 * threat.k_sigma, threat.uncertainty_horizon_s,

@@ -106,13 +106,26 @@ def safe_velocity(
         if spare > 0.0:
             closing = min(closing, math.sqrt(2.0 * braking * spare))
         bound = nn * nb.vel_ne_m_s[0] + ne * nb.vel_ne_m_s[1] + closing
-        planes.append((nn, ne, bound))
+        planes.append((nn, ne, bound, nb))
         active += nn * vn + ne * ve > bound + 1e-9
     if not active:
         return (vn, ve), 0
+    # A neighbour that closes in faster than the vehicle can back away soon has a barrier
+    # no velocity within the top speed keeps, and slowing down or retreating only lets it
+    # overrun the vehicle later: once its barrier binds, go across its course instead, and
+    # keep the others.
+    hopeless = [
+        p for p in planes
+        if p[0] * vn + p[1] * ve > p[2] + 1e-9
+        and p[0] * p[3].vel_ne_m_s[0] + p[1] * p[3].vel_ne_m_s[1] < -max_speed_m_s
+    ]  # fmt: skip
+    if hopeless:
+        worst = min(hopeless, key=lambda p: p[2])[3]
+        vn, ve = _escape_velocity(worst, pos_ne_m, (vn, ve), max_speed_m_s)
+        planes = [p for p in planes if all(p is not h for h in hopeless)]
     for _ in range(params.iterations):
         moved = False
-        for nn, ne, bound in planes:
+        for nn, ne, bound, _ in planes:
             excess = nn * vn + ne * ve - bound
             if excess > 1e-9:
                 vn, ve = vn - excess * nn, ve - excess * ne
@@ -120,3 +133,27 @@ def safe_velocity(
         if not moved:
             break
     return limit_speed(vn, ve, max_speed_m_s), active
+
+
+def _escape_velocity(
+    neighbour: Neighbour,
+    pos_ne_m: tuple[float, float],
+    desired_ne_m_s: tuple[float, float],
+    max_speed_m_s: float,
+) -> tuple[float, float]:
+    """Full speed across the course of a neighbour that closes in faster than the vehicle
+    can back away.
+
+    Backing away, which the projection would command, is the worst answer then: the
+    neighbour overruns the vehicle at the difference of their speeds. Going across its
+    course, to the side of it the vehicle already is (else the side the desired velocity
+    leans to, else its right), gains the most miss distance in the time left."""
+    vjn, vje = neighbour.vel_ne_m_s
+    speed = math.hypot(vjn, vje)
+    tn, te = -vje / speed, vjn / speed  # across its course, to its left
+    rel_n, rel_e = pos_ne_m[0] - neighbour.pos_ne_m[0], pos_ne_m[1] - neighbour.pos_ne_m[1]
+    side = tn * rel_n + te * rel_e
+    if abs(side) < 1e-3:
+        side = tn * desired_ne_m_s[0] + te * desired_ne_m_s[1]
+    sign = 1.0 if side > 1e-9 else -1.0
+    return sign * tn * max_speed_m_s, sign * te * max_speed_m_s

@@ -3,6 +3,8 @@
 import msgspec
 import pytest
 
+from flightsw.core.config import ObstacleConfig
+from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import FastSimOptions, run_fast
 from tests.conftest import SCENARIOS
@@ -159,3 +161,23 @@ def test_an_obstacle_overtaking_at_the_vehicles_top_speed_is_kept_clear_of():
         "cpsr", seed=2
     )
     assert_safe(run_fast(s).metrics, s)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_an_obstacle_too_fast_to_clear_in_full_gets_its_best_plan_flown(seed):
+    """paper_v3 at speed margin 1.0 (top speed = cruise = 2 m/s) meets a 6 m obstacle
+    head-on at 3 m/s, seen 25 m out: about 4.5 s to impact, and the apex would need 8.5 m
+    aside. No plan keeps the safety distance; the best one is flown, not replaced every tick
+    by another that starts a commit delay later (which kept every plan from starting while
+    the obstacle closed in, and the apex, backing away at its top speed, was overrun), and
+    the safety filter takes the apex across the obstacle's course: no contact."""
+    obstacle = ObstacleConfig(start_ne_m=[0.0, 175.5], velocity_ne_m_s=[0.0, -3.0], radius_m=6.0)
+    s = msgspec.structs.replace(
+        scenario("paper_v3").with_method("cpsr", seed=seed), obstacles=[obstacle]
+    )
+    s = apply_overrides(s, ["swarm.max_speed_m_s=2.0", "mission.goal_ne_m=[0.0, 150.0]"])
+    m = run_fast(s).metrics
+    assert m.completed
+    assert 1 <= m.plan_epochs <= 6
+    assert m.min_obstacle_clearance_m > 1.0
+    assert m.min_separation_m >= s.swarm.min_separation_m

@@ -31,17 +31,18 @@ def test_the_closing_speed_is_held_to_the_tighter_of_both_bounds(spare_m):
     assert v[0] == pytest.approx(0.0)
 
 
-def fly(obstacle_vel_ne_m_s, desired_ne_m_s, max_accel_m_s2, seconds=20.0, dt=0.05):
+def fly(obstacle_vel_ne_m_s, desired_ne_m_s, max_accel_m_s2, seconds=20.0, dt=0.05,
+        max_speed_m_s=MAX_SPEED_M_S, obstacle_ne_m=(0.0, 30.0)):  # fmt: skip
     """A vehicle that reaches the filter's velocity at ``MAX_ACCEL_M_S2`` at most, towards an
     obstacle 30 m ahead; the closest centre distance reached."""
     required = 3.0 + 2.5  # radius + separation + margin
     pos, vel = np.zeros(2), np.array(desired_ne_m_s, float)
-    obs = np.array([0.0, 30.0])
+    obs = np.array(obstacle_ne_m, float)
     obs_vel = np.array(obstacle_vel_ne_m_s, float)
     closest = math.inf
     for _ in range(int(seconds / dt)):
         nb = Neighbour(tuple(obs), tuple(obs_vel), required)
-        cmd, _ = safe_velocity(tuple(pos), desired_ne_m_s, [nb], MAX_SPEED_M_S, PARAMS,
+        cmd, _ = safe_velocity(tuple(pos), desired_ne_m_s, [nb], max_speed_m_s, PARAMS,
                                max_accel_m_s2)  # fmt: skip
         dv = np.array(cmd) - vel
         step = np.linalg.norm(dv)
@@ -66,3 +67,19 @@ def test_without_the_braking_bound_an_oncoming_obstacle_gets_into_the_margin():
     """The same flight with unlimited braking assumed (the first-order barrier alone): the
     vehicle cannot follow the velocity it is given and overshoots by metres."""
     assert fly((0.0, -2.0), (0.0, MAX_SPEED_M_S), max_accel_m_s2=math.inf) < -2.0
+
+
+def test_an_obstacle_faster_than_the_vehicle_is_escaped_across_its_course():
+    """At top speed 2 m/s, an obstacle 3 m/s head-on and 0.5 m off the vehicle's line: no
+    retreat outruns it, so once its barrier binds the filter goes across its course, to the
+    side the vehicle is on, at top speed."""
+    nb = Neighbour((0.5, 12.0), (0.0, -3.0), 5.5)
+    (vn, ve), active = safe_velocity((0.0, 0.0), (0.0, 2.0), [nb], 2.0, PARAMS, MAX_ACCEL_M_S2)
+    assert active == 1
+    assert vn == pytest.approx(-2.0) and ve == pytest.approx(0.0, abs=1e-9)
+    # In closed loop, seen from 20 m, dead ahead or 0.5 m off: the vehicle keeps the whole
+    # required distance (slowing down and backing away, it ended a metre inside it).
+    for north_m in (0.0, 0.5):
+        escaped = fly((0.0, -3.0), (0.0, 2.0), MAX_ACCEL_M_S2, max_speed_m_s=2.0,
+                      obstacle_ne_m=(north_m, 20.0))  # fmt: skip
+        assert escaped >= 0.0
