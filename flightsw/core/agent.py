@@ -831,7 +831,7 @@ def _safety_filter(
         (pn, pe, _), (vn, ve, _) = m.pos_ned_m, m.vel_ned_m_s
         pn, pe = pn + vn * dt, pe + ve * dt
         if abs(pn - on) < reach and abs(pe - oe) < reach:
-            neighbours.append(Neighbour((pn, pe), (vn, ve), keep_peer))
+            neighbours.append(Neighbour((pn, pe), (vn, ve), keep_peer, reciprocal=True))
     for track in confirmed:
         x = track.x.tolist()
         neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), track.radius_m + keep_peer))

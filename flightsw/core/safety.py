@@ -53,6 +53,8 @@ class Neighbour:
     vel_ne_m_s: tuple[float, float]
     required_m: float
     """Centre-to-centre distance to keep."""
+    reciprocal: bool = False
+    """A peer, which keeps the same barrier towards this vehicle (an obstacle does not)."""
 
 
 def commanded_velocity(
@@ -110,13 +112,14 @@ def safe_velocity(
         active += nn * vn + ne * ve > bound + 1e-9
     if not active:
         return (vn, ve), 0
-    # A neighbour that closes in faster than the vehicle can back away soon has a barrier
+    # An obstacle that closes in faster than the vehicle can back away soon has a barrier
     # no velocity within the top speed keeps, and slowing down or retreating only lets it
     # overrun the vehicle later: once its barrier binds, go across its course instead, and
-    # keep the others.
+    # keep the others. (A peer pushed above the top speed by a gust keeps its own barrier.)
     hopeless = [
         p for p in planes
-        if p[0] * vn + p[1] * ve > p[2] + 1e-9
+        if not p[3].reciprocal
+        and p[0] * vn + p[1] * ve > p[2] + 1e-9
         and p[0] * p[3].vel_ne_m_s[0] + p[1] * p[3].vel_ne_m_s[1] < -max_speed_m_s
     ]  # fmt: skip
     if hopeless:

@@ -83,3 +83,13 @@ def test_an_obstacle_faster_than_the_vehicle_is_escaped_across_its_course():
         escaped = fly((0.0, -3.0), (0.0, 2.0), MAX_ACCEL_M_S2, max_speed_m_s=2.0,
                       obstacle_ne_m=(north_m, 20.0))  # fmt: skip
         assert escaped >= 0.0
+
+
+def test_a_peer_faster_than_the_vehicle_is_not_escaped_across():
+    """A peer a gust pushed above the top speed keeps its own barrier towards this vehicle:
+    the projection holds the closing speed, with no dash across the peer's course (which
+    flew vehicles of a swarm into their other neighbours)."""
+    peer = Neighbour((0.5, 12.0), (0.0, -3.0), 5.5, reciprocal=True)
+    (vn, ve), active = safe_velocity((0.0, 0.0), (0.0, 2.0), [peer], 2.0, PARAMS, MAX_ACCEL_M_S2)
+    assert active == 1
+    assert abs(vn) < 0.5 and ve < 2.0
