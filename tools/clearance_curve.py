@@ -26,10 +26,9 @@ import time
 from pathlib import Path
 
 from benchlib import ROOT, write_report
-from sweep import at_margin, costs, fly_keyed, fmt, spread
+from sweep import add_sweep_arguments, at_margin, costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import Scenario
-from flightsw.overrides import add_set_argument
 from flightsw.scenario_file import load_scenario
 
 SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
@@ -65,14 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=5, help="seeds 1..N per setting")
     parser.add_argument("--sizes", default="3,8")
     parser.add_argument("--methods", default="cpsr,orca")
-    add_set_argument(parser, "change a scenario key in every flight; repeatable")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--json", type=Path, default=ROOT / "runs" / "clearance_curve.json")
-    parser.add_argument("--png", type=Path, default=ROOT / "runs" / "clearance_curve.png")
-    parser.add_argument(
-        "--store", type=Path, default=ROOT / "runs" / "clearance_curve.flights.jsonl",
-        help="flights done so far (JSON lines; delete it to fly everything again)",
-    )  # fmt: skip
+    add_sweep_arguments(parser, "clearance_curve")
     args = parser.parse_args(argv)
 
     margins = [float(x) for x in args.margins.split(",")]

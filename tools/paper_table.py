@@ -28,10 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from benchlib import ROOT, write_report
-from sweep import at_margin, cost_spreads, costs, fly_keyed, fmt, spread
+from sweep import add_sweep_arguments, at_margin, cost_spreads, costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import Scenario
-from flightsw.overrides import add_set_argument
 from flightsw.scenario_file import load_scenario
 
 PAPER_RATIO = {"CPSR": {3: 181.0 / 166.0, 8: 198.0 / 166.0}, "Unique": {3: 213.0 / 166.0}}
@@ -216,14 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--skip", default="", help="cases not to fly, e.g. 8-CPSR-TPS (comma-separated)"
     )
-    add_set_argument(parser, "change a scenario key in every flight; repeatable")
-    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
-    parser.add_argument("--json", type=Path, default=ROOT / "runs" / "paper_table.json")
-    parser.add_argument("--png", type=Path, default=ROOT / "runs" / "paper_table.png")
-    parser.add_argument(
-        "--store", type=Path, default=ROOT / "runs" / "paper_table.flights.jsonl",
-        help="flights done so far (JSON lines; delete it to fly everything again)",
-    )  # fmt: skip
+    add_sweep_arguments(parser, "paper_table")
     args = parser.parse_args(argv)
 
     seeds = list(range(1, args.seeds + 1))

@@ -11,6 +11,7 @@ same swarm, margin, conditions and seed); :func:`spread` sums a column up over s
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from collections.abc import Iterable
@@ -18,14 +19,32 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
+from benchlib import ROOT
 from rich.progress import MofNCompleteColumn, Progress
 
 from flightsw.core.config import Scenario
-from flightsw.overrides import apply_overrides
+from flightsw.overrides import add_set_argument, apply_overrides
 from sitl.fastsim import run_fast
 
 DROPPED = ("plan_latency_ms", "obstacle_events", "energy_model")
 """Metrics a sweep does not keep per flight (long lists, constant text)."""
+
+
+RUNS = ROOT / "runs"
+
+
+def add_sweep_arguments(parser: argparse.ArgumentParser, name: str, png: bool = True) -> None:
+    """The flags every sweep shares: ``--set`` for every flight, ``--workers``, and its
+    outputs under ``runs/``: ``NAME.json``, ``NAME.png``, the store ``NAME.flights.jsonl``."""
+    add_set_argument(parser, "change a scenario key in every flight; repeatable")
+    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
+    parser.add_argument("--json", type=Path, default=RUNS / f"{name}.json")
+    if png:
+        parser.add_argument("--png", type=Path, default=RUNS / f"{name}.png")
+    parser.add_argument(
+        "--store", type=Path, default=RUNS / f"{name}.flights.jsonl",
+        help="flights done so far (JSON lines; delete it to fly everything again)",
+    )  # fmt: skip
 
 
 def fly(scenario: Scenario) -> dict:
