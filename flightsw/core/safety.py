@@ -95,6 +95,7 @@ def safe_velocity(
     vn, ve = limit_speed(desired_ne_m_s[0], desired_ne_m_s[1], max_speed_m_s)
     braking = params.braking_fraction * max_accel_m_s2
     planes = []
+    outrun: list[tuple[float, Neighbour]] = []
     active = 0
     for nb in neighbours:
         dn, de = nb.pos_ne_m[0] - pos_ne_m[0], nb.pos_ne_m[1] - pos_ne_m[1]
@@ -107,28 +108,27 @@ def safe_velocity(
         closing = spare / params.time_constant_s
         if spare > 0.0:
             closing = min(closing, math.sqrt(2.0 * braking * spare))
-        bound = nn * nb.vel_ne_m_s[0] + ne * nb.vel_ne_m_s[1] + closing
-        planes.append((nn, ne, bound, nb))
-        active += nn * vn + ne * ve > bound + 1e-9
+        approach = nn * nb.vel_ne_m_s[0] + ne * nb.vel_ne_m_s[1]
+        bound = approach + closing
+        binding = nn * vn + ne * ve > bound + 1e-9
+        active += binding
+        # An obstacle that closes in faster than the vehicle can back away soon has a
+        # barrier no velocity within the top speed keeps, and slowing down or retreating
+        # only lets it overrun the vehicle later: once its barrier binds, the vehicle goes
+        # across its course instead. (A peer a gust pushed above the top speed keeps its
+        # own barrier towards this vehicle.)
+        if binding and not nb.reciprocal and approach < -max_speed_m_s:
+            outrun.append((bound, nb))
+        else:
+            planes.append((nn, ne, bound))
     if not active:
         return (vn, ve), 0
-    # An obstacle that closes in faster than the vehicle can back away soon has a barrier
-    # no velocity within the top speed keeps, and slowing down or retreating only lets it
-    # overrun the vehicle later: once its barrier binds, go across its course instead, and
-    # keep the others. (A peer pushed above the top speed by a gust keeps its own barrier.)
-    hopeless = [
-        p for p in planes
-        if not p[3].reciprocal
-        and p[0] * vn + p[1] * ve > p[2] + 1e-9
-        and p[0] * p[3].vel_ne_m_s[0] + p[1] * p[3].vel_ne_m_s[1] < -max_speed_m_s
-    ]  # fmt: skip
-    if hopeless:
-        worst = min(hopeless, key=lambda p: p[2])[3]
+    if outrun:
+        worst = min(outrun, key=lambda b: b[0])[1]
         vn, ve = _escape_velocity(worst, pos_ne_m, (vn, ve), max_speed_m_s)
-        planes = [p for p in planes if all(p is not h for h in hopeless)]
     for _ in range(params.iterations):
         moved = False
-        for nn, ne, bound, _ in planes:
+        for nn, ne, bound in planes:
             excess = nn * vn + ne * ve - bound
             if excess > 1e-9:
                 vn, ve = vn - excess * nn, ve - excess * ne
