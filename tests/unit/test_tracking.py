@@ -207,13 +207,13 @@ def test_an_observer_whose_own_estimate_drifted_does_not_seed_a_second_track():
 def test_a_return_goes_to_the_sharp_track_it_came_from_not_to_a_vague_one():
     state, t = fly([((30.0, 0.0), (0.0, 0.0))], 3.0, observers=((0.0, 0.0), (0.0, -8.0)))
     (sharp,) = confirmed_tracks(state, t, PARAMS)
-    # A false return 5 m away starts a tentative track (speed unknown: metres of gate).
+    # A false return 3.5 m away starts a tentative track (speed unknown: metres of gate).
     t1 = t + 0.1
-    state = ingest(state, [detection((0.0, 0.0), (30.0, 5.0), t1, seq=3000)], t1, PARAMS)
+    state = ingest(state, [detection((0.0, 0.0), (30.0, 3.5), t1, seq=3000)], t1, PARAMS)
     t2 = t1 + 0.8
-    # The obstacle's next return, 0.4 m off (noise), fits both gates; by d² alone the vague
-    # track is the nearer.
-    ret = detection((0.0, 0.0), (30.0, 0.4), t2, sender_id=1, seq=3001)
+    # The obstacle's next return, 0.8 m off (bearing noise, under 3 sigma), fits both
+    # gates; by d² alone the vague track is the nearer.
+    ret = detection((0.0, 0.0), (30.0, 0.8), t2, sender_id=1, seq=3001)
     after = ingest(state, [ret], t2 + PARAMS.reorder_lag_s, PARAMS)
     by_id = {tr.track_id: tr for tr in after.tracks}
     assert by_id[sharp.track_id].last_hit_s == pytest.approx(t2)
