@@ -182,7 +182,11 @@ def plot_bars(rows: list[dict], path: Path) -> None:
             x, mean - 1.0, 0.7, bottom=1.0, yerr=[mean - lo, hi - mean], capsize=3,
             color=[colours[r["row"]] for r in cells], edgecolor="k", linewidth=0.5,
         )  # fmt: skip
-        for xi, r in zip(x, cells, strict=True):
+        for xi, r, m, h in zip(x, cells, mean, hi, strict=True):
+            if not np.isnan(m):  # the value over its bar: a ratio of 1.000 has no bar to see
+                top = max(m, h) if not np.isnan(h) else m
+                ax.text(xi, top + 0.004, f"{m:.3f}", ha="center", va="bottom", fontsize=6,
+                        rotation=90)  # fmt: skip
             if r["paper_ratio"] is not None:
                 ax.plot([xi - 0.35, xi + 0.35], [r["paper_ratio"]] * 2, "k--", linewidth=1)
         ax.set_xticks(x, [r["case"] for r in cells], rotation=60, fontsize=7)
