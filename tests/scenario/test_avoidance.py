@@ -1,6 +1,7 @@
 """Avoidance in whole missions: one plan, no collisions, under loss and with a vehicle lost."""
 
 import msgspec
+import numpy as np
 import pytest
 
 from flightsw.core.config import ObstacleConfig
@@ -59,10 +60,15 @@ def test_the_others_still_avoid_when_the_proposer_is_lost():
 
 def test_an_obstacle_that_turns_mid_plan_triggers_a_new_plan():
     s = scenario("paper_v3")
-    # The plan is made by about 32 s; at 34 s the obstacle turns north at 3 m/s, into the
-    # path the swarm chose.
+    # The plan is made by about 32 s; at 34 s the obstacle turns at 3 m/s across the route,
+    # into the path the swarm chose: toward the side UAV1 has taken by 40 s on the obstacle
+    # that does not turn.
+    straight = run_fast(s).series
+    at = int(np.searchsorted(straight.t_s, 40.0))
+    side = np.sign(straight.pos_ned_m[at, 0, 0] - straight.obstacles_ne_m[at, 0, 0])
+    assert side != 0.0
     turning = msgspec.structs.replace(
-        s.obstacles[0], change_at_s=34.0, velocity_after_ne_m_s=[3.0, 0.0]
+        s.obstacles[0], change_at_s=34.0, velocity_after_ne_m_s=[3.0 * float(side), 0.0]
     )
     s = msgspec.structs.replace(s, obstacles=[turning])
     m = run_fast(s).metrics

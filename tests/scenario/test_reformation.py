@@ -42,8 +42,9 @@ def test_the_unique_baseline_really_waits_for_its_leader(name):
     assert m.min_separation_m >= s.swarm.min_separation_m
     assert m.leader_changes == 0
     assert (unique.series.leader_id[unique.series.t_s >= m.depart_time_s] == 1).all()
-    # The swarm waits for its leader: it arrives later than with re-formation ...
-    assert m.mission_time_s > cpsr.mission_time_s + 2.0
+    # The swarm waits for its leader: it arrives later than with re-formation (paper_v3:
+    # 1.8 s) ...
+    assert m.mission_time_s > cpsr.mission_time_s + 1.0
     # ... and after the plan, while the leader makes its way back to the route line, no
     # follower runs further ahead of its slot relative to the leader than the plan left it
     # (the swarm's plan may leave one up to a grid cell off), but for the overshoot of a
@@ -54,7 +55,7 @@ def test_the_unique_baseline_really_waits_for_its_leader(name):
     assert after_plan.sum() > 100
     ahead = _followers_ahead_m(unique, mission)[after_plan]
     assert ahead.max() <= max(ahead[0].max(), 0.0) + CATCH_UP_OVERSHOOT_M
-    assert ahead.max() <= cell_size_m(s.swarm.min_separation_m) + 0.1
+    assert ahead.max() <= cell_size_m(s.swarm.min_separation_m, s.method.cell_margin_m) + 0.1
 
 
 def at_top_speed(s):
@@ -100,7 +101,7 @@ def yielding_planner(request, params, clock=None):
     so that UAV1 ends outboard of UAV2, abreast of it: the paper's picture of a leader slowed
     down by its swerve while UAV2 keeps going. Every other vehicle keeps its GA rule."""
     plan = make_plan(request, params, clock)
-    cell = cell_size_m(request.min_separation_m)
+    cell = cell_size_m(request.min_separation_m, request.cell_margin_m)
     frame = GridFrame(np.asarray(request.reference_ne_m, dtype=float), request.heading_rad,
                       cell, cell / request.cruise_speed_m_s, request.t0_s)  # fmt: skip
     problem = build_problem(
@@ -144,7 +145,12 @@ def yielding_planner(request, params, clock=None):
 @pytest.mark.slow
 def test_a_leader_left_behind_by_its_swerve_hands_over_to_uav2(monkeypatch):
     monkeypatch.setattr(sitl.fastsim, "make_plan", yielding_planner)
-    s = scenario("paper_v3")
+    # The yielding moves are laid out on the grid of 4.2 m cells (1 m tracking margin); on the
+    # default 3.5 m cells the same moves leave UAV1 too little behind to lose the apex.
+    base = scenario("paper_v3")
+    s = msgspec.structs.replace(
+        base, method=msgspec.structs.replace(base.method, cell_margin_m=1.0)
+    )
     result = run_fast(s)
     m, series = result.metrics, result.series
     assert m.completed and m.collisions == 0
