@@ -48,7 +48,7 @@ SETTINGS: dict[str, list[dict[str, float]]] = {
         {"orca_margin_m": 3.5, "orca_time_horizon_s": 10.0},
     ],
 }
-"""Per method, its safety settings from the boldest to the most careful; the second cpsr and
+"""Per method, its safety settings from the boldest to the most careful; the third cpsr and
 the second orca setting are the shipped defaults."""
 SETTINGS["unique"] = SETTINGS["cpsr"]
 

@@ -72,10 +72,8 @@ the tests), two drones come no closer than ``cell/√2`` mid-step (a diagonal mo
 on the corner), so the cell is
 ``√2 · (min_separation_m + tracking margin)``: any two conflict-free rules keep
 ``min_separation_m`` throughout, with room for the vehicles' tracking error
-(``cell_size_m``'s default 1 m; flights use ``method.cell_margin_m``, 0.5 m by default: a
-multicopter turning a corner of its plan lags by up to about 1 m at 2 m/s², but two
-neighbours seldom lag toward each other at once, and the safety filter holds the
-separation; closest pair 2.1 m in field flights).
+(1 m by default, ``method.cell_margin_m`` in flight; a multicopter turning a corner of its
+plan lags by about that at 2 m/s²).
 
 Everything here is pure and vectorised over a population of candidates.
 """

@@ -151,15 +151,15 @@ class MethodConfig(_Section):
     # `lambda` is a Python keyword: the field is lambda_ in code, `lambda` in the file.
     lambda_: Annotated[float, Meta(ge=0.0)] = msgspec.field(default=0.0, name="lambda")
     seed: Annotated[int, Meta(ge=0)] = 1
-    cell_margin_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.5
+    cell_margin_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 1.0
     """cpsr, unique: the avoidance grid's cell is √2 (``swarm.min_separation_m`` + this), the
-    room left for a vehicle tracking its waypoints off. 0.5 m: at 1 m the swarm passed the
-    obstacle 1 m wider and no safer (mission time against clearance,
-    ``tools/clearance_curve.py``; closest pair 2.1 m in field conditions at 0.5 m)."""
-    danger_k_sigma: Annotated[float, Meta(ge=0.0, le=10.0)] = 1.0
+    room left for a vehicle tracking its waypoints off. 0.5 m (with ``danger_k_sigma`` 1) is
+    faster where the top speed is the cruise speed and kept every separation there, but at
+    top speed twice cruise in field conditions it passed obstacles inside the separation
+    (README, "Benchmarks")."""
+    danger_k_sigma: Annotated[float, Meta(ge=0.0, le=10.0)] = 2.0
     """cpsr, unique: the danger zone reaches this many standard deviations of the track's
-    position error beyond the obstacle's radius and the separation (chosen with
-    ``cell_margin_m``)."""
+    position error beyond the obstacle's radius and the separation."""
     orca_margin_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.25
     """orca: added to half the separation for each vehicle's radius and to an obstacle's."""
     orca_time_horizon_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 5.0

@@ -42,9 +42,8 @@ def test_the_unique_baseline_really_waits_for_its_leader(name):
     assert m.min_separation_m >= s.swarm.min_separation_m
     assert m.leader_changes == 0
     assert (unique.series.leader_id[unique.series.t_s >= m.depart_time_s] == 1).all()
-    # The swarm waits for its leader: it arrives later than with re-formation (paper_v3:
-    # 1.8 s) ...
-    assert m.mission_time_s > cpsr.mission_time_s + 1.0
+    # The swarm waits for its leader: it arrives later than with re-formation ...
+    assert m.mission_time_s > cpsr.mission_time_s + 2.0
     # ... and after the plan, while the leader makes its way back to the route line, no
     # follower runs further ahead of its slot relative to the leader than the plan left it
     # (the swarm's plan may leave one up to a grid cell off), but for the overshoot of a
@@ -145,8 +144,8 @@ def yielding_planner(request, params, clock=None):
 @pytest.mark.slow
 def test_a_leader_left_behind_by_its_swerve_hands_over_to_uav2(monkeypatch):
     monkeypatch.setattr(sitl.fastsim, "make_plan", yielding_planner)
-    # The yielding moves are laid out on the grid of 4.2 m cells (1 m tracking margin); on the
-    # default 3.5 m cells the same moves leave UAV1 too little behind to lose the apex.
+    # The yielding moves are laid out on the grid of 4.2 m cells (1 m tracking margin); on
+    # 3.5 m cells the same moves leave UAV1 too little behind to lose the apex.
     base = scenario("paper_v3")
     s = msgspec.structs.replace(
         base, method=msgspec.structs.replace(base.method, cell_margin_m=1.0)
