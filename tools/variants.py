@@ -26,16 +26,15 @@ import argparse
 import math
 import sys
 import time
-from pathlib import Path
 
 import msgspec
 import numpy as np
 from benchlib import ROOT, write_report
-from sweep import cost_spreads, costs, fly_keyed, fmt, spread
+from sweep import add_sweep_arguments, cost_spreads, costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import ObstacleConfig, Scenario
 from flightsw.core.formation import formation_slots_fr_m
-from flightsw.overrides import add_set_argument, apply_overrides
+from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
 
 SIZES = (3, 5, 8, 12, 16)
@@ -168,13 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--margin", type=float, default=None, help="speed margin (max speed / cruise)"
     )
-    add_set_argument(parser, "change a scenario key in every flight; repeatable")
-    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
-    parser.add_argument("--json", type=Path, default=ROOT / "runs" / "variants.json")
-    parser.add_argument(
-        "--store", type=Path, default=None,
-        help="keep flights here as they finish (JSON lines) and fly only the missing ones",
-    )  # fmt: skip
+    add_sweep_arguments(parser, "variants", png=False)
+    parser.set_defaults(store=None)  # kept only when asked for (--store FILE)
     args = parser.parse_args(argv)
 
     made = make_variants(args.variants, args.seed, args.route_m)
