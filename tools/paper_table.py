@@ -185,8 +185,10 @@ def plot_bars(rows: list[dict], path: Path) -> None:
         for xi, r, m, h in zip(x, cells, mean, hi, strict=True):
             if not np.isnan(m):  # the value over its bar: a ratio of 1.000 has no bar to see
                 top = max(m, h) if not np.isnan(h) else m
-                ax.text(xi, top + 0.004, f"{m:.3f}", ha="center", va="bottom", fontsize=6,
-                        rotation=90)  # fmt: skip
+                # Time alone would hide a flight that bought it with a collision.
+                hit = f", {r['collisions']} coll" if r["collisions"] else ""
+                ax.text(xi, top + 0.004, f"{m:.3f}{hit}", ha="center", va="bottom", fontsize=6,
+                        rotation=90, color="firebrick" if hit else "k")  # fmt: skip
             if r["paper_ratio"] is not None:
                 ax.plot([xi - 0.35, xi + 0.35], [r["paper_ratio"]] * 2, "k--", linewidth=1)
         ax.set_xticks(x, [r["case"] for r in cells], rotation=60, fontsize=7)
@@ -196,7 +198,8 @@ def plot_bars(rows: list[dict], path: Path) -> None:
     for ax in axes[:, 0]:
         ax.set_ylabel("mission time / no obstacle")
     fig.suptitle(
-        "Time for mission completion\nbars: mean over seeds, whiskers p10–p90; dashed: the paper",
+        "Time for mission completion\nbars: mean over seeds, whiskers p10–p90; dashed: the paper"
+        "\nred: collisions over the seeds",
         fontsize=9,
     )
     path.parent.mkdir(parents=True, exist_ok=True)
