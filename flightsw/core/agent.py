@@ -501,9 +501,9 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     )
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
     planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
-    # A plan the live track shows unsafe stays in force until the next epoch's plan comes
-    # (it is asked for below): flying on beats dropping to the slot, and the safety filter
-    # guards the gap.
+    # A plan the live track shows unsafe is flown on until the next epoch's plan (asked for
+    # below) starts: flying on beats dropping to the slot, and the safety filter guards the
+    # gap.
     unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, confirmed, t)
 
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
@@ -534,7 +534,9 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
 
     slot, registration = state.slot, state.registration
     if mission.reassign and Phase.AVOID in (phase, state.phase) and go_time is not None:
-        registration = _register(state, planning.adopted, registration, live, go_time + lag, t)
+        registration = _register(
+            state, planning.flown(t) or planning.adopted, registration, live, go_time + lag, t
+        )
         own = registration.slot_of(state.vehicle_id) if registration is not None else None
         slot = own if own is not None else slot
     elif mission.reassign and phase in (Phase.CRUISE, Phase.REFORM) and go_time is not None:
@@ -580,8 +582,9 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     target_ne, target_vel_ne = slot_ne, ref_vel_ne
     if phase is Phase.REFORM and giving_way:
         target_ne = _lane_return_target(mission, own_ne, slot_ne, ref_vel_ne)
-    if phase is Phase.AVOID and planning.adopted is not None:
-        on_plan = plan_setpoint(planning.adopted, state.vehicle_id, t)
+    flown = planning.flown(t)
+    if phase is Phase.AVOID and flown is not None:
+        on_plan = plan_setpoint(flown, state.vehicle_id, t)
         if on_plan is not None:
             target_ne, target_vel_ne = on_plan
 

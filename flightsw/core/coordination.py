@@ -36,6 +36,10 @@ class PlanningState:
     last_broadcast_s: float = -1e9
     relayed: tuple[int, int] | None = None
     """(epoch, proposer) of the last plan of another vehicle we passed on."""
+    superseded: PlanMsg | None = None
+    """The plan that was being flown when ``adopted`` replaced it before its start: it is
+    flown on until then (dropping to the formation slot for the commit delay would steer
+    straight at the obstacle the plans go around)."""
 
     @property
     def latest_epoch(self) -> int:
@@ -48,8 +52,19 @@ class PlanningState:
         """An adopted plan not yet finished (it may not have started)."""
         return self.adopted is not None and t_s < plan_end_s(self.adopted)
 
+    def flown(self, t_s: float) -> PlanMsg | None:
+        """The plan being flown at ``t_s``: the adopted one once started, until then the
+        one it superseded, while that is in force."""
+        plan = self.adopted
+        if plan is not None and t_s >= plan.t0_s:
+            return plan if t_s < plan_end_s(plan) else None
+        old = self.superseded
+        if old is not None and old.t0_s <= t_s < plan_end_s(old):
+            return old
+        return None
+
     def executing(self, t_s: float) -> bool:
-        return self.in_force(t_s) and t_s >= self.adopted.t0_s  # type: ignore[union-attr]
+        return self.flown(t_s) is not None
 
 
 def absorb(state: PlanningState, plans: Iterable[PlanMsg]) -> PlanningState:
@@ -76,7 +91,8 @@ def choose(state: PlanningState, t_s: float) -> PlanningState:
             return state
         if best.epoch == current.epoch and t_s >= current.t0_s:
             return state
-    return replace(state, adopted=best)
+    flying = state.flown(t_s)
+    return replace(state, adopted=best, superseded=flying if t_s < best.t0_s else None)
 
 
 def may_request(state: PlanningState, t_s: float) -> bool:

@@ -76,6 +76,9 @@ class TrackerParams:
     is unknown), and eight observers' false returns together fill it five times a second
     often enough to confirm phantoms in a long flight; one observer's rarely do."""
     stale_s: float = 2.0
+    coasting_s: float = 0.3
+    """A track this long without a return is coasting (three scans of a 10 Hz sensor: one
+    dropout does not make it so); of two tracks of one obstacle, a coasting one goes."""
     reorder_lag_s: float = 0.25
     max_tracks: int = 64
     paper_window_s: float = 1.0
@@ -380,8 +383,19 @@ def _merge_duplicates(tracks: list[Track], now: list[Track], params: TrackerPara
     Several observers may each start a track on a new obstacle in the same instant, and a
     chance outlier may seed one beside a true track. Tracks are compared by the Mahalanobis
     distance of their predicted states (position and velocity, so two obstacles crossing
-    each other stay two) under their summed covariances; the one with fewer hits (then the
-    younger) goes. ``now`` holds the same tracks predicted to the instant of the scan.
+    each other stay two) under their summed covariances.
+
+    Two confirmed tracks whose centres are closer than the larger one's radius are one
+    obstacle too, whatever their velocities: solid obstacles at the swarm's altitude cannot
+    overlap that far (two that pass each other are at least the sum of their radii apart).
+    An observer whose own position is off by more than its returns' gate can feed such a
+    ghost beside the true track, with a wrong velocity that carries it across the swarm's
+    plans until it goes stale.
+
+    Of a pair, a confirmed track beats a tentative one, one still getting returns beats one
+    coasting (none for :attr:`TrackerParams.coasting_s`: the true track of an obstacle that
+    turned out of its gate is the new one), then more hits, then the older. ``now`` holds
+    the same tracks predicted to the instant of the scan.
     """
     if len(tracks) < 2:
         return tuple(tracks)
@@ -392,10 +406,18 @@ def _merge_duplicates(tracks: list[Track], now: list[Track], params: TrackerPara
     y = x[:, None, :] - x[None, :, :]
     S = P[:, None, :, :] + P[None, :, :, :]
     d2 = np.einsum("ijd,ijd->ij", y, np.linalg.solve(S, y[..., None])[..., 0])
-    order = sorted(range(len(tracks)), key=lambda i: (-tracks[i].hits, tracks[i].track_id))
+    radii_m = np.array([tr.radius_m for tr in now])
+    confirmed = np.array([tr.confirmed for tr in now])
+    coasting = [tr.t_s - tr.last_hit_s > params.coasting_s for tr in now]
+    overlap = np.linalg.norm(y[..., :2], axis=2) < np.maximum.outer(radii_m, radii_m)
+    same = (d2 <= params.state_gate_chi2) | (overlap & np.outer(confirmed, confirmed))
+    order = sorted(
+        range(len(tracks)),
+        key=lambda i: (not now[i].confirmed, coasting[i], -now[i].hits, now[i].track_id),
+    )
     kept: list[int] = []
     for i in order:
-        if not any(d2[i, k] <= params.state_gate_chi2 for k in kept):
+        if not any(same[i, k] for k in kept):
             kept.append(i)
     return tuple(tracks[i] for i in sorted(kept))
 

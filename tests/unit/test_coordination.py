@@ -6,10 +6,11 @@ from flightsw.core.coordination import PlanningState, absorb, choose, may_reques
 from flightsw.core.messages import PlanMsg
 
 
-def plan(epoch=1, score=10.0, proposer=1, t0=5.0):
+def plan(epoch=1, score=10.0, proposer=1, t0=5.0, steps=1):
+    lanes = tuple(tuple((float(k), e) for k in range(steps + 1)) for e in (0.0, 5.0))
     return PlanMsg(
         sender_id=proposer, proposer_id=proposer, epoch=epoch, score=score, t0_s=t0, step_s=1.0,
-        vehicle_ids=(1, 2), waypoints_ne_m=(((0.0, 0.0), (1.0, 0.0)), ((0.0, 5.0), (1.0, 5.0))),
+        vehicle_ids=(1, 2), waypoints_ne_m=lanes,
         obstacle_ne_m=(10.0, 0.0), obstacle_vel_ne_m_s=(0.0, 0.0), obstacle_radius_m=1.0,
     )  # fmt: skip
 
@@ -43,6 +44,23 @@ def test_no_switch_within_an_epoch_once_the_plan_has_started():
     after = adopt([plan(score=5.0, proposer=2, t0=5.0)], t=5.1, state=s)
     assert before.adopted.proposer_id == 2
     assert after.adopted.proposer_id == 1
+
+
+def test_a_started_plan_is_flown_until_the_one_replacing_it_starts():
+    first = plan(epoch=1, t0=5.0, steps=10)
+    s = adopt([first], t=4.0)
+    assert s.flown(4.0) is None and s.flown(6.0) == first
+    second = plan(epoch=2, proposer=2, t0=7.0, steps=10)
+    s = adopt([second], t=6.0, state=s)
+    assert s.adopted == second
+    assert s.flown(6.5) == first and s.executing(6.5)
+    assert s.flown(7.0) == second
+    # A plan replaced before it started is not flown.
+    s = adopt([plan(epoch=3, proposer=1, t0=8.0, steps=10)], t=6.5, state=adopt([first], t=4.0))
+    s = adopt([plan(epoch=4, proposer=2, t0=9.0, steps=10)], t=7.0, state=s)
+    assert s.flown(7.5) == first, "the plan last flown is kept through two replacements"
+    s = adopt([plan(epoch=2, t0=5.5)], t=5.2, state=adopt([plan(epoch=1, t0=6.0)], t=5.0))
+    assert s.flown(5.3) is None
 
 
 def test_relayed_copies_are_the_same_candidate():

@@ -1,6 +1,7 @@
 """The obstacle tracker: invariants, recovery, gating, association."""
 
 import math
+from dataclasses import replace
 
 import msgspec
 import numpy as np
@@ -130,9 +131,10 @@ def test_out_of_order_within_the_lag_is_reordered():
 
 
 def test_two_crossing_obstacles_keep_their_identities():
-    # A goes north-east, B goes south-east; they cross at (0, 30) at t = 10 s.
+    # A goes north-east, B goes south-east; at t = 10 s they pass 5 m apart (centre to
+    # centre: 1 m between the edges of two 2 m obstacles).
     a = ((-20.0, 10.0), (2.0, 2.0))
-    b = ((20.0, 10.0), (-2.0, 2.0))
+    b = ((20.0, 15.0), (-2.0, 2.0))
     observers = ((-40.0, 30.0), (0.0, 0.0))
     state, t = fly([a, b], 3.0, observers=observers)
     ids = {}
@@ -145,6 +147,27 @@ def test_two_crossing_obstacles_keep_their_identities():
     for name, (pos0, vel) in (("a", a), ("b", b)):
         truth = np.array([pos0[0] + vel[0] * t, pos0[1] + vel[1] * t])
         assert np.linalg.norm(tracks[ids[name]].x[:2] - truth) < 0.5
+
+
+def test_a_confirmed_track_inside_another_ones_disk_is_merged_into_it():
+    # A ghost: confirmed on returns 1 m off the true obstacle, with a velocity so different
+    # that the state test alone would keep it; solid obstacles cannot overlap like that.
+    true = ((30.0, 0.0), (-1.0, 0.0))
+    ghost = ((27.8, -3.0), (0.0, 1.0))  # at t = 3 s: 0.8 m from the true obstacle
+    state, t = fly([true], 3.0)
+    ghost_state, _ = fly([ghost], 1.0, t0=2.0)
+    (ghost_track,) = ghost_state.tracks
+    assert ghost_track.confirmed
+    both = TrackerState(
+        tracks=(*state.tracks, replace(ghost_track, track_id=99)),
+        next_id=100,
+        processed_until_s=state.processed_until_s,
+    )
+    t_next = t + 1 / RATE
+    pos = (true[0][0] + true[1][0] * t_next, true[0][1] + true[1][1] * t_next)
+    after = ingest(both, [detection((0.0, 0.0), pos, t_next, seq=9999)], t_next + 1.0, PARAMS)
+    (kept,) = confirmed_tracks(after, t_next + 1.0, PARAMS)
+    assert kept.track_id == state.tracks[0].track_id
 
 
 def test_several_observers_share_one_track_and_noise_is_filtered():
