@@ -96,10 +96,26 @@ def make_variants(n: int, seed: int, route_m: float) -> list[tuple[Scenario, dic
     return [make_variant(base, i, rng, route_m) for i in range(n)]
 
 
-def summarise(variants: list[dict]) -> dict:
+def reaction_s(scenario: Scenario) -> float:
+    """The shortest time in which a vehicle at rest across the obstacle's path can move
+    the safety distance sideways at its acceleration limit: an obstacle that reaches it
+    sooner after it is first seen cannot be avoided by any method."""
+    swarm = scenario.swarm
+    return math.sqrt(2.0 * swarm.min_separation_m / swarm.max_accel_m_s2)
+
+
+def seen_late(run: dict, reaction: float) -> bool:
+    """Was the obstacle's safety distance breached less than ``reaction`` seconds after the
+    first detection (or before any)? Then the sensors, not the method, let it through."""
+    breach, seen = run["first_obstacle_violation_s"], run["first_detection_s"]
+    return breach is not None and (seen is None or breach - seen < reaction)
+
+
+def summarise(variants: list[dict], reaction: float) -> dict:
     out = {}
     for method in METHODS:
         runs = [v[method] for v in variants]
+        late = [seen_late(r, reaction) for r in runs]
 
         def col(name: str, worst: str = "max", runs=runs) -> dict:
             return spread((r[name] for r in runs), worst)
@@ -112,6 +128,10 @@ def summarise(variants: list[dict]) -> dict:
             **cost_spreads(runs),
             "collisions": sum(r["collisions"] for r in runs),
             "missions_with_collision": sum(r["collisions"] > 0 for r in runs),
+            "missions_seen_late": sum(late),
+            "collisions_seen_in_time": sum(
+                r["collisions"] for r, x in zip(runs, late, strict=True) if not x
+            ),
             "safety_interventions": sum(r["safety_interventions"] for r in runs),
             "min_separation_m": col("min_separation_m", "min"),
             "min_obstacle_clearance_m": col("min_obstacle_clearance_m", "min"),
@@ -126,10 +146,11 @@ def spread_median(values) -> float | None:
     return float(np.median(known)) if known else None
 
 
-def print_summary(summary: dict, n: int) -> None:
+def print_summary(summary: dict, n: int, reaction: float) -> None:
     head = (
         f"{'method':<7} {'done':>7} {'mean×':>6} {'med':>6} {'p10':>6} {'p90':>6} {'worst':>6} "
         f"{'lost s':>6} {'+path%':>6} {'peak':>5} {'>cruise':>7} {'energy×':>7} {'coll':>4} "
+        f"{'late':>4} {'coll*':>5} "
         f"{'safety':>6} {'sep min':>7} {'clr min':>7} {'clr p10':>7} {'hand':>4}"
     )
     print(head)
@@ -144,6 +165,7 @@ def print_summary(summary: dict, n: int) -> None:
             f"{fmt(s['peak_speed_m_s']['mean'], '.2f'):>5} "
             f"{fmt(s['time_above_cruise_s']['mean'], '.1f'):>7} "
             f"{fmt(s['energy_ratio']['mean']):>7} {s['collisions']:>4} "
+            f"{s['missions_seen_late']:>4} {s['collisions_seen_in_time']:>5} "
             f"{s['safety_interventions']:>6} {fmt(s['min_separation_m']['worst'], '.2f'):>7} "
             f"{fmt(s['min_obstacle_clearance_m']['worst'], '.2f'):>7} "
             f"{fmt(s['min_obstacle_clearance_m']['p10'], '.2f'):>7} {s['handovers']:>4}"
@@ -153,7 +175,10 @@ def print_summary(summary: dict, n: int) -> None:
         "that completed; mean, median, p10, p90, worst); lost s: time lost at the goal; "
         "+path%: extra path over the no-obstacle flight; peak: peak speed (m/s, mean); "
         ">cruise: time per drone above cruise (s); energy×: energy / no-obstacle energy; "
-        "coll: collision onsets summed; safety: safety-filter interventions; sep min / clr "
+        "coll: collision onsets summed; late: missions whose obstacle breached the safety "
+        "distance sooner after its first detection than a vehicle can sidestep it "
+        f"({reaction:.2f} s at the acceleration limit); coll*: collision onsets in the other "
+        "missions; safety: safety-filter interventions; sep min / clr "
         "min: the worst over all missions (m), clr p10: the 10th percentile of the per-"
         "mission obstacle clearance; hand: missions in which the apex changed hands."
     )
@@ -195,8 +220,9 @@ def main(argv: list[str] | None = None) -> int:
             flown = results[f"{tag}/{i}/{method}"]
             row[method] = {**flown, **costs(flown, free)}
         variants.append(row)
-    summary = summarise(variants)
-    print_summary(summary, len(variants))
+    reaction = reaction_s(apply_overrides(made[0][0], overrides))
+    summary = summarise(variants, reaction)
+    print_summary(summary, len(variants), reaction)
     by_size = {}
     for size in SIZES:
         rows = [v for v in variants if v["drones"] == size]
@@ -211,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     report = {
         "seed": args.seed, "route_m": args.route_m, "workers": args.workers, "wall_s": wall,
-        "overrides": overrides, "summary": summary, "by_size": by_size, "variants": variants,
+        "overrides": overrides, "reaction_s": reaction, "summary": summary, "by_size": by_size,
+        "variants": variants,
     }  # fmt: skip
     write_report(args.json, report)
     return 0

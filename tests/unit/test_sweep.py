@@ -49,3 +49,19 @@ def test_spread_reports_mean_percentiles_and_the_worst_of_the_known_values():
     assert s["n"] == 3 and s["mean"] == pytest.approx(2.0) and s["worst"] == 3.0
     assert sweep.spread([1.0, 3.0], worst="min")["worst"] == 1.0
     assert sweep.spread([None])["mean"] is None
+
+
+def test_variants_tell_an_obstacle_seen_too_late_from_one_the_method_let_through():
+    variants = importlib.import_module("variants")
+    scenario = variants.make_variants(1, 2024, 140.0)[0][0]
+    reaction = variants.reaction_s(scenario)
+    assert reaction == pytest.approx((2 * 2.0 / 2.0) ** 0.5)  # 2 m at 2 m/s²
+
+    def run(seen, breach):
+        return {"first_detection_s": seen, "first_obstacle_violation_s": breach}
+
+    assert not variants.seen_late(run(30.0, None), reaction)  # never breached
+    assert not variants.seen_late(run(30.0, 30.0 + reaction + 0.1), reaction)
+    assert variants.seen_late(run(30.0, 30.0 + reaction - 0.1), reaction)
+    assert variants.seen_late(run(30.0, 29.9), reaction)  # breached before it was seen
+    assert variants.seen_late(run(None, 29.9), reaction)
