@@ -146,6 +146,8 @@ class Mission:
     def from_scenario(cls, scenario: Scenario) -> Mission:
         m = scenario.mission
         start, goal = np.asarray(m.start_ne_m, float), np.asarray(m.goal_ne_m, float)
+        # Two vehicles' position errors, differenced along the line between them.
+        relative_sigma_m = math.sqrt(2.0) * scenario.swarm.position_sigma_m
         return cls(
             size=scenario.swarm.size,
             slots_fr_m=formation_slots_fr_m(scenario.swarm),
@@ -170,9 +172,8 @@ class Mission:
             else None,
             threat=ThreatParams(k_sigma=scenario.method.danger_k_sigma),
             safety=SafetyParams(
-                margin_m=max(
-                    SafetyParams.margin_m, 2.0 * math.sqrt(2.0) * scenario.swarm.position_sigma_m
-                )
+                margin_m=max(SafetyParams.margin_m, 2.0 * relative_sigma_m),
+                off_plan_margin_m=max(SafetyParams.margin_m, 3.0 * relative_sigma_m),
             ),
             cell_margin_m=scenario.method.cell_margin_m,
             tracker=TrackerParams(
@@ -603,8 +604,9 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
             mission.min_separation_m, mission.max_speed_m_s, mission.orca,
         )  # fmt: skip
     target_ne, target_vel_ne, safety_active = _safety_filter(
-        state, own_ne, target_ne, target_vel_ne, live, confirmed, t
-    )
+        state, own_ne, target_ne, target_vel_ne, live, confirmed, t,
+        on_plan=phase is Phase.AVOID and flown is not None,
+    )  # fmt: skip
     interventions = state.safety_interventions + (safety_active and not state.safety_active)
     down_m = -mission.altitude_m
     setpoint = Setpoint(
@@ -817,12 +819,15 @@ def _safety_filter(
     live: Mapping[int, StateMsg],
     confirmed: list[Track],
     t: float,
+    on_plan: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Pass the setpoint through the safety filter against live peers, peers gone silent
-    (where they stop) and the confirmed tracks (predicted to ``t``)."""
+    (where they stop) and the confirmed tracks (predicted to ``t``). ``on_plan``: an
+    avoidance plan is being flown (its grid spaces the vehicles; see ``SafetyParams``)."""
     mission = state.mission
     params = mission.safety
-    keep_peer = mission.min_separation_m + params.margin_m
+    margin = params.margin_m if on_plan else params.off_plan_margin_m
+    keep_peer = mission.min_separation_m + margin
     # A peer farther than this cannot make its barrier active: even closing at twice the top
     # speed it keeps more than T seconds of spare distance. Leave it out (large swarms have
     # many).

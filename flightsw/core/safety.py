@@ -36,6 +36,11 @@ from dataclasses import dataclass
 class SafetyParams:
     margin_m: float = 0.5
     """Added to every required separation: room for tracking and estimation error."""
+    off_plan_margin_m: float = 0.5
+    """The margin to peers when no avoidance plan is being flown (re-formation, cruise).
+    In a plan the grid keeps vehicles a cell/√2 apart and the filter need only cover the
+    tracking error within that; off the grid (vehicles re-forming cross each other's paths)
+    the filter alone separates them, so it may keep more."""
     time_constant_s: float = 1.0
     """T: how fast a gap may close towards its limit."""
     braking_fraction: float = 0.5

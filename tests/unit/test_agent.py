@@ -174,3 +174,32 @@ def test_at_top_speed_cruise_the_reference_gives_way_to_a_vehicle_left_behind(mi
     state, inputs = _reforming(mission, 10.0)
     new, out = step(state, inputs)
     assert new.lag_s == 0.0
+
+
+def test_off_the_plan_grid_the_safety_filter_keeps_three_sigma_of_position_error():
+    """With 0.3 m position error per vehicle, the filter keeps 2 σ of the two vehicles'
+    difference beyond the separation while a plan's grid spaces them, 3 σ otherwise: a
+    vehicle closing on a hovering peer 3.2 m ahead is held back harder off the plan."""
+    from flightsw.core.agent import _safety_filter
+    from flightsw.overrides import apply_overrides
+
+    scenario = load_scenario(SCENARIOS / "demo_v3.toml")
+    mission = Mission.from_scenario(apply_overrides(scenario, ["swarm.position_sigma_m=0.3"]))
+    relative = math.sqrt(2.0) * 0.3
+    assert mission.safety.margin_m == pytest.approx(2 * relative)
+    assert mission.safety.off_plan_margin_m == pytest.approx(3 * relative)
+    u = mission.route.direction_ne
+    peer = StateMsg(
+        sender_id=2, t_s=10.0, pos_ned_m=(3.2 * u[0], 3.2 * u[1], -10.0),
+        vel_ned_m_s=(0.0, 0.0, 0.0), phase="reform", slot=1, ready=False, go_time_s=0.0,
+    )  # fmt: skip
+    state = initial_state(mission, 1)
+    toward = {}
+    for on_plan in (True, False):
+        _, vel, active = _safety_filter(
+            state, (0.0, 0.0), 10.0 * u, 2.0 * u, {2: peer}, [], 10.0, on_plan=on_plan
+        )
+        assert active
+        toward[on_plan] = float(vel @ u)
+    assert toward[False] < toward[True]
+    assert toward[False] <= 0.0  # 3.2 m is inside 2 m + 3 σ: it backs off
