@@ -203,8 +203,10 @@ def main(argv: list[str] | None = None) -> int:
         overrides.insert(0, f"swarm.max_speed_m_s={speed!r}")
     tag = f"{args.seed}/{args.route_m:g}/{'|'.join(overrides)}"
     flights = {}
+    reaction = math.inf
     for i, (scenario, _) in enumerate(made):
         scenario = apply_overrides(scenario, overrides)
+        reaction = min(reaction, reaction_s(scenario))
         flights[f"{tag}/{i}/none"] = scenario.without_obstacles().with_method("cpsr")
         for m in METHODS:
             flights[f"{tag}/{i}/{m}"] = scenario.with_method(m)
@@ -220,7 +222,6 @@ def main(argv: list[str] | None = None) -> int:
             flown = results[f"{tag}/{i}/{method}"]
             row[method] = {**flown, **costs(flown, free)}
         variants.append(row)
-    reaction = reaction_s(apply_overrides(made[0][0], overrides))
     summary = summarise(variants, reaction)
     print_summary(summary, len(variants), reaction)
     by_size = {}

@@ -502,6 +502,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     )
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
     planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
+    flown = planning.flown(t)  # the plan being flown this tick, if any
     # A plan the live track shows unsafe is flown on until the next epoch's plan (asked for
     # below) starts: flying on beats dropping to the slot, and the safety filter guards the
     # gap.
@@ -519,9 +520,9 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
             go_time = t + mission.go_delay_s
         if go_time is not None and t >= go_time:
             phase = Phase.CRUISE
-    if phase in (Phase.CRUISE, Phase.REFORM) and planning.executing(t):
+    if phase in (Phase.CRUISE, Phase.REFORM) and flown is not None:
         phase = Phase.AVOID
-    elif phase is Phase.AVOID and not planning.executing(t):
+    elif phase is Phase.AVOID and flown is None:
         phase = Phase.REFORM
     elif phase is Phase.REFORM and reformed:
         phase = Phase.CRUISE
@@ -536,7 +537,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     slot, registration = state.slot, state.registration
     if mission.reassign and Phase.AVOID in (phase, state.phase) and go_time is not None:
         registration = _register(
-            state, planning.flown(t) or planning.adopted, registration, live, go_time + lag, t
+            state, flown or planning.adopted, registration, live, go_time + lag, t
         )
         own = registration.slot_of(state.vehicle_id) if registration is not None else None
         slot = own if own is not None else slot
@@ -583,11 +584,10 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     target_ne, target_vel_ne = slot_ne, ref_vel_ne
     if phase is Phase.REFORM and giving_way:
         target_ne = _lane_return_target(mission, own_ne, slot_ne, ref_vel_ne)
-    flown = planning.flown(t)
     if phase is Phase.AVOID and flown is not None:
-        on_plan = plan_setpoint(flown, state.vehicle_id, t)
-        if on_plan is not None:
-            target_ne, target_vel_ne = on_plan
+        plan_target = plan_setpoint(flown, state.vehicle_id, t)
+        if plan_target is not None:
+            target_ne, target_vel_ne = plan_target
 
     outgoing: tuple[PlanMsg, ...] = ()
     repeat = to_broadcast(planning, t, mission.planner.rebroadcast_s, state.vehicle_id)

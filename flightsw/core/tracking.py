@@ -413,7 +413,7 @@ def _merge_duplicates(tracks: list[Track], now: list[Track], params: TrackerPara
     same = (d2 <= params.state_gate_chi2) | (overlap & np.outer(confirmed, confirmed))
     order = sorted(
         range(len(tracks)),
-        key=lambda i: (not now[i].confirmed, coasting[i], -now[i].hits, now[i].track_id),
+        key=lambda i: (not confirmed[i], coasting[i], -now[i].hits, now[i].track_id),
     )
     kept: list[int] = []
     for i in order:
