@@ -82,6 +82,7 @@ from flightsw.core.tracking import (
     ingest,
     max_std_m,
     predict_track,
+    recently_seen,
 )
 from flightsw.core.tshape import TShape, fr_to_ne, heading_rad
 from flightsw.core.unique import (
@@ -141,6 +142,8 @@ class Mission:
     (slot error and d_rms thresholds, 1 m each by default)."""
     go_delay_s: float = 1.0
     """How far ahead the departure time is set, so every peer hears it first."""
+    sensor_carriers: frozenset[int] | None = None
+    """Vehicle ids that carry the obstacle sensor (None: every vehicle)."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> Mission:
@@ -171,17 +174,20 @@ class Mission:
             if scenario.method.name == "orca"
             else None,
             threat=ThreatParams(k_sigma=scenario.method.danger_k_sigma),
-            safety=SafetyParams(
-                margin_m=max(SafetyParams.margin_m, 2.0 * relative_sigma_m),
-                off_plan_margin_m=max(SafetyParams.margin_m, 3.0 * relative_sigma_m),
-            ),
+            safety=SafetyParams(margin_m=max(SafetyParams.margin_m, 3.0 * relative_sigma_m)),
             cell_margin_m=scenario.method.cell_margin_m,
             tracker=TrackerParams(
                 range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
                 bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
                 observer_sigma_m=scenario.swarm.position_sigma_m,
                 paper_window_s=scenario.sensor.paper_window_s,
+                view_range_m=scenario.sensor.range_m,
+                view_half_fov_rad=0.5 * math.radians(scenario.sensor.fov_deg),
+                view_heading_rad=heading_rad(start, goal),
             ),
+            sensor_carriers=None
+            if scenario.sensor.carried_by is None
+            else frozenset(scenario.sensor.carried_by),
         )
 
     def tshape(self, reference_ne_m: np.ndarray) -> TShape:
@@ -346,6 +352,21 @@ def _receive(
     return peers, detections, plans, dropped
 
 
+def _observers_ne_m(
+    state: AgentState, own_ne: tuple[float, ...], live: Mapping[int, StateMsg], t_s: float
+) -> np.ndarray:
+    """Where the vehicles with an obstacle sensor are now, this one and its live peers
+    (their last reports carried forward), ``(k, 2)``."""
+    carriers = state.mission.sensor_carriers
+    out = [own_ne[:2]] if carriers is None or state.vehicle_id in carriers else []
+    for vid, m in live.items():
+        if carriers is None or vid in carriers:
+            dt = t_s - m.t_s
+            out.append((m.pos_ned_m[0] + m.vel_ned_m_s[0] * dt,
+                        m.pos_ned_m[1] + m.vel_ned_m_s[1] * dt))  # fmt: skip
+    return np.array(out, dtype=float).reshape(-1, 2)
+
+
 def _perceive(
     state: AgentState,
     detections: list[DetectionMsg],
@@ -353,6 +374,7 @@ def _perceive(
     own_ne: tuple[float, ...],
     reference_ne: np.ndarray,
     phase: Phase,
+    live: Mapping[int, StateMsg],
 ) -> tuple[TrackerState, list[Track], tuple[TrackView, ...], Threat | None]:
     """Fuse own and peers' detections; predict every confirmed track to now (returned for
     the rest of the step to share) and assess it against the plan."""
@@ -360,7 +382,8 @@ def _perceive(
     params = mission.tracker
     tracker = state.tracker
     if detections or tracker.tracks or tracker.pending:
-        tracker = ingest(tracker, detections, t_s, params)
+        observers = _observers_ne_m(state, own_ne, live, t_s)
+        tracker = ingest(tracker, detections, t_s, params, observers)
     if not tracker.tracks:
         return tracker, [], (), None
     planned_vel = np.zeros(2) if phase is Phase.ARRIVED else mission.cruise_vel_ne_m_s
@@ -371,10 +394,11 @@ def _perceive(
             continue
         now = predict_track(track, t_s, params)
         confirmed.append(now)
-        threats.append(
-            assess(now, t_s, reference_ne, planned_vel, offsets,
-                   mission.min_separation_m, params, mission.threat)
-        )  # fmt: skip
+        if recently_seen(track, t_s, params):
+            threats.append(
+                assess(now, t_s, reference_ne, planned_vel, offsets,
+                       mission.min_separation_m, params, mission.threat)
+            )  # fmt: skip
         pos, vel = now.pos_ne_m.tolist(), now.vel_ne_m_s.tolist()
         own = track.paper.get(state.vehicle_id)
         fresh = own is not None and t_s - own.t_s <= 1.0
@@ -499,6 +523,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         own_ne,
         ref_ne,
         phase,
+        live,
     )
     own_plans = [inputs.own_plan] if inputs.own_plan is not None else []
     planning = choose(absorb(state.planning, [*own_plans, *peer_plans]), t)
@@ -506,7 +531,8 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     # A plan the live track shows unsafe is flown on until the next epoch's plan (asked for
     # below) starts: flying on beats dropping to the slot, and the safety filter guards the
     # gap.
-    unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, confirmed, t)
+    sighted = [tr for tr in confirmed if recently_seen(tr, t, mission.tracker)]
+    unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, sighted, t)
 
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
     reformed = slot_error <= mission.reform.done_slot_error_m and not (
@@ -556,7 +582,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         lag, giving_way = _reference_gives_way(state, lag, own_ne, live, slot, go_time, t)
     leader_waits = False
     if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
-        leader_waits = _leader_waits(state, phase, own_ne, ref_ne, confirmed, t)
+        leader_waits = _leader_waits(state, phase, own_ne, ref_ne, sighted, t)
         lag = _leader_lag(state, phase, lag, own_ne, go_time, t, leader_waits)
     ref_ne, slot_ne, ref_vel_ne = _slot_target(
         state, phase, slot, go_time, t, lag, live, leader_waits
@@ -604,8 +630,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
             mission.min_separation_m, mission.max_speed_m_s, mission.orca,
         )  # fmt: skip
     target_ne, target_vel_ne, safety_active = _safety_filter(
-        state, own_ne, target_ne, target_vel_ne, live, confirmed, t,
-        on_plan=phase is Phase.AVOID and flown is not None,
+        state, own_ne, vel, target_ne, target_vel_ne, live, confirmed, t
     )  # fmt: skip
     interventions = state.safety_interventions + (safety_active and not state.safety_active)
     down_m = -mission.altitude_m
@@ -814,20 +839,19 @@ def _leader_lag(
 def _safety_filter(
     state: AgentState,
     own_ne: tuple[float, ...],
+    own_vel: tuple[float, ...],
     target_ne: np.ndarray,
     target_vel_ne: np.ndarray,
     live: Mapping[int, StateMsg],
     confirmed: list[Track],
     t: float,
-    on_plan: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
     """Pass the setpoint through the safety filter against live peers, peers gone silent
-    (where they stop) and the confirmed tracks (predicted to ``t``). ``on_plan``: an
-    avoidance plan is being flown (its grid spaces the vehicles; see ``SafetyParams``)."""
+    (where they stop) and the confirmed tracks (predicted to ``t``), a remembered track's
+    obstacle with some of its growing uncertainty (``SafetyParams.track_k_sigma``)."""
     mission = state.mission
     params = mission.safety
-    margin = params.margin_m if on_plan else params.off_plan_margin_m
-    keep_peer = mission.min_separation_m + margin
+    keep_peer = mission.min_separation_m + params.margin_m
     # A peer farther than this cannot make its barrier active: even closing at twice the top
     # speed it keeps more than T seconds of spare distance. Leave it out (large swarms have
     # many).
@@ -842,7 +866,9 @@ def _safety_filter(
             neighbours.append(Neighbour((pn, pe), (vn, ve), keep_peer, reciprocal=True))
     for track in confirmed:
         x = track.x.tolist()
-        neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), track.radius_m + keep_peer))
+        spread = min(params.track_k_sigma * max_std_m(track.P[:2, :2]), params.track_margin_cap_m)
+        keep = track.radius_m + keep_peer + spread
+        neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), keep))
     for vid, m in state.peers.items():
         # A peer gone silent holds where its autopilot stopped it (offboard-loss failsafe).
         if vid not in live:
@@ -857,8 +883,9 @@ def _safety_filter(
     target_vel = (float(target_vel_ne[0]), float(target_vel_ne[1]))
     desired = commanded_velocity(own, target, target_vel, params.position_gain)
     safe, active = safe_velocity(
-        own, desired, neighbours, mission.max_speed_m_s, params, mission.route.accel_m_s2
-    )
+        own, desired, neighbours, mission.max_speed_m_s, params, mission.route.accel_m_s2,
+        (own_vel[0], own_vel[1]),
+    )  # fmt: skip
     if not active:
         return target_ne, target_vel_ne, False
     limited = limit_speed(*desired, mission.max_speed_m_s)

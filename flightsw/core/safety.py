@@ -35,14 +35,24 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class SafetyParams:
     margin_m: float = 0.5
-    """Added to every required separation: room for tracking and estimation error."""
-    off_plan_margin_m: float = 0.5
-    """The margin to peers when no avoidance plan is being flown (re-formation, cruise).
-    In a plan the grid keeps vehicles a cell/√2 apart and the filter need only cover the
-    tracking error within that; off the grid (vehicles re-forming cross each other's paths)
-    the filter alone separates them, so it may keep more."""
+    """Added to every required separation: room for tracking and estimation error (in
+    flight, 3 σ of two vehicles' stated position errors differenced, if more: 1.27 m at
+    0.3 m each; at 2 σ, vehicles of a plan flown at the top speed in gusts came within
+    1.8 m of each other, one lagging its plan and the one behind on it)."""
+    track_k_sigma: float = 2.0
+    """Standard deviations of a track's position (predicted to now) added to the distance
+    kept from its obstacle: one that no sensor looks at is carried by its prediction, whose
+    uncertainty grows."""
+    track_margin_cap_m: float = 1.0
+    """At most this much is added so: after seconds unseen the prediction's deviation has
+    grown to metres, and vehicles kept that far from it could not re-form past it."""
     time_constant_s: float = 1.0
     """T: how fast a gap may close towards its limit."""
+    velocity_response_s: float = 1.0 / 1.8
+    """How long the autopilot takes to bring the vehicle's velocity to a new command (the
+    velocity loop's time constant, 1 / MPC_XY_VEL_P_ACC at PX4's default 1.8): a vehicle
+    flying faster towards a neighbour than its barrier allows covers about this many
+    seconds of the excess before it obeys, so the filter asks that much less."""
     braking_fraction: float = 0.5
     """a_b / maximum acceleration: the braking the closing-speed bound counts on."""
     position_gain: float = 0.95
@@ -91,9 +101,16 @@ def safe_velocity(
     max_speed_m_s: float,
     params: SafetyParams,
     max_accel_m_s2: float = math.inf,
+    own_vel_ne_m_s: tuple[float, float] | None = None,
 ) -> tuple[tuple[float, float], int]:
     """The velocity nearest ``desired`` that keeps every barrier; and how many barriers
     were active (0: the desired velocity, speed-limited, was already safe).
+
+    ``own_vel_ne_m_s``: the vehicle's velocity now. The barrier is on the velocity the
+    vehicle flies, not the one it is told: where it closes on a neighbour faster than
+    the bound (still braking from a manoeuvre, or pushed by a gust), the bound is lowered
+    by the distance that excess covers while the autopilot responds
+    (:attr:`SafetyParams.velocity_response_s`), spread over ``T``.
 
     Plain floats on purpose: a handful of 2-vectors per tick on every vehicle, where NumPy's
     per-call overhead would be most of the cost."""
@@ -115,6 +132,10 @@ def safe_velocity(
             closing = min(closing, math.sqrt(2.0 * braking * spare))
         approach = nn * nb.vel_ne_m_s[0] + ne * nb.vel_ne_m_s[1]
         bound = approach + closing
+        if own_vel_ne_m_s is not None:
+            excess = nn * own_vel_ne_m_s[0] + ne * own_vel_ne_m_s[1] - bound
+            if excess > 0.0:
+                bound -= excess * params.velocity_response_s / params.time_constant_s
         binding = nn * vn + ne * ve > bound + 1e-9
         active += binding
         # An obstacle that closes in faster than the vehicle can back away soon has a

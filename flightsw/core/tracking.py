@@ -20,7 +20,11 @@ Around the filter:
   observer believes it is, so the observer's own position error adds to its covariance;
 - confirmation: M hits from one observer within a window; a tentative track that does not
   make it is dropped;
-  a confirmed track is dropped when no detection has refreshed it for ``stale_s``;
+  a confirmed track is dropped once it has been in some sensor's view for ``stale_s``
+  without a return (or, when the sensors' views are not given, ``stale_s`` without a
+  return), and in any case ``lost_s`` after its last return: with forward-looking sensors an
+  obstacle beside or behind the swarm gets no returns yet is still there, and forgetting it
+  there let a vehicle re-forming beside it fly into it;
 - radius: from the edge bearings, ``R = D sin((θ_right − θ_left) / 2)``, averaged over hits;
 - out-of-order input: detections are held for ``reorder_lag_s`` and processed in time order;
   one that arrives later than that (older than what was already processed) is dropped and
@@ -76,6 +80,15 @@ class TrackerParams:
     is unknown), and eight observers' false returns together fill it five times a second
     often enough to confirm phantoms in a long flight; one observer's rarely do."""
     stale_s: float = 2.0
+    """Time in some sensor's view without a return after which a confirmed track is gone."""
+    lost_s: float = 10.0
+    """The longest a confirmed track is kept with no return while no sensor looks at it:
+    predicted at constant velocity, its position uncertainty has grown to metres by then."""
+    view_range_m: float = math.inf
+    view_half_fov_rad: float = math.pi
+    view_heading_rad: float = 0.0
+    """The observers' sensor footprint (range, half field of view, heading of its centre line
+    in the swarm frame): where a track's obstacle would give returns if it were there."""
     coasting_s: float = 0.3
     """A track this long without a return is coasting (three scans of a 10 Hz sensor: one
     dropout does not make it so); of two tracks of one obstacle, a coasting one goes."""
@@ -118,6 +131,10 @@ class Track:
     """The paper's estimate, per observing vehicle id (latest)."""
     observer_hits: Mapping[int, int] = field(default_factory=dict)
     """Returns given to the track, per observing vehicle id."""
+    missed_s: float = 0.0
+    """Time since the last return during which the track was in some sensor's view."""
+    checked_s: float = -math.inf
+    """Up to when ``missed_s`` is counted (the tracker's processed time)."""
 
     @property
     def radius_m(self) -> float:
@@ -188,6 +205,7 @@ def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
     return Track(
         track.track_id, x, 0.5 * (P + P.T), t_s, track.first_s, track.last_hit_s, track.hits,
         track.confirmed, track.radius_sum_m, track.radius_n, track.paper, track.observer_hits,
+        track.missed_s, track.checked_s,
     )  # fmt: skip
 
 
@@ -315,6 +333,7 @@ def _update(
         radius_n=track.radius_n + len(dets),
         paper=paper,
         observer_hits=observer_hits,
+        checked_s=t,
     )
 
 
@@ -344,6 +363,11 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
     gate = params.gate_chi2
     z_all, R_all = measurements(scan, params)
     cost_all, logdet_all = mahalanobis_costs(tracks, z_all, R_all)
+    # A track remembered out of view takes no returns: its gate has grown to metres and a
+    # false return inside it would carry it off (seen: 4 m/s from one clutter return). The
+    # obstacle seen again starts a track of its own, which then replaces it.
+    remembered = np.array([_remembered(tr, t, params) for tr in tracks], dtype=bool)
+    cost_all[:, remembered] = np.inf
     by_observer: dict[int, list[int]] = {}
     for i, det in enumerate(scan):
         by_observer.setdefault(det.sender_id, []).append(i)
@@ -392,6 +416,10 @@ def _merge_duplicates(tracks: list[Track], now: list[Track], params: TrackerPara
     ghost beside the true track, with a wrong velocity that carries it across the swarm's
     plans until it goes stale.
 
+    A track remembered out of view (no return for ``stale_s``) is compared only with
+    confirmed tracks, and loses to any of them: a tentative track inside its wide
+    covariance may be clutter, a confirmed one is the obstacle seen again.
+
     Of a pair, a confirmed track beats a tentative one, one still getting returns beats one
     coasting (none for :attr:`TrackerParams.coasting_s`: the true track of an obstacle that
     turned out of its gate is the new one), then more hits, then the older. ``now`` holds
@@ -409,11 +437,15 @@ def _merge_duplicates(tracks: list[Track], now: list[Track], params: TrackerPara
     radii_m = np.array([tr.radius_m for tr in now])
     confirmed = np.array([tr.confirmed for tr in now])
     coasting = [tr.t_s - tr.last_hit_s > params.coasting_s for tr in now]
+    remembered = np.array([_remembered(tr, tr.t_s, params) for tr in now], dtype=bool)
+    both = np.outer(confirmed, confirmed)
     overlap = np.linalg.norm(y[..., :2], axis=2) < np.maximum.outer(radii_m, radii_m)
-    same = (d2 <= params.state_gate_chi2) | (overlap & np.outer(confirmed, confirmed))
+    # A remembered track's covariance is metres wide: only a confirmed track replaces it.
+    comparable = ~np.logical_or.outer(remembered, remembered) | both
+    same = ((d2 <= params.state_gate_chi2) & comparable) | (overlap & both)
     order = sorted(
         range(len(tracks)),
-        key=lambda i: (not confirmed[i], coasting[i], -now[i].hits, now[i].track_id),
+        key=lambda i: (remembered[i], not confirmed[i], coasting[i], -now[i].hits, now[i].track_id),
     )
     kept: list[int] = []
     for i in order:
@@ -427,8 +459,11 @@ def ingest(
     detections: Iterable[DetectionMsg],
     t_s: float,
     params: TrackerParams,
+    observers_ne_m: np.ndarray | None = None,
 ) -> TrackerState:
-    """Take in new detections and process those older than ``t_s - reorder_lag_s``."""
+    """Take in new detections and process those older than ``t_s - reorder_lag_s``.
+    ``observers_ne_m`` ``(k, 2)``: where the vehicles carrying sensors are now; a track
+    that none of them could see does not go stale (``None``: every track can be seen)."""
     late = 0
     pending = list(state.pending)
     for det in detections:
@@ -450,18 +485,62 @@ def ingest(
         i = j
     if due:
         state = replace(state, processed_until_s=max(state.processed_until_s, due[-1].t_s))
-    return _prune(state, t_s, params)
+    return _prune(state, t_s, params, observers_ne_m)
 
 
-def _prune(state: TrackerState, t_s: float, params: TrackerParams) -> TrackerState:
-    lag = params.reorder_lag_s
-    keep = tuple(
-        tr
-        for tr in state.tracks
-        if (tr.confirmed and t_s - lag - tr.last_hit_s <= params.stale_s)
-        or (not tr.confirmed and t_s - lag - tr.first_s <= params.confirm_window_s)
-    )
-    return state if len(keep) == len(state.tracks) else replace(state, tracks=keep)
+def in_view(pos_ne_m: np.ndarray, observers_ne_m: np.ndarray, params: TrackerParams) -> bool:
+    """Is a point inside some observer's sensor footprint?"""
+    rel = np.asarray(pos_ne_m, dtype=float) - np.asarray(observers_ne_m, dtype=float)
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    near = dist <= params.view_range_m
+    if params.view_half_fov_rad < math.pi:
+        off = np.abs(
+            np.remainder(np.arctan2(rel[:, 1], rel[:, 0]) - params.view_heading_rad + math.pi,
+                         2.0 * math.pi) - math.pi
+        )  # fmt: skip
+        near &= off <= params.view_half_fov_rad
+    return bool(near.any())
+
+
+def _prune(
+    state: TrackerState, t_s: float, params: TrackerParams, observers_ne_m: np.ndarray | None
+) -> TrackerState:
+    """Drop tentative tracks past their confirmation window and confirmed ones gone stale
+    (module docstring); count, per confirmed track, the time it was in view unrefreshed."""
+    now = t_s - params.reorder_lag_s  # the time the picture is at
+    keep = []
+    for tr in state.tracks:
+        if not tr.confirmed:
+            if now - tr.first_s <= params.confirm_window_s:
+                keep.append(tr)
+            continue
+        unseen = now - tr.last_hit_s
+        if observers_ne_m is None:
+            if unseen <= params.stale_s:
+                keep.append(tr)
+            continue
+        missed = tr.missed_s
+        if now > tr.checked_s and len(observers_ne_m):
+            at = tr.x[:2] + tr.x[2:] * (now - tr.t_s)
+            if in_view(at, observers_ne_m, params):
+                missed += now - max(tr.checked_s, tr.last_hit_s)
+            tr = replace(tr, missed_s=missed, checked_s=now)
+        if missed <= params.stale_s and unseen <= params.lost_s:
+            keep.append(tr)
+    return replace(state, tracks=tuple(keep))
+
+
+def _remembered(track: Track, t_s: float, params: TrackerParams) -> bool:
+    """A confirmed track with no return for ``stale_s`` at ``t_s`` (processed time), kept
+    because no sensor looks where it is."""
+    return track.confirmed and t_s - track.last_hit_s > params.stale_s
+
+
+def recently_seen(track: Track, t_s: float, params: TrackerParams) -> bool:
+    """Has the track had a return within ``stale_s`` of the picture's time? One that has
+    not is kept only while no sensor looks at it (:func:`ingest`): it still keeps vehicles
+    away, but nothing is planned afresh around a prediction that old."""
+    return not _remembered(track, t_s - params.reorder_lag_s, params)
 
 
 def confirmed_tracks(state: TrackerState, t_s: float, params: TrackerParams) -> list[Track]:

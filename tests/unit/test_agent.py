@@ -176,30 +176,56 @@ def test_at_top_speed_cruise_the_reference_gives_way_to_a_vehicle_left_behind(mi
     assert new.lag_s == 0.0
 
 
-def test_off_the_plan_grid_the_safety_filter_keeps_three_sigma_of_position_error():
-    """With 0.3 m position error per vehicle, the filter keeps 2 σ of the two vehicles'
-    difference beyond the separation while a plan's grid spaces them, 3 σ otherwise: a
-    vehicle closing on a hovering peer 3.2 m ahead is held back harder off the plan."""
+def test_the_safety_filter_keeps_an_uncertain_tracks_obstacle_further_off_up_to_a_cap():
+    """A track no sensor has refreshed for seconds is predicted with a growing deviation;
+    the filter adds 2 σ of it to the distance kept, at most 1 m: a vehicle 0.8 m outside
+    the sharp track's barrier closes in on a sharp track and backs off from a vague one;
+    1.2 m outside, it closes in on both."""
+    from flightsw.core.agent import _safety_filter
+    from flightsw.core.tracking import Track
+
+    mission = Mission.from_scenario(load_scenario(SCENARIOS / "demo_v3.toml"))
+    u = mission.route.direction_ne
+    state = initial_state(mission, 1)
+    barrier = 3.0 + mission.min_separation_m + mission.safety.margin_m
+    toward = {}
+    for outside in (0.8, 1.2):
+        for sigma in (0.05, 5.0):
+            pos = (barrier + outside) * u
+            P = np.diag([sigma**2, sigma**2, 0.01, 0.01])
+            track = Track(1, np.array([*pos, 0.0, 0.0]), P, 10.0, 0.0, 0.0, 50, True, 3.0, 1)
+            _, vel, _ = _safety_filter(
+                state, (0.0, 0.0), (0.0, 0.0), 10.0 * u, 2.0 * u, {}, [track], 10.0
+            )
+            toward[outside, sigma] = float(vel @ u)
+    assert toward[0.8, 0.05] > 0.0 >= toward[0.8, 5.0]
+    assert toward[1.2, 5.0] > 0.0
+
+
+def test_the_safety_filter_keeps_three_sigma_of_position_error():
+    """With 0.3 m position error per vehicle, the filter keeps 3 σ of the two vehicles'
+    difference beyond the separation (1.27 m): a vehicle closing on a hovering peer 3.2 m
+    ahead backs off; with exact positions (0.5 m margin) it may close in."""
     from flightsw.core.agent import _safety_filter
     from flightsw.overrides import apply_overrides
 
     scenario = load_scenario(SCENARIOS / "demo_v3.toml")
-    mission = Mission.from_scenario(apply_overrides(scenario, ["swarm.position_sigma_m=0.3"]))
-    relative = math.sqrt(2.0) * 0.3
-    assert mission.safety.margin_m == pytest.approx(2 * relative)
-    assert mission.safety.off_plan_margin_m == pytest.approx(3 * relative)
-    u = mission.route.direction_ne
-    peer = StateMsg(
-        sender_id=2, t_s=10.0, pos_ned_m=(3.2 * u[0], 3.2 * u[1], -10.0),
-        vel_ned_m_s=(0.0, 0.0, 0.0), phase="reform", slot=1, ready=False, go_time_s=0.0,
-    )  # fmt: skip
-    state = initial_state(mission, 1)
     toward = {}
-    for on_plan in (True, False):
+    for sigma in (0.0, 0.3):
+        mission = Mission.from_scenario(
+            apply_overrides(scenario, [f"swarm.position_sigma_m={sigma}"])
+        )
+        relative = math.sqrt(2.0) * sigma
+        assert mission.safety.margin_m == pytest.approx(max(0.5, 3 * relative))
+        u = mission.route.direction_ne
+        peer = StateMsg(
+            sender_id=2, t_s=10.0, pos_ned_m=(3.2 * u[0], 3.2 * u[1], -10.0),
+            vel_ned_m_s=(0.0, 0.0, 0.0), phase="reform", slot=1, ready=False, go_time_s=0.0,
+        )  # fmt: skip
+        state = initial_state(mission, 1)
         _, vel, active = _safety_filter(
-            state, (0.0, 0.0), 10.0 * u, 2.0 * u, {2: peer}, [], 10.0, on_plan=on_plan
+            state, (0.0, 0.0), (0.0, 0.0), 10.0 * u, 2.0 * u, {2: peer}, [], 10.0
         )
         assert active
-        toward[on_plan] = float(vel @ u)
-    assert toward[False] < toward[True]
-    assert toward[False] <= 0.0  # 3.2 m is inside 2 m + 3 σ: it backs off
+        toward[sigma] = float(vel @ u)
+    assert toward[0.3] <= 0.0 < toward[0.0]

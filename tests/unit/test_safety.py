@@ -93,3 +93,32 @@ def test_a_peer_faster_than_the_vehicle_is_not_escaped_across():
     (vn, ve), active = safe_velocity((0.0, 0.0), (0.0, 2.0), [peer], 2.0, PARAMS, MAX_ACCEL_M_S2)
     assert active == 1
     assert abs(vn) < 0.5 and ve < 2.0
+
+
+def _follow(own_velocity_known: bool, gust_m_s2: float, seconds: float = 15.0) -> float:
+    """A vehicle told 2 m/s along the route behind a peer 6 m ahead at 1.5 m/s, its velocity
+    loop a P controller (MPC_XY_VEL_P_ACC 1.8, acceleration 2 m/s²) under a steady push
+    ``gust_m_s2`` forward; the least spare distance to 3.27 m reached."""
+    dt, required = 0.05, 3.27
+    pos, vel = np.zeros(2), np.array([0.0, 2.0])
+    peer, peer_vel = np.array([0.0, 6.0]), np.array([0.0, 1.5])
+    least = math.inf
+    for _ in range(int(seconds / dt)):
+        nb = Neighbour(tuple(peer), tuple(peer_vel), required, reciprocal=True)
+        own = (float(vel[0]), float(vel[1])) if own_velocity_known else None
+        cmd, _ = safe_velocity(tuple(pos), (0.0, 2.0), [nb], 2.0, PARAMS, 2.0, own)
+        acc = 1.8 * (np.array(cmd) - vel)
+        acc *= min(1.0, 2.0 / max(1e-9, float(np.linalg.norm(acc))))
+        vel = vel + (acc + np.array([0.0, gust_m_s2])) * dt
+        pos, peer = pos + vel * dt, peer + peer_vel * dt
+        least = min(least, float(np.linalg.norm(peer - pos)) - required)
+    return least
+
+
+def test_knowing_its_own_velocity_the_filter_holds_a_vehicle_a_gust_pushes_on():
+    """The barrier is on the velocity flown: a P velocity loop under a 0.5 m/s² push flies
+    0.28 m/s faster than it is told. Told its own velocity, the filter asks less and the
+    vehicle stays within 0.2 m of its limit; without, it drifts 0.34 m inside."""
+    assert _follow(True, 0.5) > -0.2
+    assert _follow(False, 0.5) < -0.3
+    assert _follow(True, 0.0) > -0.01

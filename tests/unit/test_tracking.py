@@ -97,6 +97,34 @@ def test_confirmation_needs_m_hits_and_stale_tracks_go():
     assert later.tracks == ()
 
 
+def test_a_track_no_sensor_looks_at_is_kept_until_lost_s_one_in_view_goes_stale():
+    """A forward sensor (90° wide, looking north) and an obstacle seen at 30 m north that
+    then stops giving returns: while the observer looks away from where the track predicts
+    it, the track is kept (beside a swarm, no return does not mean no obstacle) for up to
+    ``lost_s``; once it is in view again without a return it goes ``stale_s`` later."""
+    params = replace(PARAMS, view_range_m=25.0, view_half_fov_rad=math.radians(45.0))
+    state, t = fly([((20.0, 0.0), (0.0, 0.0))], 0.5, params=params)
+    assert len(confirmed_tracks(state, t, params)) == 1
+    behind = np.array([[40.0, 0.0]])  # the observer flew past: the obstacle is behind it
+    at = t + params.stale_s + 1.0
+    for k in range(int((at - t) * RATE)):
+        state = ingest(state, [], t + k / RATE, params, behind)
+    assert len(state.tracks) == 1, "dropped while no sensor could see it"
+    for k in range(int((params.lost_s - (at - t)) * RATE) + 10):
+        state = ingest(state, [], at + k / RATE, params, behind)
+    assert state.tracks == (), "kept past lost_s"
+
+    state, t = fly([((20.0, 0.0), (0.0, 0.0))], 0.5, params=params)
+    looking = np.array([[0.0, 0.0]])  # still looking at it, and it gives no return
+    for k in range(int((params.stale_s + params.reorder_lag_s - 0.3) * RATE)):
+        state = ingest(state, [], t + k / RATE, params, looking)
+    assert len(state.tracks) == 1
+    for k in range(5):
+        state = ingest(state, [], t + params.stale_s + params.reorder_lag_s + k / RATE,
+                       params, looking)  # fmt: skip
+    assert state.tracks == ()
+
+
 def test_a_single_return_is_not_a_track():
     state = ingest(TrackerState(), [detection((0, 0), (20, 0), 0.0)], 1.0, PARAMS)
     state = ingest(state, [], 3.0, PARAMS)
