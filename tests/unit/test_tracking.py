@@ -125,6 +125,32 @@ def test_a_track_no_sensor_looks_at_is_kept_until_lost_s_one_in_view_goes_stale(
     assert state.tracks == ()
 
 
+def test_a_remembered_track_takes_no_returns_and_the_obstacle_seen_again_replaces_it():
+    """Remembered out of view for 5 s, a track's gate is metres wide: a return 4 m off its
+    prediction must not pull it there (a clutter return once carried one off at 4 m/s).
+    It starts a track of its own, which once confirmed replaces the remembered one."""
+    params = replace(PARAMS, view_range_m=25.0, view_half_fov_rad=math.radians(45.0))
+    state, t = fly([((20.0, 0.0), (0.0, 0.0))], 0.5, params=params)
+    (old,) = state.tracks
+    behind = np.array([[40.0, 0.0]])
+    for k in range(50):
+        state = ingest(state, [], t + k / RATE, params, behind)
+    t = t + 5.0
+    looking = np.array([[0.0, 0.0]])
+    seen_again = [detection((0.0, 0.0), (20.0, 4.0), t + k / RATE, seq=900 + k) for k in range(8)]
+    state = ingest(state, seen_again[:1], t, params, looking)
+    state = ingest(state, [], t + 0.5, params, looking)
+    remembered = [tr for tr in state.tracks if tr.track_id == old.track_id]
+    assert remembered and np.allclose(remembered[0].x, old.x), "the return moved it"
+    assert len(state.tracks) == 2  # and it seeded a tentative track
+    for k, det in enumerate(seen_again[1:], start=1):
+        state = ingest(state, [det], t + k / RATE, params, looking)
+    state = ingest(state, [], t + 1.5, params, looking)
+    (now,) = confirmed_tracks(state, t + 1.5, params)
+    assert now.track_id != old.track_id
+    assert now.pos_ne_m == pytest.approx([20.0, 4.0], abs=0.3)
+
+
 def test_a_single_return_is_not_a_track():
     state = ingest(TrackerState(), [detection((0, 0), (20, 0), 0.0)], 1.0, PARAMS)
     state = ingest(state, [], 3.0, PARAMS)
