@@ -50,7 +50,8 @@ class SafetyParams:
     """T: how fast a gap may close towards its limit."""
     velocity_response_s: float = 1.0 / 1.8
     """How long the autopilot takes to bring the vehicle's velocity to a new command (the
-    velocity loop's time constant, 1 / MPC_XY_VEL_P_ACC at PX4's default 1.8): a vehicle
+    velocity loop's time constant, 1 / MPC_XY_VEL_P_ACC at PX4's default 1.8 in
+    ``src/modules/mc_pos_control/multicopter_position_control_params.c``): a vehicle
     flying faster towards a neighbour than its barrier allows covers about this many
     seconds of the excess before it obeys, so the filter asks that much less."""
     braking_fraction: float = 0.5
