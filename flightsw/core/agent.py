@@ -352,6 +352,13 @@ def _receive(
     return peers, detections, plans, dropped
 
 
+def _peer_ne_at(msg: StateMsg, t_s: float) -> tuple[float, float]:
+    """A peer's reported horizontal position carried forward at its reported velocity to
+    ``t_s``."""
+    dt = t_s - msg.t_s
+    return (msg.pos_ned_m[0] + msg.vel_ned_m_s[0] * dt, msg.pos_ned_m[1] + msg.vel_ned_m_s[1] * dt)
+
+
 def _observers_ne_m(
     state: AgentState, own_ne: tuple[float, ...], live: Mapping[int, StateMsg], t_s: float
 ) -> np.ndarray:
@@ -361,9 +368,7 @@ def _observers_ne_m(
     out = [own_ne[:2]] if carriers is None or state.vehicle_id in carriers else []
     for vid, m in live.items():
         if carriers is None or vid in carriers:
-            dt = t_s - m.t_s
-            out.append((m.pos_ned_m[0] + m.vel_ned_m_s[0] * dt,
-                        m.pos_ned_m[1] + m.vel_ned_m_s[1] * dt))  # fmt: skip
+            out.append(_peer_ne_at(m, t_s))
     return np.array(out, dtype=float).reshape(-1, 2)
 
 
@@ -718,8 +723,7 @@ def _reference_gives_way(
     for m in live.values():
         if not 0 <= m.slot < len(forward):
             continue
-        dt = t - m.t_s
-        ne = np.array(m.pos_ned_m[:2]) + dt * np.array(m.vel_ned_m_s[:2])
+        ne = np.array(_peer_ne_at(m, t))
         implied = min(implied, float((ne - start) @ u) - float(forward[m.slot]))
     tau_now = t - go_time - lag_s
     along_now, _ = route.distance_m(tau_now)
@@ -859,9 +863,8 @@ def _safety_filter(
     on, oe = own_ne[0], own_ne[1]
     neighbours = []
     for m in live.values():
-        dt = t - m.t_s
-        (pn, pe, _), (vn, ve, _) = m.pos_ned_m, m.vel_ned_m_s
-        pn, pe = pn + vn * dt, pe + ve * dt
+        pn, pe = _peer_ne_at(m, t)
+        vn, ve = m.vel_ned_m_s[0], m.vel_ned_m_s[1]
         if abs(pn - on) < reach and abs(pe - oe) < reach:
             neighbours.append(Neighbour((pn, pe), (vn, ve), keep_peer, reciprocal=True))
     for track in confirmed:
@@ -922,9 +925,7 @@ def _plan_request(
     ids = sorted([state.vehicle_id, *live])
     predicted = {state.vehicle_id: (pos[0] + vel[0] * (t0 - t), pos[1] + vel[1] * (t0 - t))}
     for pid, m in live.items():
-        dt = t0 - m.t_s
-        predicted[pid] = (m.pos_ned_m[0] + m.vel_ned_m_s[0] * dt,
-                          m.pos_ned_m[1] + m.vel_ned_m_s[1] * dt)  # fmt: skip
+        predicted[pid] = _peer_ne_at(m, t0)
     track = next(tr for tr in tracker.tracks if tr.track_id == threat.track_id)
     at_t0 = predict_track(track, t0, mission.tracker)
     margin = threat.danger_radius_m - threat.obstacle_radius_m - mission.min_separation_m
