@@ -311,6 +311,7 @@ class AgentRuntime:
         await self.autopilot.prepare(tuple(opts.scenario.mission.origin_lla), opts.ready_timeout_s)
         swarm = opts.scenario.swarm
         await self.autopilot.apply_limits(swarm.max_speed_m_s, swarm.max_accel_m_s2)
+        await self.autopilot.set_offboard_loss(opts.scenario.mission.offboard_loss)
         self.stage = "takeoff"
         self._publish_status()
         await self.autopilot.take_off(mission.altitude_m, opts.takeoff_timeout_s)

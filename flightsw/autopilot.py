@@ -25,6 +25,12 @@ from flightsw.frames import VehicleFrame
 log = logging.getLogger(__name__)
 
 
+OFFBOARD_LOSS_PARAM = "COM_OBL_RC_ACT"
+OFFBOARD_LOSS_VALUES = {"return": 3, "land": 4, "hold": 5}
+"""PX4's ``COM_OBL_RC_ACT`` values (``commander/commander_params.c``) for the swarm's
+offboard-loss actions."""
+
+
 class AutopilotError(UsageError):
     """The autopilot is absent, unhealthy or refused a command: the agent cannot fly."""
 
@@ -47,6 +53,8 @@ class Autopilot(Protocol):
     async def prepare(self, origin_lla: tuple[float, float, float], timeout_s: float) -> None: ...
 
     async def apply_limits(self, max_speed_m_s: float, max_accel_m_s2: float) -> None: ...
+
+    async def set_offboard_loss(self, action: str) -> None: ...
 
     async def take_off(self, altitude_m: float, timeout_s: float) -> None: ...
 
@@ -211,6 +219,36 @@ class MavsdkAutopilot:
                     "limits would not hold; allow the parameter or change the scenario"
                 ) from None
         log.info("MPC_XY_VEL_MAX = %g m/s, MPC_ACC_HOR = %g m/s^2", max_speed_m_s, max_accel_m_s2)
+
+    async def set_offboard_loss(self, action: str) -> None:
+        """Make ``action`` (``hold``, ``land``, ``return``; ``unchanged``: leave it) what the
+        autopilot does when the setpoints stop (PX4's ``COM_OBL_RC_ACT``), and read it back.
+        Raises :class:`AutopilotError` if the autopilot refuses or keeps another value: at
+        PX4's default a vehicle whose agent dies flies Return through its swarm."""
+        from mavsdk.asyncio.plugins.param import ParamError
+
+        if action == "unchanged":
+            value = await self._safe(self._param.get_param_int(OFFBOARD_LOSS_PARAM))
+            log.warning(
+                "%s left at %s: without RC, PX4's default (0) flies Return when the agent "
+                "stops", OFFBOARD_LOSS_PARAM, value,
+            )  # fmt: skip
+            return
+        want = OFFBOARD_LOSS_VALUES[action]
+        try:
+            await asyncio.wait_for(self._param.set_param_int(OFFBOARD_LOSS_PARAM, want), 5.0)
+            got = await asyncio.wait_for(self._param.get_param_int(OFFBOARD_LOSS_PARAM), 5.0)
+        except (ParamError, TimeoutError) as exc:
+            raise AutopilotError(
+                f"autopilot refused {OFFBOARD_LOSS_PARAM} = {want} ({action}): {exc}; a "
+                "vehicle whose agent stops would not do what the swarm expects"
+            ) from None
+        if got != want:
+            raise AutopilotError(
+                f"autopilot keeps {OFFBOARD_LOSS_PARAM} = {got} after setting {want} "
+                f"({action}): a vehicle whose agent stops would not do what the swarm expects"
+            )
+        log.info("%s = %d: %s when the setpoints stop", OFFBOARD_LOSS_PARAM, want, action)
 
     async def take_off(self, altitude_m: float, timeout_s: float) -> None:
         """Arm and climb straight up to ``altitude_m`` above the swarm origin."""

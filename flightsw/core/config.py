@@ -22,6 +22,7 @@ Pair = Annotated[list[float], Meta(min_length=2, max_length=2)]
 FormationName = Literal["v", "v2", "line", "column", "grid"]
 MethodName = Literal["cpsr", "unique", "orca"]
 ArrivalAction = Literal["land", "hold", "return"]
+OffboardLossAction = Literal["hold", "land", "return", "unchanged"]
 
 
 class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -86,6 +87,12 @@ class MissionConfig(_Section):
     arrival_tolerance_m: PositiveFloat = 2.0
     time_limit_s: PositiveFloat = 600.0
     on_arrival: ArrivalAction = "land"
+    offboard_loss: OffboardLossAction = "hold"
+    """What each autopilot does when its agent's setpoints stop (a killed or hung agent):
+    the agent sets PX4's ``COM_OBL_RC_ACT`` to it before take-off (hold 5, land 4, return 3)
+    and refuses to fly if the value does not read back. ``unchanged`` leaves the autopilot's
+    own value; PX4's default (0, Position mode) without RC ends in Return, which climbs to
+    ``RTL_RETURN_ALT`` and flies home through the rest of the swarm."""
 
     def __post_init__(self) -> None:
         _check_finite(

@@ -40,7 +40,7 @@ def _i(name: str, default: int, lo: int, hi: int, help_text: str) -> ParamSpec:
 PX4_PARAMS: tuple[ParamSpec, ...] = (
     _f("MIS_TAKEOFF_ALT", 2.5, 0.0, 80.0, "takeoff altitude above home [m]"),
     _f("COM_OF_LOSS_T", 1.0, 0.0, 60.0, "offboard setpoint timeout [s]"),
-    _i("COM_OBL_RC_ACT", 0, 0, 7, "offboard loss action (0-2,5 hold, 3 RTL, 4 land, 6/7 disarm)"),
+    _i("COM_OBL_RC_ACT", 0, 0, 7, "offboard loss (0-2 manual: Return without RC; 3-7 as PX4)"),
     _f("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "auto-disarm when armed and not taken off [s]"),
     _f("COM_DISARM_LAND", 2.0, -1.0, 20.0, "auto-disarm after landing [s]"),
     _f("MPC_XY_VEL_MAX", _DYN.MPC_XY_VEL_MAX, 0.0, 20.0, "max horizontal speed [m/s]"),

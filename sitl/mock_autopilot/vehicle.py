@@ -48,6 +48,12 @@ def _masked(values: tuple[float, float, float], mask: int, bits: tuple[int, ...]
     return np.array([np.nan if mask & b else x for b, x in zip(bits, values, strict=True)], float)
 
 
+OFFBOARD_LOSS_ACTIONS: dict[int, str] = {
+    3: "Return", 4: "Land", 5: "Hold", 6: "Terminate", 7: "Disarm",
+}  # fmt: skip
+"""``COM_OBL_RC_ACT`` values PX4 takes as they are; 0-2 (manual modes) end in Return."""
+
+
 @dataclass(frozen=True)
 class StatusText:
     severity: int
@@ -529,20 +535,27 @@ class Vehicle:
             self._target = target
 
     def _offboard_lost(self, now_s: float) -> None:
+        """PX4's offboard-loss failsafe (``failsafe.cpp``, ``fromOffboardLossActParam`` and
+        ``checkModeFallback``): ``COM_OBL_RC_ACT`` 0, 1 and 2 ask for Position, Altitude or
+        Stabilized mode, which need manual control; a vehicle without RC (a mock vehicle
+        never has any) falls back down that chain, none of which can run, and ends in
+        Return. 3 Return, 4 Land, 5 Hold, 6 Terminate and 7 Disarm are taken as they are."""
         action = int(self.params["COM_OBL_RC_ACT"])
-        name = {3: "Return", 4: "Land", 6: "Terminate", 7: "Disarm"}.get(action, "Hold")
+        manual = {0: "Position", 1: "Altitude", 2: "Stabilized"}.get(action)
+        name = OFFBOARD_LOSS_ACTIONS.get(action, "Return")
         self.say(mav.MAV_SEVERITY_CRITICAL, f"Failsafe: no offboard signal, switching to {name}")
+        if manual:
+            self.say(mav.MAV_SEVERITY_WARNING, f"{manual} mode needs RC: falling back to Return")
         self.setpoint = None
-        if action == 3:
+        if name == "Return":
             self._enter(modes.RTL, now_s)
-        elif action == 4:
+        elif name == "Land":
             self._enter(modes.LAND, now_s)
-        elif action in (6, 7):
+        elif name == "Hold":
+            self._enter(modes.HOLD, now_s)
+        else:  # Terminate, Disarm: motors off
             self._enter(modes.HOLD, now_s)
             self.disarm(now_s, force=True, reason="offboard loss failsafe")
-        else:
-            # Position/altitude/manual need RC, which a mock vehicle never has: hold.
-            self._enter(modes.HOLD, now_s)
 
     # ---------------------------------------------------------------- attitude
     def attitude(self) -> tuple[float, float, float]:

@@ -164,8 +164,11 @@ def test_killed_agent_holds_and_the_others_reform_clear_of_it(tmp_path):
     assert m["min_separation_to_lost_m"] >= scenario.swarm.min_separation_m  # kept clear of it
     assert result.exit_codes["agent1"] == -signal.SIGKILL
     assert result.exit_codes["agent2"] == 0 and result.exit_codes["agent3"] == 0
+    # It holds because its agent set PX4's offboard-loss action to Hold before take-off (at
+    # PX4's default it would have flown Return through the swarm).
+    assert "COM_OBL_RC_ACT = 5: hold" in (options.out_dir / "logs" / "agent1.log").read_text()
     mock_log = (options.out_dir / "logs" / "mock.log").read_text()
-    assert "offboard" in mock_log.lower() and "hold" in mock_log.lower()
+    assert "no offboard signal, switching to Hold" in mock_log
     # The others noticed within about a second and flew on without it.
     flight = read_flight_log(_flight_logs(options.out_dir)[2])
     lost = [e for e in flight.events if e.kind == "peer_lost"]

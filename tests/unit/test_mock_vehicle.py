@@ -107,7 +107,7 @@ def test_offboard_needs_fresh_setpoints_and_valid_position():
 
 
 def test_offboard_loss_holds_after_com_of_loss_t_with_statustext():
-    sim = Sim(COM_OF_LOSS_T=0.8)
+    sim = Sim(COM_OF_LOSS_T=0.8, COM_OBL_RC_ACT=5)
     v = sim.airborne()
     sim.setpoint(v, (2.0, 0.0, v.pos[2]))
     assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_ACCEPTED
@@ -123,14 +123,53 @@ def test_offboard_loss_holds_after_com_of_loss_t_with_statustext():
     assert np.linalg.norm(v.pos - here) < 0.3
 
 
-@pytest.mark.parametrize(("action", "mode"), [(3, modes.RTL), (4, modes.LAND), (5, modes.HOLD)])
+@pytest.mark.parametrize(
+    ("action", "mode"),
+    [(0, modes.RTL), (1, modes.RTL), (2, modes.RTL), (3, modes.RTL), (4, modes.LAND),
+     (5, modes.HOLD)],
+)  # fmt: skip
 def test_offboard_loss_action_follows_com_obl_rc_act(action, mode):
+    """0-2 ask for a manual mode, which cannot run without RC: PX4 falls back to Return."""
     sim = Sim(COM_OBL_RC_ACT=action)
     v = sim.airborne()
     sim.setpoint(v, (0.0, 0.0, -2.5))
     v.set_mode(modes.OFFBOARD, sim.t)
     assert sim.run(2.0, lambda: v.mode != modes.OFFBOARD)
     assert v.mode == mode
+    if action <= 2:
+        assert any("mode needs RC: falling back to Return" in t for t in texts(v))
+
+
+@pytest.mark.parametrize("action", [6, 7])
+def test_offboard_loss_terminate_and_disarm_stop_the_motors(action):
+    sim = Sim(COM_OBL_RC_ACT=action)
+    v = sim.airborne()
+    sim.setpoint(v, (0.0, 0.0, -2.5))
+    v.set_mode(modes.OFFBOARD, sim.t)
+    assert sim.run(2.0, lambda: not v.armed)
+
+
+def test_offboard_loss_at_px4_default_climbs_to_return_alt_before_turning_home():
+    """COM_OBL_RC_ACT = 0 (PX4's default) without RC: Return, which first climbs to
+    RTL_RETURN_ALT where the vehicle is, then flies home: through the rest of a swarm."""
+    sim = Sim(RTL_RETURN_ALT=8.0, MPC_XY_CRUISE=3.0)
+    v = sim.airborne()
+    sim.setpoint(v, (10.0, 0.0, -2.5))
+    v.set_mode(modes.OFFBOARD, sim.t)
+    sim.hold_setpoint(v, (10.0, 0.0, -2.5), 8.0)
+    assert sim.run(3.0, lambda: v.mode != modes.OFFBOARD)  # the stream stopped
+    assert v.mode == modes.RTL
+    alt_when_turning = None
+
+    def home_bound() -> bool:
+        nonlocal alt_when_turning
+        if alt_when_turning is None and v.pos[0] < 9.5:
+            alt_when_turning = -v.pos[2]
+        return not v.armed
+
+    assert sim.run(60, home_bound)
+    assert alt_when_turning == pytest.approx(8.0, abs=0.3)
+    assert np.hypot(v.pos[0], v.pos[1]) < 0.3
 
 
 def test_velocity_only_setpoints_and_body_frame():
