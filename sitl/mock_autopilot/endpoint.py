@@ -28,12 +28,11 @@ log = logging.getLogger(__name__)
 _FORCE_MAGIC = 21196.0
 _GLOBAL_FRAMES = {
     mav.MAV_FRAME_GLOBAL_INT: "amsl",
-    mav.MAV_FRAME_GLOBAL: "amsl",
     mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: "rel",
-    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT: "rel",
     mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: "rel",  # flat ground: terrain = home altitude
-    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT: "rel",
 }
+"""The frames PX4's receiver takes in SET_POSITION_TARGET_GLOBAL_INT
+(``handle_message_set_position_target_global_int``); the others it rejects."""
 
 
 @dataclass
@@ -122,7 +121,10 @@ class VehicleEndpoint:
                         msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()
                     )
                 )
-        elif kind != "HEARTBEAT":
+        elif kind == "HEARTBEAT":
+            if msg.type == mav.MAV_TYPE_GCS:
+                self.vehicle.gcs_heartbeat(now_s)
+        else:
             self.unhandled += 1
         return out
 
@@ -133,8 +135,8 @@ class VehicleEndpoint:
         extra: list[bytes] = []
         c = cmd.command
         if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = abs(p[1] - _FORCE_MAGIC) < 0.5
-            result = v.arm(now_s, force) if p[0] >= 0.5 else v.disarm(now_s, force)
+            force = abs(p[1] - _FORCE_MAGIC) < 0.5  # disarms in the air; arms with checks
+            result = v.arm(now_s) if p[0] >= 0.5 else v.disarm(now_s, force)
         elif c == mav.MAV_CMD_NAV_TAKEOFF:
             result = v.takeoff(now_s, p[6], float(self.geodesy.home_alt[self.index]))
         elif c == mav.MAV_CMD_NAV_LAND:
@@ -181,6 +183,10 @@ class VehicleEndpoint:
     def _global_setpoint(self, msg: mav.MAVLink_message, now_s: float) -> None:
         alt_kind = _GLOBAL_FRAMES.get(msg.coordinate_frame)
         if alt_kind is None:
+            self.vehicle.reject_frame(
+                now_s, f"SET_POSITION_TARGET_GLOBAL_INT frame {msg.coordinate_frame} invalid"
+            )
+            self.rejected_setpoints += 1
             return
         lat, lon, alt = msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt
         if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and math.isfinite(alt)):

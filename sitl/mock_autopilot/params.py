@@ -43,6 +43,8 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     _i("COM_OBL_RC_ACT", 0, 0, 7, "offboard loss (0-2 manual: Return without RC; 3-7 as PX4)"),
     _f("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, "auto-disarm when armed and not taken off [s]"),
     _f("COM_DISARM_LAND", 2.0, -1.0, 20.0, "auto-disarm after landing [s]"),
+    _i("COM_DL_LOSS_T", 10, 5, 300, "GCS connection loss time [s]; arming needs a GCS link"),
+    _f("LNDMC_TRIG_TIME", 1.0, 0.1, 10.0, "land detector trigger time [s]"),
     _f("MPC_XY_VEL_MAX", _DYN.MPC_XY_VEL_MAX, 0.0, 20.0, "max horizontal speed [m/s]"),
     _f("MPC_XY_CRUISE", 5.0, 0.0, 20.0, "horizontal speed of auto modes [m/s]"),
     _f("MPC_ACC_HOR", _DYN.MPC_ACC_HOR, 2.0, 15.0, "max horizontal acceleration [m/s^2]"),

@@ -34,11 +34,10 @@ _IGNORE_VEL = (8, 16, 32)
 _IGNORE_ACC = (64, 128, 256)
 _IGNORE_YAW = 1024
 _IGNORE_YAW_RATE = 2048
-_LOCAL_FRAMES = (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_LOCAL_OFFSET_NED)
-_BODY_FRAMES = (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED)
-
-_TOUCHDOWN_S = 0.3
-"""How long the vehicle must sit on the ground before the land detector says landed."""
+_FORCE_SET = 512
+REJECTED = mav.MAV_RESULT_TEMPORARILY_REJECTED
+"""What PX4's Commander answers a refused arm, disarm, take-off or mode change with
+(``Commander.cpp``, ``handle_command``)."""
 _LIFTOFF_ALT_M = 0.15
 _ACCEPT_RADIUS_M = 0.3
 
@@ -139,6 +138,8 @@ class Vehicle:
         self._landed_at_s: float | None = None
         self._falling = False
         self._last_position_valid = False
+        self._gcs_seen_s = -math.inf
+        self._frame_warned_s: dict[str, float] = {}
 
     # ------------------------------------------------------------------ status
     def say(self, severity: int, text: str) -> None:
@@ -159,7 +160,20 @@ class Vehicle:
             return "Arming denied: battery critically low"
         if self.mode == modes.OFFBOARD and not self._offboard_signal(now_s):
             return "Arming denied: no offboard signal"
+        if not self.gcs_connected(now_s):
+            # A mock vehicle never has RC, so it needs a data link (rcAndDataLinkCheck.cpp).
+            return "Preflight Fail: No connection to the ground control station"
         return None
+
+    def gcs_heartbeat(self, now_s: float) -> None:
+        """A HEARTBEAT of type MAV_TYPE_GCS arrived (MAVSDK configured as a ground station
+        sends one a second)."""
+        self._gcs_seen_s = now_s
+
+    def gcs_connected(self, now_s: float) -> bool:
+        """A GCS heartbeat within ``COM_DL_LOSS_T``: PX4's data link (Commander's
+        ``dataLinkCheck``)."""
+        return now_s - self._gcs_seen_s <= self.params["COM_DL_LOSS_T"]
 
     def landed_state(self) -> int:
         if self.landed:
@@ -181,13 +195,16 @@ class Vehicle:
         return 2.0 if self.landed else 15.0
 
     # ---------------------------------------------------------------- commands
-    def arm(self, now_s: float, force: bool = False) -> int:
+    def arm(self, now_s: float) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM from MAVLink. The preflight checks run even when it is
+        forced (21196): PX4 skips them only for commands from inside the autopilot
+        (``Commander.cpp``: ``arm(reason, cmd.from_external || !forced)``)."""
         if self.armed:
             return mav.MAV_RESULT_ACCEPTED
-        reason = None if force else self.preflight_failure(now_s)
+        reason = self.preflight_failure(now_s)
         if reason is not None:
             self.say(mav.MAV_SEVERITY_CRITICAL, reason)
-            return mav.MAV_RESULT_DENIED
+            return REJECTED
         self.armed = True
         self._armed_at_s = now_s
         self._took_off_since_arming = not self.landed
@@ -202,7 +219,7 @@ class Vehicle:
             return mav.MAV_RESULT_ACCEPTED
         if not self.landed and not force:
             self.say(mav.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-            return mav.MAV_RESULT_DENIED
+            return REJECTED
         self.armed = False
         if not self.landed:
             self._falling = True
@@ -213,14 +230,14 @@ class Vehicle:
         """MAV_CMD_NAV_TAKEOFF: climb to ``alt_amsl_m`` (NaN: MIS_TAKEOFF_ALT) and hold."""
         if not self.armed:
             self.say(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: vehicle not armed")
-            return mav.MAV_RESULT_DENIED
+            return REJECTED
         if not self.position_valid(now_s):
             self.say(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: no valid global position")
-            return mav.MAV_RESULT_DENIED
+            return REJECTED
         alt = self.params["MIS_TAKEOFF_ALT"] if math.isnan(alt_amsl_m) else alt_amsl_m - home_alt_m
         if not 0.0 <= alt <= 1000.0:
             self.say(mav.MAV_SEVERITY_CRITICAL, "Takeoff denied: invalid altitude")
-            return mav.MAV_RESULT_DENIED
+            return REJECTED
         alt = max(alt, 0.5)
         self._target = np.array([self.pos[0], self.pos[1], -alt])
         self._enter(modes.TAKEOFF, now_s)
@@ -238,13 +255,13 @@ class Vehicle:
         if mode == modes.OFFBOARD:
             if not self._offboard_signal(now_s):
                 self.say(mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard denied: no setpoints")
-                return mav.MAV_RESULT_DENIED
+                return REJECTED
             if not self.position_valid(now_s):
                 self.say(mav.MAV_SEVERITY_CRITICAL, "Switching to Offboard denied: no position")
-                return mav.MAV_RESULT_DENIED
+                return REJECTED
         elif mode != modes.LAND and not self.position_valid(now_s):
             self.say(mav.MAV_SEVERITY_CRITICAL, f"Switching to {mode} denied: no position")
-            return mav.MAV_RESULT_DENIED
+            return REJECTED
         self._enter(mode, now_s)
         return mav.MAV_RESULT_ACCEPTED
 
@@ -311,25 +328,34 @@ class Vehicle:
         yaw: float,
         yaw_rate: float,
     ) -> bool:
-        """SET_POSITION_TARGET_LOCAL_NED; returns False if the setpoint cannot be used."""
-        if frame not in _LOCAL_FRAMES + _BODY_FRAMES:
+        """SET_POSITION_TARGET_LOCAL_NED; returns False if the setpoint cannot be used.
+
+        As PX4's receiver (``mavlink_receiver.cpp``,
+        ``handle_message_set_position_target_local_ned``): LOCAL_NED takes position,
+        velocity and acceleration; BODY_NED only velocity and acceleration, rotated into the
+        local frame (its position is ignored); any other frame, and a force setpoint, is
+        rejected with a STATUSTEXT."""
+        if frame not in (mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_NED):
+            self.reject_frame(now_s, f"SET_POSITION_TARGET_LOCAL_NED frame {frame} unsupported")
             return False
         p = _masked(pos, type_mask, _IGNORE_POS)
         v = _masked(vel, type_mask, _IGNORE_VEL)
         a = _masked(acc, type_mask, _IGNORE_ACC)
+        if frame == mav.MAV_FRAME_BODY_NED:
+            p = _NAN3.copy()
+        if not np.isnan(a).all() and type_mask & _FORCE_SET:
+            self.reject_frame(now_s, "SET_POSITION_TARGET_LOCAL_NED force not supported")
+            return False
         if np.isnan(p).all() and np.isnan(v).all() and np.isnan(a).all():
             return False
         if np.isinf(p).any() or np.isinf(v).any() or np.isinf(a).any():
             return False
         if math.isinf(yaw) or math.isinf(yaw_rate):
             return False
-        if frame in _BODY_FRAMES:
+        if frame == mav.MAV_FRAME_BODY_NED:
             c, s = math.cos(self.yaw), math.sin(self.yaw)
             rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            p = self.pos + rot @ np.nan_to_num(p) if not np.isnan(p).all() else p
             v, a = rot @ v, rot @ a
-        elif frame == mav.MAV_FRAME_LOCAL_OFFSET_NED and not np.isnan(p).all():
-            p = self.pos + p
         self.setpoint = Setpoint(
             pos=p,
             vel=v,
@@ -339,6 +365,13 @@ class Vehicle:
             t_s=now_s,
         )
         return True
+
+    def reject_frame(self, now_s: float, text: str) -> None:
+        """A rejected setpoint's STATUSTEXT, at most once a second per cause (a stream of
+        them would otherwise fill the link)."""
+        if now_s - self._frame_warned_s.get(text, -math.inf) >= 1.0:
+            self._frame_warned_s[text] = now_s
+            self.say(mav.MAV_SEVERITY_CRITICAL, text)
 
     def _offboard_signal(self, now_s: float) -> bool:
         sp = self.setpoint
@@ -473,7 +506,7 @@ class Vehicle:
         elif on_ground:
             if self._ground_since_s is None:
                 self._ground_since_s = now_s
-            if now_s - self._ground_since_s >= _TOUCHDOWN_S or self._falling:
+            if now_s - self._ground_since_s >= self.params["LNDMC_TRIG_TIME"] or self._falling:
                 self._touchdown(now_s)
         else:
             self._ground_since_s = None

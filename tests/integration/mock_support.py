@@ -235,6 +235,11 @@ class RawGcs:
         self.sock.sendto(msg.pack(self.mav), self.addr[sysid])
         self.mav.seq = (self.mav.seq + 1) % 256
 
+    def heartbeat(self, sysid: int) -> None:
+        """A ground station's HEARTBEAT (MAV_TYPE_GCS) to ``sysid``, which PX4 needs to arm."""
+        self.send(sysid, self.mav.heartbeat_encode(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID,
+                                                   0, 0, mav.MAV_STATE_ACTIVE))  # fmt: skip
+
     def send_raw(self, sysid: int, data: bytes) -> None:
         self.sock.sendto(data, self.addr[sysid])
 

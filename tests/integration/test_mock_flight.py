@@ -72,7 +72,7 @@ def test_offboard_refused_without_setpoints_and_loss_failsafe(start_mock, ports)
             # ... and the autopilot refuses the mode switch while no setpoints arrive.
             gcs.wait_vehicle(1)
             ack = gcs.command(1, mav.MAV_CMD_DO_SET_MODE, 1, OFFBOARD.main, OFFBOARD.sub)
-            assert ack.result == mav.MAV_RESULT_DENIED
+            assert ack.result == mav.MAV_RESULT_TEMPORARILY_REJECTED
             await wait_for(lambda: drone.status.find("Offboard denied"), 3, "denial STATUSTEXT")
 
             await drone.param.set_param_int("COM_OBL_RC_ACT", 5)  # Hold, as the agent sets it

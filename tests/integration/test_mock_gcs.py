@@ -146,7 +146,17 @@ def test_gcs_parameter_list_modes_in_heartbeat_and_addressing(start_mock, ports)
         assert Px4Mode.from_custom_mode(_heartbeat(gcs, 1).custom_mode) == HOLD
         assert Px4Mode.from_custom_mode(_heartbeat(gcs, 2).custom_mode) == HOLD
 
+        # Without RC, arming needs a ground station's heartbeat, forced (21196) or not: PX4
+        # runs the preflight checks for every MAVLink arm and answers TEMPORARILY_REJECTED.
+        for force in (0.0, 21196.0):
+            ack = gcs.command(1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, force)
+            assert ack.result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+            gcs.wait(
+                lambda m: m.get_type() == "STATUSTEXT" and "No connection to the ground" in m.text,
+                3, "the preflight failure",
+            )  # fmt: skip
         # Arming shows in base_mode and system_status; disarm again.
+        gcs.heartbeat(1)
         assert gcs.command(1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
         hb = _heartbeat(gcs, 1, lambda hb: hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
         assert hb.system_status == mav.MAV_STATE_ACTIVE

@@ -21,12 +21,16 @@ VEL_ONLY = 0b0000_1101_1100_0111
 class Sim:
     """A fleet stepped on simulated time; ``t`` is the time passed to every call."""
 
-    def __init__(self, n: int = 1, fix_delay_s: float = 0.5, **params: float) -> None:
+    def __init__(
+        self, n: int = 1, fix_delay_s: float = 0.5, gcs: bool = True, **params: float
+    ) -> None:
         self.vehicles = [
             Vehicle(i + 1, ParamStore(dict(params)), gps_fix_delay_s=fix_delay_s) for i in range(n)
         ]
         self.fleet = Fleet(self.vehicles)
         self.t = 0.0
+        self.gcs = gcs
+        """Whether a ground station's heartbeat arrives once a second (MAVSDK sends one)."""
 
     @property
     def v(self) -> Vehicle:
@@ -35,6 +39,9 @@ class Sim:
     def run(self, seconds: float, until=None) -> bool:
         for _ in range(round(seconds / DT)):
             self.t += DT
+            if self.gcs and round(self.t / DT) % round(1.0 / DT) == 1:
+                for v in self.vehicles:
+                    v.gcs_heartbeat(self.t)
             self.fleet.step(self.t, DT)
             if until is not None and until():
                 return True
@@ -63,7 +70,7 @@ def texts(v: Vehicle) -> list[str]:
 
 def test_arming_refused_until_position_valid_then_accepted():
     sim = Sim(fix_delay_s=2.0)
-    assert sim.v.arm(sim.t) == mav.MAV_RESULT_DENIED
+    assert sim.v.arm(sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED
     assert "Arming denied: no valid global position" in texts(sim.v)
     assert not sim.v.armed
     sim.run(2.0)
@@ -74,7 +81,7 @@ def test_arming_refused_until_position_valid_then_accepted():
 
 def test_takeoff_climbs_to_mis_takeoff_alt_then_holds():
     sim = Sim(MIS_TAKEOFF_ALT=3.0)
-    assert sim.v.takeoff(sim.t) == mav.MAV_RESULT_DENIED  # not armed
+    assert sim.v.takeoff(sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # not armed
     v = sim.airborne()
     assert -v.pos[2] == pytest.approx(3.0, abs=0.1)
     assert v.landed_state() == mav.MAV_LANDED_STATE_IN_AIR
@@ -98,9 +105,11 @@ def test_takeoff_climb_rate_follows_mpc_tko_speed():
 def test_offboard_needs_fresh_setpoints_and_valid_position():
     sim = Sim(fix_delay_s=1.0)
     v = sim.v
-    assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_DENIED  # no setpoint
+    assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # no setpoint
     sim.setpoint(v)
-    assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_DENIED  # no position yet
+    assert (
+        v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    )  # no position yet
     sim.run(1.0)
     sim.setpoint(v)
     assert v.set_mode(modes.OFFBOARD, sim.t) == mav.MAV_RESULT_ACCEPTED
@@ -199,7 +208,7 @@ def test_velocity_only_setpoints_and_body_frame():
 def test_land_touchdown_then_auto_disarm_after_com_disarm_land():
     sim = Sim(COM_DISARM_LAND=1.5)
     v = sim.airborne()
-    assert v.disarm(sim.t) == mav.MAV_RESULT_DENIED  # in the air
+    assert v.disarm(sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED  # in the air
     assert v.set_mode(modes.LAND, sim.t) == mav.MAV_RESULT_ACCEPTED
     assert v.landed_state() == mav.MAV_LANDED_STATE_LANDING
     assert sim.run(20, lambda: v.landed)
@@ -285,7 +294,7 @@ def test_gps_loss_in_flight_lands_and_blocks_arming():
     assert not v.position_valid(sim.t)
     assert v.mode == modes.LAND
     assert sim.run(30, lambda: not v.armed)
-    assert v.arm(sim.t) == mav.MAV_RESULT_DENIED
+    assert v.arm(sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED
 
 
 def test_motor_failure_in_flight_falls_and_disarms_on_impact():
@@ -308,3 +317,55 @@ def test_battery_drains_faster_in_flight():
     sim.run(10.0)
     assert sim.v.battery.consumed_mah - before > 10 * idle
     assert 0.0 < sim.v.battery.remaining < 1.0
+
+
+def test_arming_needs_a_ground_station_heartbeat_within_com_dl_loss_t():
+    """Without RC, PX4 arms only with a data link: a MAV_TYPE_GCS heartbeat no older than
+    COM_DL_LOSS_T (rcAndDataLinkCheck.cpp). MAVSDK as a ground station sends one a second."""
+    sim = Sim(gcs=False, COM_DL_LOSS_T=5)
+    sim.run(1.0)
+    v = sim.v
+    assert v.arm(sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "Preflight Fail: No connection to the ground control station" in texts(v)
+    v.gcs_heartbeat(sim.t)
+    sim.run(4.9)
+    assert v.arm(sim.t) == mav.MAV_RESULT_ACCEPTED
+    assert v.disarm(sim.t) == mav.MAV_RESULT_ACCEPTED
+    sim.run(0.2)  # the heartbeat is now older than COM_DL_LOSS_T
+    assert v.arm(sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_setpoint_frames_as_px4_takes_them():
+    """LOCAL_NED takes everything; BODY_NED ignores the position; the offset frames and a
+    force setpoint are rejected, with one STATUSTEXT a second (mavlink_receiver.cpp)."""
+    sim = Sim()
+    v = sim.airborne()
+    here = tuple(v.pos)
+    zero = (0.0, 0.0, 0.0)
+    both = 0b0000_1101_1100_0000  # position and velocity
+    assert v.on_local_setpoint(
+        sim.t, mav.MAV_FRAME_BODY_NED, both, (5, 0, 0), (1, 0, 0), zero, 0, 0
+    )
+    assert np.isnan(v.setpoint.pos).all() and v.setpoint.vel[0] == pytest.approx(1.0)
+    v.outbox.clear()
+    rejected = [mav.MAV_FRAME_LOCAL_OFFSET_NED, mav.MAV_FRAME_BODY_OFFSET_NED, mav.MAV_FRAME_GLOBAL]
+    for frame in rejected:
+        for _ in range(5):
+            assert not v.on_local_setpoint(sim.t, frame, POS_ONLY, here, zero, zero, 0.0, 0.0)
+    assert texts(v) == [f"SET_POSITION_TARGET_LOCAL_NED frame {f} unsupported" for f in rejected]
+    force = 0b0000_1110_0011_1111  # acceleration as force
+    assert not v.on_local_setpoint(
+        sim.t, mav.MAV_FRAME_LOCAL_NED, force, zero, zero, (1, 0, 0), 0, 0
+    )
+    assert texts(v)[-1] == "SET_POSITION_TARGET_LOCAL_NED force not supported"
+
+
+@pytest.mark.parametrize("trig_s", [0.5, 2.0])
+def test_land_detection_takes_lndmc_trig_time_on_the_ground(trig_s):
+    sim = Sim(LNDMC_TRIG_TIME=trig_s, COM_DISARM_LAND=-1.0)
+    v = sim.airborne()
+    v.set_mode(modes.LAND, sim.t)
+    assert sim.run(20, lambda: v.pos[2] >= -0.01)
+    touched = sim.t
+    assert sim.run(5, lambda: v.landed)
+    assert sim.t - touched == pytest.approx(trig_s, abs=0.03)
