@@ -1,6 +1,8 @@
 """``flightsw agent --id N``: the onboard agent of vehicle N (see :mod:`flightsw.agent_runtime`).
 
-Defaults follow PX4 multi-vehicle SITL: vehicle N talks MAVLink on UDP 14540 + N - 1.
+Defaults follow PX4 multi-vehicle SITL (:mod:`flightsw.px4_ports`): vehicle N is PX4
+instance N - 1 with system id N, reached on UDP 14540 + N - 1 (from vehicle 11 on, through its
+instance's own port 14580 + N - 1).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import time
 from pathlib import Path
 
 from flightsw.errors import UsageError
+from flightsw.px4_ports import agent_url
 from flightsw.scenario_file import load_scenario
 from flightsw.zenoh_config import add_zenoh_arguments
 
@@ -28,8 +31,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--config", type=Path, default=DEFAULT_SCENARIO, help="scenario TOML (default: %(default)s)"
     )
     parser.add_argument(
-        "--connect", help="MAVSDK connection URL (default: udpin://0.0.0.0:<14540 + id - 1>)"
+        "--connect",
+        help="MAVSDK connection URL (default: PX4 SITL's for instance id - 1: "
+        "udpin://0.0.0.0:<14540 + id - 1>, from id 11 on udpout://127.0.0.1:<14580 + id - 1>)",
     )
+    parser.add_argument(
+        "--system-id", type=int,
+        help="the autopilot's MAVLink system id among those on the connection (default: --id)",
+    )  # fmt: skip
     add_zenoh_arguments(parser)
     parser.add_argument(
         "--log-dir", type=Path, default=Path("logs"), help="flight log and text log directory"
@@ -80,7 +89,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--id {args.id}: the scenario {args.config} has vehicles 1..{n}")
     if args.connect_timeout <= 0:
         raise UsageError("--connect-timeout must be > 0")
-    url = args.connect or f"udpin://0.0.0.0:{14540 + args.id - 1}"
+    url = args.connect or agent_url(args.id - 1)
+    if args.system_id is not None and not 1 <= args.system_id <= 255:
+        raise UsageError(f"--system-id {args.system_id}: must be in 1..255")
     args.log_dir.mkdir(parents=True, exist_ok=True)
     stamp = time.strftime("%Y%m%dT%H%M%S")
     stem = args.log_dir / f"agent{args.id}-{stamp}"
@@ -109,7 +120,7 @@ async def _run(args: argparse.Namespace, scenario, url: str, mcap_path: Path) ->
         config_file=args.zenoh_config,
     )
     bus = ZenohPeerBus(session, scenario.name, args.id, scenario.swarm.size)
-    autopilot = MavsdkAutopilot(url)
+    autopilot = MavsdkAutopilot(url, args.system_id or args.id)
     toml_text = args.config.read_text()
     log.info("vehicle %d: autopilot %s, flight log %s", args.id, url, mcap_path)
     try:

@@ -100,8 +100,11 @@ def _route_mavsdk_logs() -> None:
 class MavsdkAutopilot:
     """One PX4 vehicle through MAVSDK 4 (native binding, no mavsdk_server)."""
 
-    def __init__(self, url: str) -> None:
+    def __init__(self, url: str, system_id: int | None = None) -> None:
         self.url = url
+        self.system_id = system_id
+        """The vehicle's MAVLink system id (PX4's ``MAV_SYS_ID``): where several vehicles
+        share a port, the one to fly; None takes the first autopilot that answers."""
         self.frame: VehicleFrame | None = None
         self._mavsdk = None
         self._system = None
@@ -120,12 +123,7 @@ class MavsdkAutopilot:
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(cfg)
         await self._mavsdk.add_any_connection(self.url)
-        self._system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
-        if self._system is None:
-            raise AutopilotError(
-                f"no autopilot answered on {self.url} within {timeout_s:g} s "
-                "(is PX4 SITL or `flightsw mock-autopilot` running on that port?)"
-            )
+        self._system = await self._find_system(timeout_s)
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync
         from mavsdk.asyncio.plugins.param import ParamAsync
@@ -137,6 +135,38 @@ class MavsdkAutopilot:
         self._param = ParamAsync(self._system)
         self._plugins = [self._offboard, self._action, self._telemetry, self._param]
         log.info("autopilot found on %s", self.url)
+
+    async def _find_system(self, timeout_s: float):
+        """The autopilot with :attr:`system_id` among those heard on the connection (PX4
+        instances 9 and above share one port), or the first one if no id is asked for."""
+        if self.system_id is None:
+            system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+            if system is None:
+                raise AutopilotError(
+                    f"no autopilot answered on {self.url} within {timeout_s:g} s "
+                    "(is PX4 SITL or `flightsw mock-autopilot` running on that port?)"
+                )
+            return system
+        deadline = time.monotonic() + timeout_s
+        seen: set[int] = set()
+        while True:
+            for system in await self._mavsdk.get_systems():
+                if not await system.has_autopilot():
+                    continue
+                sysid = await system.get_system_id()
+                if sysid == self.system_id:
+                    if seen:
+                        log.info("flying system %d; also heard %s here", sysid, sorted(seen))
+                    return system
+                seen.add(sysid)
+            if time.monotonic() >= deadline:
+                heard = f"; heard system(s) {sorted(seen)}" if seen else ""
+                raise AutopilotError(
+                    f"no autopilot with system id {self.system_id} answered on {self.url} "
+                    f"within {timeout_s:g} s{heard} (is PX4 SITL or `flightsw mock-autopilot` "
+                    "running, and MAV_SYS_ID the vehicle's id?)"
+                )
+            await asyncio.sleep(0.1)
 
     async def prepare(self, origin_lla: tuple[float, float, float], timeout_s: float) -> None:
         """Wait for a healthy autopilot with a home position; subscribe to telemetry."""

@@ -11,6 +11,9 @@ simply has no ``sim/`` traffic.
 ``flightsw/<swarm>/alive/<id>``           liveliness token of agent ``id`` (no payload)
 ``flightsw/<swarm>/status/<id>``          :class:`~flightsw.wire.AgentStatusMsg`, 2 Hz
 ``flightsw/<swarm>/command``              :class:`~flightsw.wire.CommandMsg` (ground station)
+``flightsw/<swarm>/perception/<id>``      vehicle ``id``'s own sensor returns from an onboard
+                                          perception node (camera, radar), as
+                                          :class:`~flightsw.core.messages.DetectionMsg`
 ``sim/<swarm>/truth/<id>``                ground truth of vehicle ``id`` (mock autopilot)
 ``sim/<swarm>/sensor/<id>``               vehicle ``id``'s emulated sensor returns (world)
 ``sim/<swarm>/world``                     the world's status (time, obstacles, referee)
@@ -44,6 +47,12 @@ def alive_key(swarm: str, vehicle_id: int | str) -> str:
 
 def status_key(swarm: str, vehicle_id: int | str) -> str:
     return _swarm("flightsw", swarm, f"status/{vehicle_id}")
+
+
+def perception_key(swarm: str, vehicle_id: int | str) -> str:
+    """Where an onboard perception process publishes its vehicle's returns: the real
+    counterpart of :func:`sensor_key`, taken by the agent the same way."""
+    return _swarm("flightsw", swarm, f"perception/{vehicle_id}")
 
 
 def command_key(swarm: str) -> str:

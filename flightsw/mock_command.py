@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from flightsw.errors import UsageError
+from flightsw.px4_ports import api_port, local_port
 
 log = logging.getLogger(__name__)
 
@@ -19,6 +20,10 @@ log = logging.getLogger(__name__)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--count", type=int, help="number of vehicles (default: from spawn)")
     parser.add_argument("--base-port", type=int, default=14540, help="MAVSDK port of vehicle 0")
+    parser.add_argument(
+        "--local-base-port", type=int, default=14580,
+        help="port vehicle 0 listens on, as PX4's 14580 + i (0: any free port)",
+    )  # fmt: skip
     parser.add_argument(
         "--gcs-port", type=int, default=14550, help="ground station port (0: no GCS heartbeats)"
     )
@@ -136,8 +141,12 @@ def build_config(args: argparse.Namespace):
         swarm = args.swarm
     if not (0.1 <= args.speedup <= 100):
         raise UsageError(f"--speedup must be in [0.1, 100], got {args.speedup}")
-    if not (args.base_port >= 1 and args.base_port + len(spawn) - 1 <= 65535):
+    if not (args.base_port >= 1 and api_port(len(spawn) - 1, args.base_port) <= 65535):
         raise UsageError(f"--base-port {args.base_port}: ports out of range")
+    if args.local_base_port and not (
+        args.local_base_port >= 1 and local_port(len(spawn) - 1, args.local_base_port) <= 65535
+    ):
+        raise UsageError(f"--local-base-port {args.local_base_port}: ports out of range")
     if not (0 <= args.gcs_port <= 65535):
         raise UsageError(f"--gcs-port {args.gcs_port}: out of range")
     if not (0 < args.truth_rate <= 100):
@@ -146,6 +155,7 @@ def build_config(args: argparse.Namespace):
         spawn_ne_m=spawn,
         origin_lla=origin,
         base_port=args.base_port,
+        local_base_port=args.local_base_port or None,
         gcs_port=args.gcs_port or None,
         swarm=swarm,
         speedup=args.speedup,
@@ -195,10 +205,10 @@ def run(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
     log.info(
-        "mock autopilot: %d vehicle(s), ports %d..%d, speedup %g",
+        "mock autopilot: %d vehicle(s), API ports %d..%d, speedup %g",
         config.count,
         config.base_port,
-        config.base_port + config.count - 1,
+        api_port(config.count - 1, config.base_port),
         config.speedup,
     )
     try:

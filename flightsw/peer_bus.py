@@ -2,7 +2,7 @@
 
 An agent publishes its state, detections and plans under its own id and collects, between two
 control ticks, everything its peers published, the returns of its own sensor (from the
-simulated world), the ground station's commands and who joined or left (liveliness tokens).
+simulated world, or from an onboard perception node on ``perception/<id>``), the ground station's commands and who joined or left (liveliness tokens).
 Zenoh calls the subscribers on its own threads; they only decode, check the key and append
 under a lock, and :meth:`ZenohPeerBus.drain` hands the lot to the control loop.
 
@@ -35,6 +35,7 @@ from flightsw.keys import (
     command_key,
     detection_key,
     id_from_key,
+    perception_key,
     plan_key,
     sensor_key,
     state_key,
@@ -147,8 +148,9 @@ class ZenohPeerBus:
             )
             for kind in _KIND_OF_KEY
         ]
-        self._subs.append(
-            session.declare_subscriber(sensor_key(swarm, vehicle_id), self._guard(self._on_sensor))
+        self._subs.extend(
+            session.declare_subscriber(key(swarm, vehicle_id), self._guard(self._on_sensor))
+            for key in (sensor_key, perception_key)  # the world's emulation, a real node's
         )
         self._subs.append(
             session.declare_subscriber(command_key(swarm), self._guard(self._on_command))

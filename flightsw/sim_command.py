@@ -43,6 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     stack.add_argument(
         "--mavlink-port", type=int, default=14540, help="MAVLink UDP port of vehicle 1"
     )
+    stack.add_argument(
+        "--mavlink-local-port", type=int, default=14580,
+        help="UDP port vehicle 1's autopilot listens on (PX4: 14580 + instance)",
+    )  # fmt: skip
     stack.add_argument("--gcs-port", type=int, default=14550, help="the mock's GCS UDP port")
     from flightsw.zenoh_config import add_zenoh_arguments
 
@@ -92,6 +96,7 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
             out_dir=out,
             backend=args.backend,
             mavlink_base_port=args.mavlink_port,
+            mavlink_local_base_port=args.mavlink_local_port,
             gcs_port=args.gcs_port,
             zenoh_port=args.zenoh_port,
             zenoh_config=args.zenoh_config,

@@ -23,8 +23,10 @@ from typing import Literal
 
 from flightsw.core.config import Scenario
 from flightsw.errors import UsageError
+from flightsw.px4_ports import agent_url
 from flightsw.scenario_file import write_scenario_json
 from sitl.figures import Run, render_all
+from sitl.free_ports import free_tcp_block, free_udp_block
 from sitl.log_metrics import merge_into_result
 from sitl.progress import Progress
 
@@ -41,6 +43,9 @@ class StackOptions:
     out_dir: Path
     backend: Backend = "mock"
     mavlink_base_port: int = 14540
+    mavlink_local_base_port: int = 14580
+    """Where vehicle 1's autopilot listens (PX4's 14580 + i): agents of vehicles 11 and up
+    connect there, since the instances above 9 share one API port (:mod:`flightsw.px4_ports`)."""
     gcs_port: int = 14550
     zenoh_port: int = 7447
     zenoh_config: Path | None = None
@@ -48,6 +53,22 @@ class StackOptions:
     kill_agent_at_s: tuple[int, float] | None = None
     """Fault injection: SIGKILL agent ``id`` at mission time ``t`` (tests and demos)."""
     extra_agent_args: tuple[str, ...] = ()
+
+    @classmethod
+    def on_free_ports(cls, scenario: Scenario, out_dir: Path, **extra) -> StackOptions:
+        """Options whose MAVLink (API, ground station, local) and Zenoh ports are free now,
+        for stacks started side by side on one machine (tests, benchmarks)."""
+        n = scenario.swarm.size
+        udp = free_udp_block(2 * n + 1)
+        return cls(
+            scenario=scenario,
+            out_dir=out_dir,
+            mavlink_base_port=udp,
+            gcs_port=udp + n,
+            mavlink_local_base_port=udp + n + 1,
+            zenoh_port=free_tcp_block(n + 4),
+            **extra,
+        )
 
 
 @dataclass
@@ -139,7 +160,9 @@ class Stack:
             self._spawn(
                 "mock",
                 ["mock-autopilot", "--scenario", scenario,
-                 "--base-port", str(opts.mavlink_base_port), "--gcs-port", str(opts.gcs_port),
+                 "--base-port", str(opts.mavlink_base_port),
+                 "--local-base-port", str(opts.mavlink_local_base_port),
+                 "--gcs-port", str(opts.gcs_port),
                  *self._zenoh_args()],
             )  # fmt: skip
         self._spawn(
@@ -151,7 +174,8 @@ class Stack:
             self._spawn(
                 f"agent{vid}",
                 ["agent", "--id", str(vid), "--config", scenario,
-                 "--connect", f"udpin://0.0.0.0:{opts.mavlink_base_port + vid - 1}",
+                 "--connect",
+                 agent_url(vid - 1, opts.mavlink_base_port, opts.mavlink_local_base_port),
                  "--log-dir", str(self.out / "agents"), *self._zenoh_args(),
                  *opts.extra_agent_args],
             )  # fmt: skip

@@ -25,6 +25,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mav
 
+from sitl.free_ports import free_tcp_port, free_udp_block
+
 ROOT = Path(__file__).resolve().parent.parent
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -34,34 +36,6 @@ def cpu_seconds(pid: int) -> float:
     with open(f"/proc/{pid}/stat") as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
-
-
-def free_udp_block(n: int) -> int:
-    for _ in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + n >= 65535:
-            continue
-        socks = []
-        try:
-            for k in range(n):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind(("127.0.0.1", base + k))
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-        return base
-    raise RuntimeError("no free UDP port block")
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def count_frames(data: bytes) -> int:
@@ -140,7 +114,8 @@ def run_one(n: int, seconds: float, truth: bool) -> dict:
     base = free_udp_block(n + 1)
     gcs = base + n
     sinks = Sinks([base + i for i in range(n)] + [gcs])
-    args = ["--count", str(n), "--base-port", str(base), "--gcs-port", str(gcs)]
+    args = ["--count", str(n), "--base-port", str(base), "--gcs-port", str(gcs),
+            "--local-base-port", "0"]  # fmt: skip
     args += ["--gps-fix-delay", "0.5"]
     args += ["--zenoh-listen", f"tcp/127.0.0.1:{free_tcp_port()}"] if truth else ["--no-truth"]
     proc = subprocess.Popen(

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import subprocess
 import sys
 import textwrap
@@ -28,6 +27,7 @@ from flightsw.keys import state_key
 from flightsw.peer_bus import ZenohPeerBus
 from flightsw.wire import decode_peer
 from flightsw.zenoh_config import Participants, session_config
+from sitl.free_ports import free_tcp_block
 
 ROOT = Path(__file__).resolve().parents[1]
 SWARM = "bench"
@@ -65,30 +65,12 @@ SENDER = textwrap.dedent(
 )
 
 
-def _free_block(n: int) -> int:
-    for _ in range(200):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        ok = True
-        for k in range(n):
-            with socket.socket() as s:
-                try:
-                    s.bind(("127.0.0.1", base + k))
-                except OSError:
-                    ok = False
-                    break
-        if ok and base + n < 65535:
-            return base
-    raise RuntimeError("no free port block")
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--burst", type=int, default=20_000)
     args = parser.parse_args()
-    base = _free_block(len(Participants(2).all))
+    base = free_tcp_block(len(Participants(2).all))
     session = zenoh.open(session_config(1, base, Participants(2).all))
     bus = ZenohPeerBus(session, SWARM, 1, 2)
     callback_lat: list[float] = []

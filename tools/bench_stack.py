@@ -27,10 +27,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import random
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import threading
@@ -70,35 +68,8 @@ SCENARIOS = {
 
 
 # --------------------------------------------------------------------------- ports
-def _block_free(kind: int, base: int, n: int) -> bool:
-    for k in range(n):
-        with socket.socket(socket.AF_INET, kind) as s:
-            try:
-                s.bind(("127.0.0.1", base + k))
-            except OSError:
-                return False
-    return True
-
-
-def free_block(kind: int, n: int) -> int:
-    """The first of ``n`` consecutive free ports of ``kind`` (SOCK_DGRAM / SOCK_STREAM)."""
-    for _ in range(200):
-        base = random.randint(20000, 60000)
-        if _block_free(kind, base, n):
-            return base
-    raise RuntimeError(f"no block of {n} free ports")
-
-
 def stack_options(scenario: Scenario, out: Path) -> StackOptions:
-    n = scenario.swarm.size
-    udp = free_block(socket.SOCK_DGRAM, n + 1)
-    return StackOptions(
-        scenario=scenario,
-        out_dir=out,
-        mavlink_base_port=udp,
-        gcs_port=udp + n,
-        zenoh_port=free_block(socket.SOCK_STREAM, n + 4),
-    )
+    return StackOptions.on_free_ports(scenario, out)
 
 
 # --------------------------------------------------------------------------- /proc sampling

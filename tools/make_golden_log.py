@@ -20,9 +20,7 @@ check fails.
 from __future__ import annotations
 
 import argparse
-import random
 import shutil
-import socket
 import sys
 import tempfile
 from pathlib import Path
@@ -38,20 +36,6 @@ from sitl.launcher import StackOptions, run_stack
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "configs" / "scenarios" / "demo_v3.toml"
 GOLDEN = ROOT / "tests" / "data" / "golden_demo_v3_agent1.mcap"
-
-
-def _free_block(kind: int, host: str, n: int) -> int:
-    """First of ``n`` consecutive ports of socket type ``kind`` that are free now."""
-    for _ in range(200):
-        base = random.randint(20000, 60000)
-        try:
-            for k in range(n):
-                with socket.socket(socket.AF_INET, kind) as s:
-                    s.bind((host, base + k))
-        except OSError:
-            continue
-        return base
-    raise RuntimeError(f"no block of {n} free ports")
 
 
 def describe(log: FlightLog) -> dict[str, object]:
@@ -124,14 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--vehicle: 1..{n}")
     with tempfile.TemporaryDirectory(prefix="golden-") as tmp:
         run_dir = args.keep or Path(tmp) / "run"
-        udp = _free_block(socket.SOCK_DGRAM, "0.0.0.0", n + 1)
-        options = StackOptions(
-            scenario=scenario,
-            out_dir=run_dir,
-            mavlink_base_port=udp,
-            gcs_port=udp + n,
-            zenoh_port=_free_block(socket.SOCK_STREAM, "127.0.0.1", n + 4),
-        )
+        options = StackOptions.on_free_ports(scenario, run_dir)
         result = run_stack(options)
         crashed = {k: c for k, c in result.exit_codes.items() if c not in (0, None)}
         if crashed or result.failure not in ("", None):

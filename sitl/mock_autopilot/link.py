@@ -1,9 +1,11 @@
 """One vehicle's UDP link: the socket, MAVLink framing of datagrams, and drop counters.
 
-As in PX4's multi-vehicle SITL, instance ``i`` sends from its own socket to the offboard
-API's port ``base_port + i`` (MAVSDK listens there with ``udpin://0.0.0.0:14540+i``) and
-heartbeats to the ground station port. Whoever sends to the vehicle becomes a peer and gets
-its replies and telemetry as well.
+As in PX4's multi-vehicle SITL (:mod:`flightsw.px4_ports`), instance ``i`` listens on its
+own socket (``local_base_port + i``, PX4's 14580 + i), sends to the offboard API's port
+``base_port + i`` (MAVSDK listens there with ``udpin://0.0.0.0:14540+i``; from instance 10
+on all send to ``base_port + 9``) and heartbeats to the ground station port. Whoever sends
+to the vehicle becomes a peer and gets its replies and telemetry as well (PX4 switches its
+destination to the last sender instead).
 
 Input never raises: a datagram is split into frames by their headers, and every frame that
 is truncated, fails its CRC, has an unknown id or is addressed to another system is counted
@@ -112,14 +114,16 @@ class FrameDecoder:
 class UdpLink:
     """The vehicle's socket, its fixed destinations and the peers it has heard from."""
 
-    def __init__(self, host: str, primary_port: int, gcs_port: int | None) -> None:
+    def __init__(
+        self, host: str, primary_port: int, gcs_port: int | None, local_port: int = 0
+    ) -> None:
         self.primary: Address = (host, primary_port)
         self.gcs: Address | None = (host, gcs_port) if gcs_port else None
         self.counters = LinkCounters()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-        self.sock.bind((host, 0))
+        self.sock.bind((host, local_port))
         self._peers: dict[Address, float] = {}
 
     @property

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightsw.px4_ports import api_port, local_port
 from sitl.mock_autopilot.endpoint import VehicleEndpoint
 from sitl.mock_autopilot.fleet import Fleet
 from sitl.mock_autopilot.geodesy import FleetGeodesy
@@ -42,6 +43,8 @@ class ServerConfig:
     spawn_ne_m: np.ndarray
     origin_lla: tuple[float, float, float]
     base_port: int = 14540
+    local_base_port: int | None = None
+    """Vehicle i listens on this + i (PX4's 14580 + i); None: any free port."""
     gcs_port: int | None = 14550
     host: str = "127.0.0.1"
     swarm: str = "mock"
@@ -79,7 +82,13 @@ class MockAutopilotServer:
         self.fleet = Fleet(vehicles)
         self.endpoints = [VehicleEndpoint(v, self.geodesy, i, wall) for i, v in enumerate(vehicles)]
         self.links = [
-            UdpLink(config.host, config.base_port + i, config.gcs_port) for i in range(config.count)
+            UdpLink(
+                config.host,
+                api_port(i, config.base_port),
+                config.gcs_port,
+                0 if config.local_base_port is None else local_port(i, config.local_base_port),
+            )
+            for i in range(config.count)
         ]
         self._decoders = [FrameDecoder() for _ in range(config.count)]
         self._dt = 1.0 / config.physics_rate_hz

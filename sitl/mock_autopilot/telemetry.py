@@ -17,13 +17,22 @@ MAV_COMP_ID_AUTOPILOT1 = 1
 PX4_FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF
 
 CAPABILITIES = (
-    mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
     | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | mav.MAV_PROTOCOL_CAPABILITY_FTP
+    | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-    | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | mav.MAV_PROTOCOL_CAPABILITY_RESERVED3  # SET_ACTUATOR_TARGET, as PX4 still names it
     | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
+"""PX4's (``mavlink_main.cpp``, ``send_autopilot_capabilities``), though the mock serves no
+mission, FTP, attitude or actuator target: a client that relies on the bits behaves as with
+PX4 and finds those requests unanswered. PX4 sets no PARAM_ENCODE_BYTEWISE bit; MAVSDK
+decodes PX4's parameters bytewise by its autopilot type."""
 
 _SENSORS = (
     mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -46,15 +55,19 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     mav.MAVLINK_MSG_ID_SYS_STATUS: 5.0,
     mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 10.0,
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50.0,
-    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0,
     mav.MAVLINK_MSG_ID_ATTITUDE: 50.0,
     mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
     mav.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
 }
-"""Streams on the offboard link, about what PX4 sends to MAVSDK on 14540+i."""
+"""Streams on the offboard link: PX4's onboard mode (``mavlink_main.cpp``,
+``configure_streams_to_default``, ``MAVLINK_MODE_ONBOARD``) for what MAVSDK's telemetry,
+action and offboard plugins read. GPS_RAW_INT goes at the simulated GPS's 10 Hz (PX4 sends it
+as each fix arrives); ATTITUDE at 50 Hz, not PX4's 100 Hz, to spare the mock's CPU (the agent
+does not read it)."""
 
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -17,42 +16,11 @@ from pathlib import Path
 
 import pytest
 
+from sitl.free_ports import free_tcp_block, free_tcp_port, free_udp_block
+
 ROOT = Path(__file__).resolve().parents[2]
 
-
-def _free(port: int, kind: socket.SocketKind, host: str) -> bool:
-    with socket.socket(socket.AF_INET, kind) as s:
-        try:
-            s.bind((host, port))
-        except OSError:
-            return False
-    return True
-
-
-def _free_block(n: int, kind: socket.SocketKind, host: str, attempts: int = 200) -> int:
-    for _ in range(attempts):
-        with socket.socket(socket.AF_INET, kind) as s:
-            s.bind((host, 0))
-            base = s.getsockname()[1]
-        if base + n < 65535 and all(_free(base + k, kind, host) for k in range(n)):
-            return base
-    raise RuntimeError(f"no block of {n} free {kind.name} ports")
-
-
-def free_udp_block(n: int) -> int:
-    """First port of ``n`` consecutive UDP ports that are free now."""
-    return _free_block(n, socket.SOCK_DGRAM, "0.0.0.0")
-
-
-def free_tcp_block(n: int) -> int:
-    """First port of ``n`` consecutive loopback TCP ports that are free now."""
-    return _free_block(n, socket.SOCK_STREAM, "127.0.0.1")
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+__all__ = ["free_tcp_block", "free_tcp_port", "free_udp_block"]
 
 
 class MockProcess:
@@ -110,9 +78,10 @@ def start_mock(tmp_path: Path) -> Iterator:
 
 @pytest.fixture
 def ports() -> dict[str, int]:
-    """A free block for up to 4 vehicles, a GCS port and a Zenoh TCP port."""
-    base = free_udp_block(5)
-    return {"base": base, "gcs": base + 4, "zenoh": free_tcp_port()}
+    """A free block for up to 4 vehicles (API and local ports), a GCS port and a Zenoh TCP
+    port."""
+    base = free_udp_block(9)
+    return {"base": base, "gcs": base + 4, "local": base + 5, "zenoh": free_tcp_port()}
 
 
 def mock_args(ports: dict[str, int], count: int, *extra: str) -> list[str]:
@@ -123,5 +92,7 @@ def mock_args(ports: dict[str, int], count: int, *extra: str) -> list[str]:
         str(ports["base"]),
         "--gcs-port",
         str(ports["gcs"]),
+        "--local-base-port",
+        str(ports.get("local", 0)),
         *extra,
     ]

@@ -42,16 +42,7 @@ EXPECTED_CHANNELS = {
 
 
 def stack_options(scenario, out: Path, **extra) -> StackOptions:
-    n = scenario.swarm.size
-    udp = free_udp_block(n + 1)
-    return StackOptions(
-        scenario=scenario,
-        out_dir=out,
-        mavlink_base_port=udp,
-        gcs_port=udp + n,
-        zenoh_port=free_tcp_block(n + 4),
-        **extra,
-    )
+    return StackOptions.on_free_ports(scenario, out, **extra)
 
 
 IMPOSTOR = json.dumps(
@@ -199,7 +190,9 @@ def test_agent_without_autopilot_exits_with_a_clear_message(tmp_path):
     )  # fmt: skip
     elapsed = time.monotonic() - t0
     assert proc.returncode == 2
-    assert f"no autopilot answered on udpin://0.0.0.0:{port} within 3 s" in proc.stderr
+    assert f"no autopilot with system id 1 answered on udpin://0.0.0.0:{port} within 3 s" in (
+        proc.stderr
+    )
     assert "Traceback" not in proc.stderr
     assert elapsed < 20.0
     assert np.isfinite(elapsed)

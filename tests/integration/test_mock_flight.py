@@ -1,6 +1,6 @@
 """MAVSDK flies the mock like PX4 SITL: takeoff, an offboard square, hold, land, disarm;
-offboard refusal without setpoints and the offboard-loss failsafe (Hold when set so, Return
-at PX4's default)."""
+offboard refusal without setpoints and the offboard-loss failsafe (Return at PX4's default:
+``tests/conformance``)."""
 
 from __future__ import annotations
 
@@ -102,41 +102,4 @@ def test_offboard_refused_without_setpoints_and_loss_failsafe(start_mock, ports)
         asyncio.run(scenario())
     finally:
         gcs.close()
-    assert mock.stop() == 0
-
-
-def test_offboard_loss_at_px4_default_flies_return_climbing_first(start_mock, ports):
-    """COM_OBL_RC_ACT left at PX4's default (0, Position mode) with no RC: the fallback ends
-    in Return, which climbs to RTL_RETURN_ALT where the vehicle is before it turns home."""
-    mock = start_mock(*mock_args(ports, 1, "--no-truth", "--gps-fix-delay", "0.5"))
-
-    async def scenario() -> None:
-        drone = await Drone.connect(ports["base"])
-        try:
-            await drone.wait_healthy()
-            assert await drone.param.get_param_int("COM_OBL_RC_ACT") == 0
-            await drone.param.set_param_float("RTL_RETURN_ALT", 6.0)
-            await drone.arm_and_takeoff()
-            n, e, d = await drone.start_offboard_here()
-            away = (n + 6.0, e, d)
-            await drone.offboard.set_position_ned(PositionNedYaw(*away, 0.0))
-            await drone.wait_at(away, 0.3, 10)
-            drone.offboard.destroy()  # the companion dies: the stream stops
-            await drone.wait_mode(FlightMode.RETURN_TO_LAUNCH, timeout_s=3.0)
-            assert drone.status.find("no offboard signal") is not None
-            assert "Return" in drone.status.find("no offboard signal")[1]
-            # It climbs where it is first, then flies home.
-            while True:
-                pos = await drone.ned()
-                if math.hypot(pos[0] - away[0], pos[1] - away[1]) > 0.5:
-                    break
-                await asyncio.sleep(0.05)
-            assert -pos[2] == pytest.approx(6.0, abs=0.4)
-            await drone.wait_disarmed(timeout_s=40)
-            home = await drone.ned()
-            assert math.hypot(home[0], home[1]) <= 0.5
-        finally:
-            await drone.close()
-
-    asyncio.run(scenario())
     assert mock.stop() == 0

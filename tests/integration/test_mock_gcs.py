@@ -115,8 +115,12 @@ def test_gcs_parameter_list_modes_in_heartbeat_and_addressing(start_mock, ports)
         ack = gcs.command(1, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack.result == mav.MAV_RESULT_ACCEPTED
         ver = gcs.wait(lambda m: m.get_type() == "AUTOPILOT_VERSION", 3, "AUTOPILOT_VERSION")
-        assert ver.capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-        assert ver.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        # PX4's set (mavlink_main.cpp); RESERVED3 was SET_ACTUATOR_TARGET.
+        px4 = ("MISSION_FLOAT", "MISSION_INT", "PARAM_FLOAT", "COMMAND_INT", "FTP",
+               "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "RESERVED3",
+               "MAVLINK2", "MISSION_FENCE", "MISSION_RALLY")  # fmt: skip
+        assert ver.capabilities == sum(getattr(mav, f"MAV_PROTOCOL_CAPABILITY_{c}") for c in px4)
+        assert not ver.capabilities & mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         ack = gcs.command(1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, 200_000)
         assert ack.result == mav.MAV_RESULT_ACCEPTED
         gcs.command(1, mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE)

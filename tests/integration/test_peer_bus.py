@@ -22,7 +22,14 @@ import zenoh
 
 from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.core.validate import check_message
-from flightsw.keys import command_key, detection_key, plan_key, sensor_key, state_key
+from flightsw.keys import (
+    command_key,
+    detection_key,
+    perception_key,
+    plan_key,
+    sensor_key,
+    state_key,
+)
 from flightsw.peer_bus import GroundStation, ZenohPeerBus
 from flightsw.wire import MAX_PAYLOAD_BYTES, AgentStatusMsg, CommandMsg, encode
 from flightsw.zenoh_config import Participants, session_config
@@ -135,6 +142,8 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
         (state_key(SWARM, 1), encode(_state(1)), "own_echo"),
         (sensor_key(SWARM, 1), encode(_detection(2)), "key_sender_mismatch"),
         (sensor_key(SWARM, 1), encode(_state(1)), "wrong_key"),
+        (perception_key(SWARM, 1), encode(_detection(3)), "key_sender_mismatch"),
+        (perception_key(SWARM, 1), b"{not json", "malformed"),
         (command_key(SWARM), b'{"type": "command", "seq": "x"}', "malformed"),
         (command_key(SWARM), b"\xff" * (MAX_PAYLOAD_BYTES + 10), "oversized"),
     ]
@@ -147,6 +156,7 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
         (state_key(SWARM, 2), state_msg, None),
     ]
     own = encode(_detection(1, seq=9))
+    perceived = encode(_detection(1, seq=10))  # from an onboard perception node
     commands = [
         encode(CommandMsg(seq=10, command="hold", target_id=2)),  # not for vehicle 1: ignored
         encode(CommandMsg(seq=11, command="land", target_id=1)),
@@ -159,6 +169,7 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
     for key, payload, _ in [*hostile, *passing]:
         raw.put(key, payload, congestion_control=block)
     raw.put(sensor_key(SWARM, 1), own, congestion_control=block)
+    raw.put(perception_key(SWARM, 1), perceived, congestion_control=block)
     for payload in commands:
         raw.put(command_key(SWARM), payload, congestion_control=block)
 
@@ -167,7 +178,7 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
         lambda boxes: (
             len(_flat(boxes, "messages")) >= len(passing)
             and len(_flat(boxes, "commands")) >= 2
-            and len(_flat(boxes, "own_detections")) >= 1
+            and len(_flat(boxes, "own_detections")) >= 2
             and sum(b1.dropped.values()) >= len(hostile) + 1
         ),
     )
@@ -181,7 +192,7 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
     assert sorted((encode(m), check_message(m, 2, 1) or "") for m in messages) == sorted(
         (payload, reason or "") for _, payload, reason in passing
     )
-    assert _flat(got, "own_detections") == [_detection(1, seq=9)]
+    assert sorted(d.seq for d in _flat(got, "own_detections")) == [9, 10]
     assert [(c.seq, c.command) for c in _flat(got, "commands")] == [(11, "land"), (12, "return")]
     # Still working after all that.
     raw.put(state_key(SWARM, 2), encode(_state(2, t_s=9.0)))
