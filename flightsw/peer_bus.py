@@ -2,7 +2,8 @@
 
 An agent publishes its state, detections and plans under its own id and collects, between two
 control ticks, everything its peers published, the returns of its own sensor (from the
-simulated world, or from an onboard perception node on ``perception/<id>``), the ground station's commands and who joined or left (liveliness tokens).
+simulated world, or from an onboard perception node on ``perception/<id>``), the ground
+station's commands and who joined or left (liveliness tokens).
 Zenoh calls the subscribers on its own threads; they only decode, check the key and append
 under a lock, and :meth:`ZenohPeerBus.drain` hands the lot to the control loop.
 
