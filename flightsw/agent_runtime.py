@@ -31,6 +31,7 @@ import os
 import signal
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -38,7 +39,8 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from flightsw.autopilot import Autopilot, AutopilotError
+from flightsw.adsb import adsb_detection
+from flightsw.autopilot import Autopilot, AutopilotError, Telemetry
 from flightsw.core.agent import (
     AgentState,
     Mission,
@@ -50,8 +52,9 @@ from flightsw.core.agent import (
     step,
 )
 from flightsw.core.config import Scenario
-from flightsw.core.messages import PlanMsg, StateMsg
+from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
+from flightsw.core.validate import check_own_detection
 from flightsw.peer_bus import PeerBus
 from flightsw.wire import AgentStatusMsg, CommandMsg, Stage, start_epoch_problem
 
@@ -82,6 +85,10 @@ class AgentOptions:
     """Wall clock shared by the swarm (Unix seconds): mission time is ``clock() - epoch``."""
 
 
+ADSB_MAX_AGE_S = 1.0
+"""An ADS-B report older than this when the loop takes it is dropped (two report periods)."""
+
+
 @dataclass
 class LoopStats:
     """Timing of the control loop, for the flight log and the benchmarks."""
@@ -94,6 +101,8 @@ class LoopStats:
     """Age of each peer state when the loop used it: transport plus waiting for the tick."""
     planning_ticks: list[bool] = field(default_factory=list)
     """Per setpoint: was a plan being made (or a plan in force) at that moment."""
+    own_detections_dropped: Counter = field(default_factory=Counter)
+    """Own sensor returns (bus or ADS-B) that failed the checks, by reason."""
     cpu_start_s: float = field(default_factory=time.process_time)
     wall_start_s: float = field(default_factory=time.monotonic)
 
@@ -104,6 +113,7 @@ class LoopStats:
             "setpoints": len(self.setpoint_times_s),
             "late_ticks": self.late_ticks,
             "stale_telemetry_ticks": self.stale_telemetry_ticks,
+            "own_detections_dropped": sum(self.own_detections_dropped.values()),
             "cpu_percent": 100.0 * (time.process_time() - self.cpu_start_s) / max(wall, 1e-9),
         }
         times = np.asarray(self.setpoint_times_s)
@@ -234,6 +244,7 @@ class AgentRuntime:
         self.mission = Mission.from_scenario(options.scenario)
         self.state: AgentState = initial_state(self.mission, options.vehicle_id)
         self.stats = LoopStats()
+        self._adsb_seq = 0
         self.stage: Stage = "connecting"
         self.epoch_s: float | None = None
         self._stop = asyncio.Event()
@@ -312,6 +323,8 @@ class AgentRuntime:
         swarm = opts.scenario.swarm
         await self.autopilot.apply_limits(swarm.max_speed_m_s, swarm.max_accel_m_s2)
         await self.autopilot.set_offboard_loss(opts.scenario.mission.offboard_loss)
+        if opts.scenario.sensor.source == "adsb":
+            await self.autopilot.follow_traffic()
         self.stage = "takeoff"
         self._publish_status()
         await self.autopilot.take_off(mission.altitude_m, opts.takeoff_timeout_s)
@@ -335,6 +348,42 @@ class AgentRuntime:
         gc.freeze()
         action = await self._control_loop()
         self._exit_action = action
+
+    def _own_detections(
+        self, from_bus: tuple[DetectionMsg, ...], telemetry: Telemetry, t_s: float
+    ) -> tuple[DetectionMsg, ...]:
+        """This vehicle's own returns: from the bus (the world's emulation or an onboard
+        perception node) and from the autopilot's ADS-B receiver, each checked as a peer's
+        message is; what fails is dropped and counted."""
+        reports = self.autopilot.traffic() if self.options.scenario.sensor.source == "adsb" else []
+        now = time.monotonic()
+        own_ne = (float(telemetry.pos_ned_m[0]), float(telemetry.pos_ned_m[1]))
+        own_vel = (float(telemetry.vel_ned_m_s[0]), float(telemetry.vel_ned_m_s[1]))
+        from_adsb = []
+        for report in reports:
+            if now - report.received_s > ADSB_MAX_AGE_S:  # heard before the mission began
+                self.stats.own_detections_dropped["adsb_stale"] += 1
+                continue
+            self._adsb_seq += 1
+            det = adsb_detection(
+                report, tuple(self.options.scenario.mission.origin_lla),
+                t_s=t_s - (now - report.received_s), observer_id=self.options.vehicle_id,
+                seq=self._adsb_seq, observer_ne_m=own_ne, observer_vel_ne_m_s=own_vel,
+                radius_m=self.options.scenario.sensor.adsb_radius_m,
+            )  # fmt: skip
+            if det is None:
+                self.stats.own_detections_dropped["adsb_unusable"] += 1
+            else:
+                from_adsb.append(det)
+        kept = []
+        n = self.options.scenario.swarm.size
+        for det in (*from_bus, *from_adsb):
+            reason = check_own_detection(det, n, self.options.vehicle_id)
+            if reason is None:
+                kept.append(det)
+            else:
+                self.stats.own_detections_dropped[reason] += 1
+        return tuple(kept)
 
     async def _await_start(self) -> None:
         """Hold the take-off point (streaming setpoints) until ``start`` arrives."""
@@ -393,11 +442,12 @@ class AgentRuntime:
                     raise AutopilotError("telemetry stopped")
                 if time.monotonic() - telemetry.received_s > 0.5:
                     self.stats.stale_telemetry_ticks += 1
+                own_detections = self._own_detections(inbox.own_detections, telemetry, t_s)
                 inputs = StepInputs(
                     t_s=t_s,
                     own=VehicleState(telemetry.pos_ned_m, telemetry.vel_ned_m_s),
                     messages=inbox.messages,
-                    detections=inbox.own_detections,
+                    detections=own_detections,
                     own_plan=planner.ready(),
                 )
                 for msg in inbox.messages:
@@ -417,7 +467,7 @@ class AgentRuntime:
                     )
                 if k % publish_every == 0:
                     self.bus.publish(out.state_msg)
-                for det in inbox.own_detections:
+                for det in own_detections:
                     self.bus.publish(det)
                 for plan in out.plans:
                     self.bus.publish(plan)

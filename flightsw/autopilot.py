@@ -19,6 +19,7 @@ from typing import Protocol
 
 import numpy as np
 
+from flightsw.adsb import AdsbReport
 from flightsw.errors import UsageError
 from flightsw.frames import VehicleFrame
 
@@ -65,6 +66,10 @@ class Autopilot(Protocol):
     ) -> None: ...
 
     def telemetry(self) -> Telemetry | None: ...
+
+    async def follow_traffic(self) -> None: ...
+
+    def traffic(self) -> list[AdsbReport]: ...
 
     async def hold(self) -> None: ...
 
@@ -113,6 +118,7 @@ class MavsdkAutopilot:
         self._latest: Telemetry | None = None
         self._in_air = False
         self._armed = False
+        self._traffic: list[AdsbReport] = []
 
     async def connect(self, timeout_s: float) -> None:
         """Find the autopilot on ``url``; raise :class:`AutopilotError` if none answers."""
@@ -222,6 +228,36 @@ class MavsdkAutopilot:
 
     def telemetry(self) -> Telemetry | None:
         return self._latest
+
+    async def follow_traffic(self) -> None:
+        """Collect what the autopilot's ADS-B receiver hears (ADSB_VEHICLE, MAVSDK's
+        transponder plugin) for :meth:`traffic`."""
+        from mavsdk.asyncio.plugins.transponder import TransponderAsync
+
+        transponder = TransponderAsync(self._system)
+        self._plugins.append(transponder)
+        self._tasks.append(asyncio.create_task(self._follow_traffic(transponder), name="adsb"))
+        log.info("following ADS-B traffic")
+
+    async def _follow_traffic(self, transponder) -> None:
+        async for v in transponder.subscribe_transponder():
+            self._traffic.append(
+                AdsbReport(
+                    icao_address=int(v.icao_address),
+                    lat_deg=float(v.latitude_deg),
+                    lon_deg=float(v.longitude_deg),
+                    alt_amsl_m=float(v.absolute_altitude_m),
+                    heading_deg=float(v.heading_deg),
+                    horizontal_speed_m_s=float(v.horizontal_velocity_m_s),
+                    received_s=time.monotonic(),
+                )
+            )
+            del self._traffic[:-64]  # a burst the loop has not taken yet: keep the newest
+
+    def traffic(self) -> list[AdsbReport]:
+        """The ADS-B reports received since the last call, oldest first."""
+        out, self._traffic = self._traffic, []
+        return out
 
     async def _await_telemetry(self, what: str, timeout_s: float, done) -> None:
         try:

@@ -187,13 +187,38 @@ def _truth_publisher(args: argparse.Namespace, swarm: str, ids: list[int]):
         raise UsageError(f"cannot start Zenoh for ground truth: {exc}") from None
 
 
+def _adsb_traffic(args: argparse.Namespace, swarm: str, truth):
+    """The scenario's obstacles on every vehicle's ADS-B receiver when its sensor source is
+    ``adsb``, their clock started by the ground station's ``start`` (heard on Zenoh)."""
+    if args.scenario is None:
+        return None
+    from flightsw.scenario_file import load_scenario
+    from sitl.mock_autopilot.traffic import AdsbTraffic
+    from sitl.obstacles import ObstacleWorld
+
+    scenario = load_scenario(args.scenario)
+    if scenario.sensor.source != "adsb":
+        return None
+    if truth is None:
+        raise UsageError("ADS-B traffic needs Zenoh to hear the start command (drop --no-truth)")
+    traffic = AdsbTraffic(
+        ObstacleWorld.from_config(scenario.obstacles),
+        tuple(scenario.mission.origin_lla),
+        scenario.mission.altitude_m,
+    )
+    truth.on_start(swarm, traffic.start)
+    log.info("ADS-B traffic: %d obstacle(s) on every vehicle's receiver", len(scenario.obstacles))
+    return traffic
+
+
 def run(args: argparse.Namespace) -> int:
     from sitl.mock_autopilot.server import MockAutopilotServer
 
     config = build_config(args)
     truth = _truth_publisher(args, config.swarm, list(range(1, config.count + 1)))
+    traffic = _adsb_traffic(args, config.swarm, truth)
     try:
-        server = MockAutopilotServer(config, truth=truth)
+        server = MockAutopilotServer(config, truth=truth, traffic=traffic)
     except OSError as exc:
         if truth is not None:
             truth.close()

@@ -26,7 +26,7 @@ from sitl.dynamics import Multicopter, MulticopterParams, MulticopterState
 from sitl.obstacles import ObstacleWorld
 from sitl.result import SimResult
 from sitl.scoring import MissionScorer, TransportStats
-from sitl.sensor import SensorEmulator
+from sitl.sensor import SensorEmulator, as_emulated
 from sitl.spawn import scenario_spawn_ne_m
 from sitl.state_error import StateError
 
@@ -103,7 +103,7 @@ def _run(
     truth = MulticopterState.at_rest(start)
     agents = [initial_state(mission, i + 1) for i in range(n)]
     scorer = MissionScorer(scenario, mission, world)
-    sensor = SensorEmulator(scenario.sensor, n, np.random.default_rng([seed, 4]))
+    sensor = SensorEmulator(as_emulated(scenario.sensor), n, np.random.default_rng([seed, 4]))
     headings = np.full(n, mission.heading_rad)
 
     max_ticks = math.ceil(scenario.mission.time_limit_s / dt) + 1

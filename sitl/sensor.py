@@ -12,10 +12,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from flightsw.core.config import SensorConfig
 from flightsw.core.messages import DetectionMsg
+from sitl.mock_autopilot.traffic import REPORT_PERIOD_S
 
 CLUTTER = -1
 """Label of a false return in :class:`Scan`."""
@@ -30,6 +32,19 @@ class Scan:
     """Per vehicle index: its returns."""
     labels: list[list[int]]
     """Per vehicle index: the obstacle index behind each return, or CLUTTER."""
+
+
+def as_emulated(config: SensorConfig) -> SensorConfig:
+    """The sensor the fast simulator emulates for ``config``: itself, or under ``source =
+    "adsb"`` the obstacles' ADS-B broadcasts as each vehicle's receiver hears them (every
+    obstacle, at any range and all around, twice a second, at its true position; in a
+    full-stack run the mock autopilot forwards them instead, :mod:`sitl.mock_autopilot.traffic`)."""
+    if config.source != "adsb":
+        return config
+    return msgspec.structs.replace(
+        config, range_m=1e6, fov_deg=360.0, rate_hz=1.0 / REPORT_PERIOD_S, range_noise_m=0.0,
+        bearing_noise_rad=0.0, dropout=0.0, clutter_per_scan=0.0, occlusion=False,
+    )  # fmt: skip
 
 
 class SensorEmulator:

@@ -131,6 +131,8 @@ class WorldModel:
         self.n = scenario.swarm.size
         self.mission = Mission.from_scenario(scenario)
         self.obstacles = ObstacleWorld.from_config(scenario.obstacles)
+        self.emulate_sensor = scenario.sensor.source == "emulated"
+        """Under ``adsb`` the vehicles' autopilots report the obstacles, not the world."""
         self.scorer = MissionScorer(scenario, self.mission, self.obstacles)
         self.sensor = SensorEmulator(
             scenario.sensor, self.n, np.random.default_rng([scenario.method.seed, 4])
@@ -177,7 +179,7 @@ class WorldModel:
         self._last_t, self._last_vel, self.t_s = t_s, vel, t_s
 
         detections: list[DetectionMsg] = []
-        if self.sensor.due(t_s):
+        if self.emulate_sensor and self.sensor.due(t_s):
             obstacles_now = self.obstacles.positions_ne_m(t_s)
             scan = self.sensor.scan(
                 t_s, pos[:, :2], vel[:, :2], self._headings, obstacles_now,

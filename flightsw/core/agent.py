@@ -103,6 +103,31 @@ class Phase(StrEnum):
     ARRIVED = "arrived"
 
 
+def _tracker_params(scenario: Scenario, route_heading_rad: float) -> TrackerParams:
+    """The tracker for the scenario's sensor. ADS-B reports (``sensor.source = "adsb"``)
+    come about twice a second per vehicle, from a cooperative transmitter, without clutter,
+    and from any range all around: two reports confirm a track, and a track coasts only
+    when a report is late by more than two periods."""
+    sensor = scenario.sensor
+    common = dict(
+        range_sigma_m=max(sensor.range_noise_m, 0.01),
+        bearing_sigma_rad=max(sensor.bearing_noise_rad, 1e-4),
+        observer_sigma_m=scenario.swarm.position_sigma_m,
+        paper_window_s=sensor.paper_window_s,
+        view_heading_rad=route_heading_rad,
+    )
+    if sensor.source == "adsb":
+        return TrackerParams(
+            **common, view_range_m=math.inf, view_half_fov_rad=math.pi, confirm_hits=2,
+            confirm_window_s=1.5, coasting_s=1.5,
+        )  # fmt: skip
+    return TrackerParams(
+        **common,
+        view_range_m=sensor.range_m,
+        view_half_fov_rad=0.5 * math.radians(sensor.fov_deg),
+    )
+
+
 @dataclass(frozen=True)
 class Mission:
     """What every vehicle knows of the mission, derived once from the scenario."""
@@ -176,15 +201,7 @@ class Mission:
             threat=ThreatParams(k_sigma=scenario.method.danger_k_sigma),
             safety=SafetyParams(margin_m=max(SafetyParams.margin_m, 3.0 * relative_sigma_m)),
             cell_margin_m=scenario.method.cell_margin_m,
-            tracker=TrackerParams(
-                range_sigma_m=max(scenario.sensor.range_noise_m, 0.01),
-                bearing_sigma_rad=max(scenario.sensor.bearing_noise_rad, 1e-4),
-                observer_sigma_m=scenario.swarm.position_sigma_m,
-                paper_window_s=scenario.sensor.paper_window_s,
-                view_range_m=scenario.sensor.range_m,
-                view_half_fov_rad=0.5 * math.radians(scenario.sensor.fov_deg),
-                view_heading_rad=heading_rad(start, goal),
-            ),
+            tracker=_tracker_params(scenario, heading_rad(start, goal)),
             sensor_carriers=None
             if scenario.sensor.carried_by is None
             else frozenset(scenario.sensor.carried_by),

@@ -23,6 +23,7 @@ FormationName = Literal["v", "v2", "line", "column", "grid"]
 MethodName = Literal["cpsr", "unique", "orca"]
 ArrivalAction = Literal["land", "hold", "return"]
 OffboardLossAction = Literal["hold", "land", "return", "unchanged"]
+SensorSource = Literal["emulated", "adsb"]
 
 
 class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -127,6 +128,14 @@ class SensorConfig(_Section):
     """A nearer obstacle hides one behind it."""
     carried_by: list[Annotated[int, Meta(ge=1)]] | None = None
     """Vehicle ids that carry the sensor (default: all)."""
+    source: SensorSource = "emulated"
+    """Where the returns come from in a full-stack run: ``emulated`` by the world from the
+    obstacles' truth (the fields above), or ``adsb``: the obstacles broadcast ADS-B, each
+    vehicle's autopilot forwards what its receiver hears (ADSB_VEHICLE; the mock emits it
+    for the scenario's obstacles) and the agent turns it into returns (:mod:`flightsw.adsb`).
+    The fast simulator always emulates."""
+    adsb_radius_m: PositiveFloat = 3.0
+    """The obstacle radius an ADS-B report is taken for (ADS-B carries no size)."""
     paper_window_s: PositiveFloat = 1.0
     """Span over which the paper's equation (3) differences one vehicle's returns: the
     latest against the latest at least this much older. At or under the scan interval

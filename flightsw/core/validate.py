@@ -62,6 +62,14 @@ def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
     return None
 
 
+def check_own_detection(msg: DetectionMsg, swarm_size: int, own_id: int) -> str | None:
+    """``None`` when a return of this vehicle's own sensor (world, perception node, ADS-B)
+    may be used: the checks of :func:`check_message`, the sender being this vehicle."""
+    if msg.sender_id != own_id:
+        return "impersonation"
+    return check_message(msg, swarm_size, own_id=0)
+
+
 def _check_plan(msg: PlanMsg, swarm_size: int) -> str | None:
     if not _finite(msg.score, msg.t0_s, msg.step_s, *msg.obstacle_ne_m,
                    *msg.obstacle_vel_ne_m_s, msg.obstacle_radius_m):  # fmt: skip

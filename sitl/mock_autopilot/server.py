@@ -25,6 +25,7 @@ from sitl.mock_autopilot.geodesy import FleetGeodesy
 from sitl.mock_autopilot.link import FrameDecoder, UdpLink, split_frames
 from sitl.mock_autopilot.params import ParamStore
 from sitl.mock_autopilot.telemetry import Position
+from sitl.mock_autopilot.traffic import REPORT_PERIOD_S, AdsbTraffic
 from sitl.mock_autopilot.truth import (
     TRUTH_SCHEMA_VERSION,
     NullTruthPublisher,
@@ -67,9 +68,12 @@ class MockAutopilotServer:
         config: ServerConfig,
         truth: TruthPublisher | None = None,
         clock: Callable[[], float] = time.monotonic,
+        traffic: AdsbTraffic | None = None,
     ) -> None:
         self.config = config
         self.clock = clock
+        self.traffic = traffic
+        """The obstacles' ADS-B broadcasts, forwarded by every vehicle (None: no traffic)."""
         self.truth = truth if truth is not None else NullTruthPublisher()
         self.geodesy = FleetGeodesy(config.origin_lla, config.spawn_ne_m)
         wall = clock()
@@ -100,6 +104,7 @@ class MockAutopilotServer:
         self._wake_w.setblocking(False)
         self._next_heartbeat_gcs = wall
         self._next_truth = wall
+        self._next_traffic = wall
         for i, link in enumerate(self.links):
             log.info(
                 "vehicle %d: sysid %d, local %s:%d -> offboard %s:%d, gcs %s",
@@ -207,6 +212,10 @@ class MockAutopilotServer:
         gcs_heartbeat = wall >= self._next_heartbeat_gcs
         if gcs_heartbeat:
             self._next_heartbeat_gcs = max(self._next_heartbeat_gcs + 1.0, wall - 1.0)
+        traffic = []
+        if self.traffic is not None and wall >= self._next_traffic:
+            self._next_traffic = max(self._next_traffic + REPORT_PERIOD_S, wall)
+            traffic = self.traffic.reports(time.time())
         for i, (ep, link) in enumerate(zip(self.endpoints, self.links, strict=True)):
             pos = Position(
                 float(lat[i]),
@@ -218,6 +227,7 @@ class MockAutopilotServer:
             )
             texts = ep.drain_statustext()
             frames = ep.telemetry(now, wall, pos)
+            frames.extend(ep.enc.adsb_vehicle(r) for r in traffic)
             if ep.vehicle.failures.link_off:
                 continue
             frames.extend(texts)

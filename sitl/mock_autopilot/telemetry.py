@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from sitl.mock_autopilot import px4_modes
 from sitl.mock_autopilot.params import ParamStore
+from sitl.mock_autopilot.traffic import TrafficReport
 from sitl.mock_autopilot.vehicle import StatusText, Vehicle
 
 MAV_COMP_ID_AUTOPILOT1 = 1
@@ -162,6 +163,31 @@ class TelemetryEncoder:
                 px4_modes.base_mode(v.armed),
                 v.mode.custom_mode,
                 v.system_status(),
+            )
+        )
+
+    def adsb_vehicle(self, report: TrafficReport) -> bytes:
+        """ADSB_VEHICLE as PX4 forwards it from its receiver (geometric altitude)."""
+        flags = (
+            mav.ADSB_FLAGS_VALID_COORDS | mav.ADSB_FLAGS_VALID_ALTITUDE
+            | mav.ADSB_FLAGS_VALID_HEADING | mav.ADSB_FLAGS_VALID_VELOCITY
+            | mav.ADSB_FLAGS_VALID_CALLSIGN
+        )  # fmt: skip
+        return self.pack(
+            self.mav.adsb_vehicle_encode(
+                report.icao_address,
+                round(report.lat_deg * 1e7),
+                round(report.lon_deg * 1e7),
+                mav.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                round(report.alt_amsl_m * 1000.0),
+                round(report.heading_deg * 100.0) % 36000,
+                round(report.horizontal_speed_m_s * 100.0),
+                0,
+                report.callsign.encode("ascii")[:9],
+                mav.ADSB_EMITTER_TYPE_UAV,
+                0,
+                flags,
+                0,
             )
         )
 

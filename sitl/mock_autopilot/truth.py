@@ -69,12 +69,28 @@ class ZenohTruthPublisher:
         self._pubs = {
             vid: self._session.declare_publisher(truth_key(swarm, vid)) for vid in vehicle_ids
         }
+        self._subs: list = []
         log.info("publishing ground truth on %s", truth_key(swarm, "*"))
 
     def publish(self, msg: TruthMsg) -> None:
         self._pubs[msg.id].put(encode_truth(msg))
 
+    def on_start(self, swarm: str, callback) -> None:
+        """Call ``callback(epoch_unix_s)`` when the ground station's ``start`` command comes
+        (the mission clock of the ADS-B traffic); other commands and garbage are ignored."""
+        from flightsw.keys import command_key
+        from flightsw.wire import CommandMsg, decode_command
+
+        def on_command(sample) -> None:
+            cmd = decode_command(bytes(sample.payload.to_bytes()))
+            if isinstance(cmd, CommandMsg) and cmd.command == "start" and cmd.epoch_unix_s:
+                callback(cmd.epoch_unix_s)
+
+        self._subs.append(self._session.declare_subscriber(command_key(swarm), on_command))
+
     def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()
         for pub in self._pubs.values():
             pub.undeclare()
         self._pubs.clear()

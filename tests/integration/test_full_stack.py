@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 
 from flightsw.flightlog import read_flight_log
 from flightsw.keys import detection_key, plan_key, state_key
+from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from sitl.launcher import StackOptions, run_stack
@@ -196,3 +197,20 @@ def test_agent_without_autopilot_exits_with_a_clear_message(tmp_path):
     assert "Traceback" not in proc.stderr
     assert elapsed < 20.0
     assert np.isfinite(elapsed)
+
+
+def test_demo_v3_with_the_obstacle_on_adsb_only_flies_clear_of_it(tmp_path):
+    """No emulated sensor: the obstacle broadcasts ADS-B, each mock vehicle forwards it as
+    ADSB_VEHICLE, and the agents track it through MAVSDK's transponder plugin."""
+    scenario = apply_overrides(load_scenario(SCENARIOS / "demo_v3.toml"), ["sensor.source=adsb"])
+    options = stack_options(scenario, tmp_path / "run")
+    result = run_stack(options)
+    m = result.metrics
+    assert m is not None, result.failure
+    assert result.ok, (result.failure, result.exit_codes)
+    assert m["completed"] and m["collisions"] == 0
+    assert m["messages_sent"] == 0  # the world sent no sensor return
+    assert m["threat_s"] is not None  # the ADS-B track raised the threat
+    assert m["plan_epochs"] >= 1 and m["highest_disturbance_s"] is not None  # and was avoided
+    assert m["min_obstacle_clearance_m"] >= scenario.swarm.min_separation_m
+    assert "ADS-B traffic: 1 obstacle" in (options.out_dir / "logs" / "mock.log").read_text()
