@@ -56,6 +56,7 @@ from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
 from flightsw.core.validate import check_own_detection
 from flightsw.peer_bus import PeerBus
+from flightsw.setpoint_shaping import SetpointShaper
 from flightsw.wire import AgentStatusMsg, CommandMsg, Stage, start_epoch_problem
 
 log = logging.getLogger(__name__)
@@ -245,6 +246,9 @@ class AgentRuntime:
         self.state: AgentState = initial_state(self.mission, options.vehicle_id)
         self.stats = LoopStats()
         self._adsb_seq = 0
+        swarm = self.options.scenario.swarm
+        self._shaper = SetpointShaper(swarm.max_accel_m_s2, swarm.max_speed_m_s)
+        self._last_send_s: float | None = None
         self.stage: Stage = "connecting"
         self.epoch_s: float | None = None
         self._stop = asyncio.Event()
@@ -434,6 +438,7 @@ class AgentRuntime:
                     elif action == "resume" and holding:
                         holding = False
                         await self.autopilot.start_offboard(5.0)
+                        self._shaper.pos_ne_m = None  # start again where the vehicle holds
                 for pid in inbox.left:
                     self.flight_log.event("peer_lost", f"vehicle {pid} left", peer=pid)
                     log.warning("peer %d lost", pid)
@@ -495,8 +500,14 @@ class AgentRuntime:
         return cmd.command
 
     async def _send(self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float) -> None:
-        await self.autopilot.send_setpoint(pos_ned_m, vel_ned_m_s, yaw_rad)
-        self.stats.setpoint_times_s.append(time.monotonic())
+        """Send the step's setpoint, shaped to the swarm's acceleration limit (PX4 does not
+        limit it in offboard, :mod:`flightsw.setpoint_shaping`)."""
+        now = time.monotonic()
+        dt = now - self._last_send_s if self._last_send_s is not None else 0.0
+        self._last_send_s = now
+        pos, vel, acc = self._shaper.shape(pos_ned_m, vel_ned_m_s, min(dt, 0.2))
+        await self.autopilot.send_setpoint(pos, vel, yaw_rad, acc)
+        self.stats.setpoint_times_s.append(now)
 
     # ----------------------------------------------------------------- status
     async def _report_status(self) -> None:

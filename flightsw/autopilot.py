@@ -62,7 +62,11 @@ class Autopilot(Protocol):
     async def start_offboard(self, timeout_s: float) -> None: ...
 
     async def send_setpoint(
-        self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float
+        self,
+        pos_ned_m: np.ndarray,
+        vel_ned_m_s: np.ndarray,
+        yaw_rad: float,
+        acc_ned_m_s2: np.ndarray | None = None,
     ) -> None: ...
 
     def telemetry(self) -> Telemetry | None: ...
@@ -348,23 +352,38 @@ class MavsdkAutopilot:
             raise AutopilotError(f"autopilot refused offboard: {exc}") from None
 
     async def send_setpoint(
-        self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float
+        self,
+        pos_ned_m: np.ndarray,
+        vel_ned_m_s: np.ndarray,
+        yaw_rad: float,
+        acc_ned_m_s2: np.ndarray | None = None,
     ) -> None:
-        from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
+        """Position and velocity setpoints in the swarm frame, and an acceleration that PX4's
+        velocity loop takes as feed-forward."""
+        from mavsdk.asyncio.plugins.offboard import (
+            AccelerationNed,
+            PositionNedYaw,
+            VelocityNedYaw,
+        )
 
         assert self.frame is not None
         n, e, d = self.frame.to_local(pos_ned_m).tolist()
         vn, ve, vd = np.asarray(vel_ned_m_s, float).tolist()
         yaw_deg = math.degrees(yaw_rad)
         position, velocity = PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, vd, yaw_deg)
+        # MAVSDK's async wrapper runs every call on the default thread pool; a setpoint only
+        # queues a MAVLink message (MAVSDK repeats it at 20 Hz by itself), so it is sent from
+        # the control loop's thread without the two thread hand-offs.
         direct = getattr(self._offboard, "_plugin", None)
-        if direct is None:
-            await self._offboard.set_position_velocity_ned(position, velocity)
+        target = self._offboard if direct is None else direct
+        if acc_ned_m_s2 is None:
+            call = target.set_position_velocity_ned(position, velocity)
         else:
-            # MAVSDK's async wrapper runs every call on the default thread pool; a setpoint
-            # only queues a MAVLink message (MAVSDK repeats it at 20 Hz by itself), so it
-            # is sent from the control loop's thread without the two thread hand-offs.
-            direct.set_position_velocity_ned(position, velocity)
+            an, ae, ad = np.asarray(acc_ned_m_s2, float).tolist()
+            acceleration = AccelerationNed(an, ae, ad)
+            call = target.set_position_velocity_acceleration_ned(position, velocity, acceleration)
+        if direct is None:
+            await call
 
     async def hold(self) -> None:
         await self._action.hold()

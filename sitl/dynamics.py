@@ -24,6 +24,8 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+GRAVITY_M_S2 = 9.80665
+
 
 @dataclass(frozen=True)
 class MulticopterParams:
@@ -39,6 +41,12 @@ class MulticopterParams:
     MPC_ACC_HOR: float = 3.0
     MPC_ACC_UP_MAX: float = 4.0
     MPC_ACC_DOWN_MAX: float = 3.0
+    MPC_XY_VEL_I_ACC: float = 0.4
+    MPC_XY_VEL_D_ACC: float = 0.2
+    MPC_Z_VEL_I_ACC: float = 2.0
+    MPC_TILTMAX_AIR: float = 45.0
+    """Maximum tilt (deg): in offboard the only horizontal acceleration limit,
+    g * tan(MPC_TILTMAX_AIR) (``PositionControl.cpp``, ``_accelerationControl``)."""
     tau_s: float = 0.1
     """Time constant of the attitude/thrust response (first-order lag on acceleration)."""
     accel_noise_m_s2: float = 0.0
@@ -127,6 +135,14 @@ class Multicopter:
             [a["MPC_XY_VEL_P_ACC"], a["MPC_XY_VEL_P_ACC"], a["MPC_Z_VEL_P_ACC"]], axis=1
         )
         self._noisy = bool(np.any(a["accel_noise_m_s2"] > 0.0))
+        zero = np.zeros(self.n)
+        self._vel_i = np.stack(
+            [a["MPC_XY_VEL_I_ACC"], a["MPC_XY_VEL_I_ACC"], a["MPC_Z_VEL_I_ACC"]], 1
+        )
+        self._vel_d = np.stack([a["MPC_XY_VEL_D_ACC"], a["MPC_XY_VEL_D_ACC"], zero], axis=1)
+        if not hasattr(self, "_vel_int"):
+            self._vel_int = np.zeros((self.n, 3))
+            """The velocity PID's integral (offboard vehicles only)."""
 
     def step(
         self,
@@ -140,6 +156,26 @@ class Multicopter:
 
         Returns a new state; ``state`` is not modified.
         """
+        return self._step(state, dt_s, pos_sp_ned_m, vel_ff_ned_m_s, acc_ff_ned_m_s2, None)
+
+    def step_offboard(
+        self,
+        state: MulticopterState,
+        dt_s: float,
+        pos_sp_ned_m: np.ndarray,
+        vel_ff_ned_m_s: np.ndarray,
+        acc_ff_ned_m_s2: np.ndarray,
+        offboard: np.ndarray,
+    ) -> MulticopterState:
+        """:meth:`step`, with vehicles ``offboard`` ``(n,)`` flown as PX4 flies offboard
+        setpoints (``mc_pos_control/PositionControl/PositionControl.cpp``): no trajectory
+        generator and no ``MPC_ACC_HOR``; a velocity PID (``MPC_*_VEL_P/I/D_ACC``, the D
+        term on the vehicle's acceleration) whose output only the tilt limit
+        (``MPC_TILTMAX_AIR``) bounds."""
+        return self._step(state, dt_s, pos_sp_ned_m, vel_ff_ned_m_s, acc_ff_ned_m_s2,
+                          np.asarray(offboard, dtype=bool))  # fmt: skip
+
+    def _step(self, state, dt_s, pos_sp_ned_m, vel_ff_ned_m_s, acc_ff_ned_m_s2, offboard):
         a = self._arrays
         pos_sp = np.asarray(pos_sp_ned_m, dtype=float).reshape(self.n, 3)
         vel_ff = (
@@ -157,8 +193,22 @@ class Multicopter:
         vel_cmd = _clamp_norm_xy(vel_cmd, a["MPC_XY_VEL_MAX"])
         vel_cmd[:, 2] = np.clip(vel_cmd[:, 2], -a["MPC_Z_VEL_MAX_UP"], a["MPC_Z_VEL_MAX_DN"])
 
-        acc_cmd = _zero_nan(acc_ff) + self._vel_gain * (vel_cmd - state.vel_ned_m_s)
-        acc_cmd = _clamp_norm_xy(acc_cmd, a["MPC_ACC_HOR"])
+        vel_err = vel_cmd - state.vel_ned_m_s
+        acc_cmd = _zero_nan(acc_ff) + self._vel_gain * vel_err
+        limit = a["MPC_ACC_HOR"]
+        if offboard is not None and offboard.any():
+            on = offboard[:, None]
+            acc_cmd = np.where(
+                on, acc_cmd + self._vel_int - self._vel_d * state.acc_ned_m_s2, acc_cmd
+            )
+            tilt_limit = GRAVITY_M_S2 * np.tan(np.radians(a["MPC_TILTMAX_AIR"]))
+            limit = np.where(offboard, tilt_limit, limit)
+            grown = np.clip(self._vel_int + self._vel_i * vel_err * dt_s, -tilt_limit[:, None],
+                            tilt_limit[:, None])  # fmt: skip
+            self._vel_int = np.where(on, grown, 0.0)
+        elif offboard is not None:
+            self._vel_int[:] = 0.0
+        acc_cmd = _clamp_norm_xy(acc_cmd, limit)
         acc_cmd[:, 2] = np.clip(acc_cmd[:, 2], -a["MPC_ACC_UP_MAX"], a["MPC_ACC_DOWN_MAX"])
 
         # First-order response of the achieved acceleration (exact discretisation).

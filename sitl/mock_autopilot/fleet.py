@@ -45,7 +45,8 @@ class Fleet:
         acc_ff = np.empty((self.n, 3))
         for i, v in enumerate(self.vehicles):
             pos_sp[i], vel_ff[i], acc_ff[i] = v.control(now_s, dt_s)
-        self.state = self.model.step(self.state, dt_s, pos_sp, vel_ff, acc_ff)
+        offboard = np.array([v.flying_offboard() for v in self.vehicles])
+        self.state = self.model.step_offboard(self.state, dt_s, pos_sp, vel_ff, acc_ff, offboard)
         self._bind()
         for v in self.vehicles:
             v.after_step(now_s, dt_s)

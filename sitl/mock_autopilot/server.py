@@ -136,6 +136,8 @@ class MockAutopilotServer:
             c.unhandled_msg = ep.unhandled
             c.rejected_setpoints = ep.rejected_setpoints
             lines.append(f"vehicle {ep.sysid} link: {c.summary()}")
+            peak = ep.vehicle.peak_offboard_acc_m_s2
+            lines.append(f"vehicle {ep.sysid}: peak offboard acceleration {peak:.3f} m/s^2")
         return lines
 
     # --------------------------------------------------------------------- loop

@@ -139,6 +139,8 @@ class Vehicle:
         self._falling = False
         self._last_position_valid = False
         self._gcs_seen_s = -math.inf
+        self.peak_offboard_acc_m_s2 = 0.0
+        """The largest horizontal acceleration flown in offboard (the model's, exact)."""
         self._frame_warned_s: dict[str, float] = {}
 
     # ------------------------------------------------------------------ status
@@ -407,6 +409,11 @@ class Vehicle:
             return bool(sp.pos[2] < -_LIFTOFF_ALT_M or sp.vel[2] < -0.1 or sp.acc[2] < -0.1)
         return False
 
+    def flying_offboard(self) -> bool:
+        """In offboard with a setpoint: PX4 flies it without its trajectory generator, so
+        without ``MPC_ACC_HOR`` (:meth:`sitl.dynamics.Multicopter.step_offboard`)."""
+        return self.mode == modes.OFFBOARD and self.setpoint is not None and self.armed
+
     def _offboard_control(self, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         sp = self.setpoint
         assert sp is not None
@@ -484,6 +491,9 @@ class Vehicle:
     def after_step(self, now_s: float, dt_s: float) -> None:
         """Ground contact, land detection, auto-disarm and battery, after the dynamics."""
         self.battery.drain(self.current_a(), dt_s)
+        if self.flying_offboard():
+            acc = math.hypot(float(self.acc[0]), float(self.acc[1]))
+            self.peak_offboard_acc_m_s2 = max(self.peak_offboard_acc_m_s2, acc)
         if self._falling or (not self.armed and not self.landed):
             self._ballistic(dt_s)
         elif not self.armed:

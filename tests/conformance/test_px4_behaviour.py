@@ -43,7 +43,13 @@ async def _offboard_away(drone: Drone, north_m: float) -> tuple[float, float, fl
     away = (n + north_m, e, d)
     await drone.offboard.set_position_ned(PositionNedYaw(*away, 0.0))
     await drone.wait_at(away, 0.3, 15)
-    return away
+
+    async def settled() -> bool:
+        v = (await drone.telemetry.position_velocity_ned()).velocity
+        return math.hypot(v.north_m_s, v.east_m_s, v.down_m_s) < 0.1
+
+    await wait_for(settled, 15, "the vehicle at rest at the offboard point")
+    return await drone.ned()
 
 
 def test_offboard_loss_at_the_default_action_flies_return_climbing_first(api_port):
@@ -53,12 +59,13 @@ def test_offboard_loss_at_the_default_action_flies_return_climbing_first(api_por
     async def scenario(drone: Drone) -> None:
         await drone.param.set_param_int("COM_OBL_RC_ACT", 0)
         await drone.param.set_param_float("RTL_RETURN_ALT", 8.0)
-        away = await _offboard_away(drone, 6.0)
+        await _offboard_away(drone, 6.0)
         drone.offboard.destroy()  # the companion dies: the stream stops
         await drone.wait_mode(FlightMode.RETURN_TO_LAUNCH, timeout_s=3.0)
+        start = await drone.ned()
         while True:
             pos = await drone.ned()
-            if math.hypot(pos[0] - away[0], pos[1] - away[1]) > 0.5:
+            if math.hypot(pos[0] - start[0], pos[1] - start[1]) > 1.0:  # on its way home
                 break
             await asyncio.sleep(0.05)
         assert -pos[2] == pytest.approx(8.0, abs=0.6)  # it climbed before turning home

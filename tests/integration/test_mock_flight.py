@@ -42,7 +42,7 @@ def test_takeoff_offboard_square_hold_land_disarm(start_mock, ports):
             await drone.offboard.stop()
             await drone.wait_mode(FlightMode.HOLD)
             hold = await drone.ned()
-            assert math.dist(hold, corners[-1]) <= 0.5
+            assert math.dist(hold, corners[-1]) <= 0.8  # Hold brakes from where it was
 
             await drone.action.land()
             await drone.wait_mode(FlightMode.LAND)

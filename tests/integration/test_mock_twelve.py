@@ -18,7 +18,8 @@ from sitl.mock_autopilot.geodesy import DEFAULT_ORIGIN_LLA
 pytestmark = pytest.mark.slow
 
 N = 12
-SPAWN = [(0.0, 5.0 * i) for i in range(N)]
+SPAWN = [(0.0, 4.0 * i) for i in range(N)]
+"""Where ``--count`` puts the vehicles without a scenario: 4 m apart along east."""
 FLY = {1: 3.0, 10: 4.0, 11: 5.0, 12: 6.0}
 """Vehicles told to take off, and to which altitude (m); the others stay on the ground."""
 
@@ -27,9 +28,8 @@ def test_twelve_vehicles_twelve_clients_shared_port_routed_by_system_id(start_mo
     udp = free_udp_block(2 * N + 1)
     api, gcs, local = udp, udp + N, udp + N + 1
     assert api_port(11, api) == api_port(9, api) == api + 9  # as px4-rc.mavlink has it
-    spawn = ";".join(f"{n},{e}" for n, e in SPAWN)
     mock = start_mock(
-        "--spawn", spawn, "--base-port", str(api), "--gcs-port", str(gcs),
+        "--count", str(N), "--base-port", str(api), "--gcs-port", str(gcs),
         "--local-base-port", str(local), "--no-truth", "--gps-fix-delay", "0.5",
     )  # fmt: skip
 

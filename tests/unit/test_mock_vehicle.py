@@ -187,7 +187,8 @@ def test_velocity_only_setpoints_and_body_frame():
     sim.setpoint(v, vel=(1.0, 0.0, 0.0), mask=VEL_ONLY)
     v.set_mode(modes.OFFBOARD, sim.t)
     sim.hold_setpoint(v, (0, 0, 0), 3.0, mask=VEL_ONLY, vel=(1.0, 0.0, 0.0))
-    assert v.vel[0] == pytest.approx(1.0, abs=0.05)
+    # PX4's velocity PID: its integral overshoots a step by about a tenth, then settles.
+    assert v.vel[0] == pytest.approx(1.0, abs=0.12)
     # Body frame: with the vehicle yawed 90 deg, "forward" is east.
     v.yaw = math.pi / 2
     for _ in range(60):
@@ -202,7 +203,7 @@ def test_velocity_only_setpoints_and_body_frame():
             0.0,
         )
         sim.run(0.05)
-    assert v.vel[1] == pytest.approx(1.0, abs=0.05) and abs(v.vel[0]) < 0.05
+    assert v.vel[1] == pytest.approx(1.0, abs=0.12) and abs(v.vel[0]) < 0.12
 
 
 def test_land_touchdown_then_auto_disarm_after_com_disarm_land():
@@ -269,7 +270,7 @@ def test_mpc_params_change_only_that_vehicles_dynamics():
         sim.run(0.05)
         for i, v in enumerate(sim.vehicles):
             tops[i] = max(tops[i], float(np.hypot(v.vel[0], v.vel[1])))
-    assert tops[0] <= 1.55
+    assert tops[0] <= 1.5 * 1.12  # the velocity PID's overshoot of its clamped setpoint
     assert tops[1] > 5.0
 
 
@@ -369,3 +370,26 @@ def test_land_detection_takes_lndmc_trig_time_on_the_ground(trig_s):
     touched = sim.t
     assert sim.run(5, lambda: v.landed)
     assert sim.t - touched == pytest.approx(trig_s, abs=0.03)
+
+
+def test_offboard_acceleration_is_limited_by_tilt_not_mpc_acc_hor():
+    """PX4 flies offboard setpoints without its trajectory generator: a far position
+    setpoint accelerates the vehicle well past MPC_ACC_HOR (PositionControl.cpp), up to the
+    tilt limit g * tan(MPC_TILTMAX_AIR); Hold, an auto mode, keeps to MPC_ACC_HOR."""
+    sim = Sim(MPC_ACC_HOR=2.0, MPC_TILTMAX_AIR=30.0)
+    v = sim.airborne()
+    sim.setpoint(v, (40.0, 0.0, -2.5))
+    v.set_mode(modes.OFFBOARD, sim.t)
+    peak = 0.0
+    for _ in range(40):
+        sim.setpoint(v, (40.0, 0.0, -2.5))
+        sim.run(0.05)
+        peak = max(peak, float(np.hypot(v.acc[0], v.acc[1])))
+    assert 4.0 < peak <= 9.80665 * math.tan(math.radians(30.0)) + 0.05
+    v.set_mode(modes.HOLD, sim.t)
+    sim.run(0.3)  # the attitude's response to the last offboard command (tau 0.1 s)
+    braking = 0.0
+    for _ in range(60):
+        sim.run(0.05)
+        braking = max(braking, float(np.hypot(v.acc[0], v.acc[1])))
+    assert braking <= 2.0 + 0.05
