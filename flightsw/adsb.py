@@ -18,10 +18,13 @@ import pymap3d
 
 from flightsw.core.messages import DetectionMsg
 
+ADSB_REPORT_PERIOD_S = 0.5
+"""ADS-B position messages come about twice a second (1090ES: 2 Hz)."""
+
 
 @dataclass(frozen=True)
 class AdsbReport:
-    """One ADSB_VEHICLE as MAVSDK reports it."""
+    """One ADSB_VEHICLE: as MAVSDK hands it to the agent, or as the mock sends it."""
 
     icao_address: int
     lat_deg: float
@@ -30,8 +33,9 @@ class AdsbReport:
     heading_deg: float
     """Course over ground, degrees clockwise from north."""
     horizontal_speed_m_s: float
-    received_s: float
-    """When the report arrived (monotonic clock)."""
+    received_s: float = 0.0
+    """When the report arrived (monotonic clock; the agent's side only)."""
+    callsign: str = ""
 
 
 def intruder_ne_m(

@@ -39,7 +39,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
-from flightsw.adsb import adsb_detection
+from flightsw.adsb import ADSB_REPORT_PERIOD_S, adsb_detection
 from flightsw.autopilot import Autopilot, AutopilotError, Telemetry
 from flightsw.core.agent import (
     AgentState,
@@ -86,8 +86,9 @@ class AgentOptions:
     """Wall clock shared by the swarm (Unix seconds): mission time is ``clock() - epoch``."""
 
 
-ADSB_MAX_AGE_S = 1.0
-"""An ADS-B report older than this when the loop takes it is dropped (two report periods)."""
+ADSB_MAX_AGE_S = 2.0 * ADSB_REPORT_PERIOD_S
+"""An ADS-B report older than this when the loop takes it is dropped (heard before the
+mission, or held up)."""
 
 
 @dataclass

@@ -118,6 +118,8 @@ class Multicopter:
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self._gust = np.zeros((n, 3))
         """The correlated part of the disturbance (the world's, not the vehicle's state)."""
+        self._vel_int = np.zeros((n, 3))
+        """The velocity PID's integral (offboard vehicles only, :meth:`step_offboard`)."""
         self.set_params(params)
 
     def set_params(self, params: MulticopterParams | list[MulticopterParams]) -> None:
@@ -140,9 +142,6 @@ class Multicopter:
             [a["MPC_XY_VEL_I_ACC"], a["MPC_XY_VEL_I_ACC"], a["MPC_Z_VEL_I_ACC"]], 1
         )
         self._vel_d = np.stack([a["MPC_XY_VEL_D_ACC"], a["MPC_XY_VEL_D_ACC"], zero], axis=1)
-        if not hasattr(self, "_vel_int"):
-            self._vel_int = np.zeros((self.n, 3))
-            """The velocity PID's integral (offboard vehicles only)."""
 
     def step(
         self,

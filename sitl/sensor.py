@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
+from flightsw.adsb import ADSB_REPORT_PERIOD_S
 from flightsw.core.config import SensorConfig
 from flightsw.core.messages import DetectionMsg
-from sitl.mock_autopilot.traffic import REPORT_PERIOD_S
 
 CLUTTER = -1
 """Label of a false return in :class:`Scan`."""
@@ -42,7 +42,7 @@ def as_emulated(config: SensorConfig) -> SensorConfig:
     if config.source != "adsb":
         return config
     return msgspec.structs.replace(
-        config, range_m=1e6, fov_deg=360.0, rate_hz=1.0 / REPORT_PERIOD_S, range_noise_m=0.0,
+        config, range_m=1e6, fov_deg=360.0, rate_hz=1.0 / ADSB_REPORT_PERIOD_S, range_noise_m=0.0,
         bearing_noise_rad=0.0, dropout=0.0, clutter_per_scan=0.0, occlusion=False,
     )  # fmt: skip
 

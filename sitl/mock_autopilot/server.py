@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightsw.adsb import ADSB_REPORT_PERIOD_S
 from flightsw.px4_ports import api_port, local_port
 from sitl.mock_autopilot.endpoint import VehicleEndpoint
 from sitl.mock_autopilot.fleet import Fleet
@@ -25,7 +26,7 @@ from sitl.mock_autopilot.geodesy import FleetGeodesy
 from sitl.mock_autopilot.link import FrameDecoder, UdpLink, split_frames
 from sitl.mock_autopilot.params import ParamStore
 from sitl.mock_autopilot.telemetry import Position
-from sitl.mock_autopilot.traffic import REPORT_PERIOD_S, AdsbTraffic
+from sitl.mock_autopilot.traffic import AdsbTraffic
 from sitl.mock_autopilot.truth import (
     TRUTH_SCHEMA_VERSION,
     NullTruthPublisher,
@@ -216,7 +217,7 @@ class MockAutopilotServer:
             self._next_heartbeat_gcs = max(self._next_heartbeat_gcs + 1.0, wall - 1.0)
         traffic = []
         if self.traffic is not None and wall >= self._next_traffic:
-            self._next_traffic = max(self._next_traffic + REPORT_PERIOD_S, wall)
+            self._next_traffic = max(self._next_traffic + ADSB_REPORT_PERIOD_S, wall)
             traffic = self.traffic.reports(time.time())
         for i, (ep, link) in enumerate(zip(self.endpoints, self.links, strict=True)):
             pos = Position(

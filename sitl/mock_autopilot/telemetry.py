@@ -7,9 +7,9 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mav
 
+from flightsw.adsb import AdsbReport
 from sitl.mock_autopilot import px4_modes
 from sitl.mock_autopilot.params import ParamStore
-from sitl.mock_autopilot.traffic import TrafficReport
 from sitl.mock_autopilot.vehicle import StatusText, Vehicle
 
 MAV_COMP_ID_AUTOPILOT1 = 1
@@ -166,7 +166,7 @@ class TelemetryEncoder:
             )
         )
 
-    def adsb_vehicle(self, report: TrafficReport) -> bytes:
+    def adsb_vehicle(self, report: AdsbReport) -> bytes:
         """ADSB_VEHICLE as PX4 forwards it from its receiver (geometric altitude)."""
         flags = (
             mav.ADSB_FLAGS_VALID_COORDS | mav.ADSB_FLAGS_VALID_ALTITUDE

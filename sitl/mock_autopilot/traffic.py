@@ -10,27 +10,14 @@ at full rate). The obstacles move on the mission clock, which starts at the grou
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import pymap3d
 
+from flightsw.adsb import AdsbReport
 from sitl.obstacles import ObstacleWorld
 
 ICAO_BASE = 0xF00000
 """Obstacle k broadcasts ICAO address ``ICAO_BASE + k`` (a block no real registry uses)."""
-REPORT_PERIOD_S = 0.5
-"""ADS-B position messages come about twice a second (1090ES: 2 Hz)."""
-
-
-@dataclass(frozen=True)
-class TrafficReport:
-    icao_address: int
-    lat_deg: float
-    lon_deg: float
-    alt_amsl_m: float
-    heading_deg: float
-    horizontal_speed_m_s: float
-    callsign: str
 
 
 class AdsbTraffic:
@@ -49,7 +36,7 @@ class AdsbTraffic:
         if self.epoch_unix_s is None:
             self.epoch_unix_s = epoch_unix_s
 
-    def reports(self, now_unix_s: float) -> list[TrafficReport]:
+    def reports(self, now_unix_s: float) -> list[AdsbReport]:
         t_s = 0.0 if self.epoch_unix_s is None else max(0.0, now_unix_s - self.epoch_unix_s)
         pos = self.obstacles.positions_ne_m(t_s)
         vel = self.obstacles.velocities_ne_m_s(t_s)
@@ -62,7 +49,7 @@ class AdsbTraffic:
             vn, ve = float(vel[k, 0]), float(vel[k, 1])
             moving = self.epoch_unix_s is not None
             out.append(
-                TrafficReport(
+                AdsbReport(
                     icao_address=ICAO_BASE + k,
                     lat_deg=float(lat),
                     lon_deg=float(lon),

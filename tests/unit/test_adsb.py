@@ -34,9 +34,7 @@ def test_obstacles_stand_until_the_start_then_move_on_the_mission_clock():
     traffic.start(2000.0)  # a repeated start does not move the clock
     r = traffic.reports(1010.0)[0]
     assert r.icao_address == ICAO_BASE and r.callsign == "OBST1"
-    report = AdsbReport(r.icao_address, r.lat_deg, r.lon_deg, r.alt_amsl_m, r.heading_deg,
-                        r.horizontal_speed_m_s, received_s=0.0)  # fmt: skip
-    assert intruder_ne_m(report, ORIGIN) == pytest.approx((-1.0, 55.0), abs=0.01)  # 10 s west
+    assert intruder_ne_m(r, ORIGIN) == pytest.approx((-1.0, 55.0), abs=0.01)  # 10 s west
     assert r.heading_deg == pytest.approx(270.0) and r.horizontal_speed_m_s == pytest.approx(1.0)
     assert r.alt_amsl_m == pytest.approx(498.0, abs=0.01)
 
@@ -53,9 +51,7 @@ def test_adsb_vehicle_carries_the_report_as_pymavlink_decodes_it():
 def test_a_report_becomes_a_return_from_the_own_position_with_the_configured_radius():
     traffic = _traffic()
     traffic.start(0.0)
-    r = traffic.reports(5.0)[0]  # the obstacle at (-1, 60)
-    report = AdsbReport(r.icao_address, r.lat_deg, r.lon_deg, r.alt_amsl_m, r.heading_deg,
-                        r.horizontal_speed_m_s, received_s=0.0)  # fmt: skip
+    report = traffic.reports(5.0)[0]  # the obstacle at (-1, 60)
     det = adsb_detection(report, ORIGIN, t_s=5.0, observer_id=2, seq=7, observer_ne_m=(-1.0, 40.0),
                          observer_vel_ne_m_s=(0.0, 2.0), radius_m=3.0)  # fmt: skip
     assert det is not None and det.sender_id == 2 and det.t_s == 5.0

@@ -10,6 +10,7 @@ import pytest
 from flightsw.autopilot import AutopilotError, MavsdkAutopilot
 from flightsw.errors import ConfigError
 from flightsw.scenario_file import parse_scenario
+from tests.conftest import SCENARIOS
 
 
 class FakeParams:
@@ -55,15 +56,8 @@ def test_unchanged_leaves_the_autopilots_value(caplog):
 
 
 def test_an_unknown_offboard_loss_action_names_the_key_and_the_choices():
-    text = """
-[swarm]
-size = 3
-[mission]
-origin_lla = [47.0, 8.0, 400.0]
-start_ne_m = [0.0, 0.0]
-goal_ne_m = [0.0, 100.0]
-offboard_loss = "rtl"
-"""
+    text = (SCENARIOS / "demo_v3.toml").read_text()
+    text = text.replace("[mission]\n", '[mission]\noffboard_loss = "rtl"\n')
     with pytest.raises(ConfigError) as err:
         parse_scenario(text, "x.toml")
     message = str(err.value)
