@@ -20,7 +20,7 @@ from typing import Protocol
 import numpy as np
 
 from flightsw.adsb import AdsbReport
-from flightsw.errors import UsageError
+from flightsw.errors import RuntimeFailure
 from flightsw.frames import VehicleFrame
 
 log = logging.getLogger(__name__)
@@ -32,7 +32,7 @@ OFFBOARD_LOSS_VALUES = {"return": 3, "land": 4, "hold": 5}
 offboard-loss actions."""
 
 
-class AutopilotError(UsageError):
+class AutopilotError(RuntimeFailure):
     """The autopilot is absent, unhealthy or refused a command: the agent cannot fly."""
 
 

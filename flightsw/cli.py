@@ -11,15 +11,21 @@ import importlib
 import logging
 import sys
 
-from flightsw.errors import UsageError
+from flightsw.errors import (
+    EXIT_INTERRUPTED,
+    EXIT_RUNTIME_FAILURE,
+    EXIT_USAGE,
+    RuntimeFailure,
+    UsageError,
+)
 
 # (command, module, one-line help). Modules are imported only when their command runs.
 COMMANDS: list[tuple[str, str, str]] = [
-    ("sim", "flightsw.sim_command", "fly a scenario in the simulator"),
-    ("mock-autopilot", "flightsw.mock_command", "run N mock PX4 multicopters"),
+    ("sim", "sitl.commands.sim", "fly a scenario in the simulator"),
+    ("mock-autopilot", "sitl.commands.mock_autopilot", "run N mock PX4 multicopters"),
     ("replay", "flightsw.replay_command", "replay a flight log through the decision code"),
     ("agent", "flightsw.agent_command", "fly one vehicle of a swarm (MAVSDK + Zenoh)"),
-    ("world", "flightsw.world_command", "the simulated world of a full-stack run"),
+    ("world", "sitl.commands.world", "the simulated world of a full-stack run"),
     ("command", "flightsw.command_command", "send a ground-station command to a swarm"),
 ]
 
@@ -47,9 +53,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(importlib.import_module(args._module).run(args))
     except UsageError as exc:
         print(f"flightsw {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
+    except RuntimeFailure as exc:
+        print(f"flightsw {args.command}: failed: {exc}", file=sys.stderr)
+        return EXIT_RUNTIME_FAILURE
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -27,7 +27,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol
 
-import msgspec
 import zenoh
 
 from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
@@ -41,7 +40,6 @@ from flightsw.keys import (
     sensor_key,
     state_key,
     status_key,
-    world_key,
 )
 from flightsw.wire import (
     MAX_PAYLOAD_BYTES,
@@ -60,7 +58,6 @@ log = logging.getLogger(__name__)
 
 MAX_QUEUED = 10_000
 """Messages kept between two drains; beyond, the oldest go (counted as ``overflow``)."""
-_world_decoder = msgspec.json.Decoder(dict)
 RECENT_COMMANDS = 64
 """Command sequence numbers remembered to drop repeats of a command already taken."""
 
@@ -327,7 +324,6 @@ class GroundStation:
         self._status: dict[int, AgentStatusMsg] = {}
         self._alive: set[int] = set()
         self._last_seq = 0
-        self._world: dict | None = None
         self.dropped: Counter[str] = Counter()
         # Blocking, not Zenoh's default of dropping when the transmit queue is full: an
         # operator's command is rare and must not be lost to a burst of peer traffic.
@@ -336,7 +332,6 @@ class GroundStation:
         )
         self._subs = [
             session.declare_subscriber(status_key(swarm, "*"), self._on_status),
-            session.declare_subscriber(world_key(swarm), self._on_world),
             session.liveliness().declare_subscriber(
                 alive_key(swarm, "*"), self._on_alive, history=True
             ),
@@ -360,13 +355,6 @@ class GroundStation:
         """The latest status of each agent that reported."""
         with self._lock:
             return dict(self._status)
-
-    def world_status(self) -> dict | None:
-        """The simulated world's latest status as a plain mapping (``t_s``, ``leader_id``,
-        ``d_rms_m``, ``min_separation_m``, ``collisions``, ``done``, ... as in
-        ``sitl.world.WorldStatusMsg``), None in a real flight or before its first report."""
-        with self._lock:
-            return None if self._world is None else dict(self._world)
 
     def alive(self) -> frozenset[int]:
         """Agents whose liveliness token is present."""
@@ -414,19 +402,6 @@ class GroundStation:
                     self._changed.notify_all()
         except Exception:
             log.exception("ground station: error handling %s", sample.key_expr)
-
-    def _on_world(self, sample: zenoh.Sample) -> None:
-        # Decoded loosely: the flight software does not depend on the simulator's types.
-        try:
-            payload = _payload(sample)
-            msg = _world_decoder.decode(payload) if payload is not None else None
-        except (msgspec.DecodeError, ValueError, RecursionError):
-            msg = None
-        with self._lock:
-            if isinstance(msg, dict) and msg.get("type") == "world":
-                self._world = msg
-            else:
-                self.dropped["malformed_world"] += 1
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         try:

@@ -23,12 +23,15 @@ from typing import Literal
 
 from flightsw.core.config import Scenario
 from flightsw.errors import UsageError
+from flightsw.peer_bus import GroundStation
 from flightsw.px4_ports import agent_url
 from flightsw.scenario_file import write_scenario_json
+from flightsw.zenoh_config import open_session
 from sitl.figures import Run, render_all
 from sitl.free_ports import free_tcp_block, free_udp_block
 from sitl.log_metrics import merge_into_result
 from sitl.progress import Progress
+from sitl.world import WorldWatcher
 
 log = logging.getLogger(__name__)
 
@@ -192,9 +195,6 @@ class Stack:
 
     # ------------------------------------------------------------ the run
     def run(self, progress: Progress) -> StackResult:
-        from flightsw.peer_bus import GroundStation
-        from flightsw.zenoh_config import open_session
-
         opts = self.options
         result = StackResult()
         session = open_session(
@@ -204,16 +204,18 @@ class Stack:
             config_file=opts.zenoh_config,
         )
         gcs = GroundStation(session, self.scenario.name)
+        world = WorldWatcher(session, self.scenario.name)
         earlier = agent_logs(self.out / "agents")
         try:
             self.start()
-            result.failure = self._fly(gcs, progress)
+            result.failure = self._fly(gcs, world, progress)
         except KeyboardInterrupt:
             progress.say("interrupted: landing every vehicle")
             result.failure = "interrupted"
-            self._land_all(gcs, progress)
+            self._land_all(gcs, world, progress)
         finally:
             self._stop_all()
+            world.close()
             gcs.close()
             session.close()
         result.exit_codes = {name: p.popen.returncode for name, p in self.procs.items()}
@@ -231,23 +233,23 @@ class Stack:
         except Exception as exc:  # plots are a convenience; the result is already written
             progress.say(f"figures not written: {exc}")
 
-    def _fly(self, gcs, progress: Progress) -> str:
+    def _fly(self, gcs: GroundStation, world: WorldWatcher, progress: Progress) -> str:
         opts = self.options
         deadline = time.monotonic() + opts.airborne_timeout_s
         while True:
             statuses = gcs.statuses()
             progress.update(None, statuses, "taking off")
             if crashed := self.crashed():
-                self._land_all(gcs, progress)
+                self._land_all(gcs, world, progress)
                 return f"process exited early: {', '.join(crashed)} (see {self.out}/logs/)"
             failed = [s for s in statuses.values() if s.stage == "failed"]
             if failed:
-                self._land_all(gcs, progress)
+                self._land_all(gcs, world, progress)
                 return f"vehicle {failed[0].sender_id}: {failed[0].detail}"
             if len(statuses) == self.n and all(s.stage == "airborne" for s in statuses.values()):
                 break
             if time.monotonic() > deadline:
-                self._land_all(gcs, progress)
+                self._land_all(gcs, world, progress)
                 return f"not every vehicle airborne within {opts.airborne_timeout_s:g} s"
             time.sleep(0.25)  # display refresh
         epoch = time.time() + START_LEAD_S
@@ -255,8 +257,8 @@ class Stack:
         progress.say(f"every vehicle airborne: start at {time.strftime('%H:%M:%S')}")
         limit = self.scenario.mission.time_limit_s + 120.0
         killed = False
-        world = self.procs["world"]
-        while world.alive() or any(a.alive() for a in self.agents()):
+        world_proc = self.procs["world"]
+        while world_proc.alive() or any(a.alive() for a in self.agents()):
             t_s = time.time() - epoch
             if opts.kill_agent_at_s and not killed and t_s >= opts.kill_agent_at_s[1]:
                 victim = self.procs[f"agent{opts.kill_agent_at_s[0]}"]
@@ -264,29 +266,29 @@ class Stack:
                 victim.popen.kill()
                 killed = True
                 progress.say(f"t={t_s:.1f} s: killed {victim.name} (SIGKILL)")
-            progress.update(gcs.world_status(), gcs.statuses())
+            progress.update(world.latest(), gcs.statuses())
             if crashed := self.crashed():
-                self._land_all(gcs, progress)
+                self._land_all(gcs, world, progress)
                 return f"process exited early: {', '.join(crashed)} (see {self.out}/logs/)"
-            if not world.alive():
+            if not world_proc.alive():
                 # The mission is over (or the world gave up): whoever still flies lands.
                 if any(a.alive() for a in self.agents()):
-                    self._land_all(gcs, progress)
+                    self._land_all(gcs, world, progress)
                 break
             if t_s > limit:
-                self._land_all(gcs, progress)
+                self._land_all(gcs, world, progress)
                 return f"no result within {limit:g} s of mission time"
             time.sleep(0.25)  # display refresh
         return ""
 
-    def _land_all(self, gcs, progress: Progress) -> None:
+    def _land_all(self, gcs: GroundStation, world: WorldWatcher, progress: Progress) -> None:
         """Tell every agent to land and wait up to a minute for them to exit."""
         with contextlib.suppress(Exception):
             gcs.send("land")
         end = time.monotonic() + 60.0
         while any(a.alive() for a in self.agents()) and time.monotonic() < end:
             with contextlib.suppress(Exception):
-                progress.update(gcs.world_status(), gcs.statuses(), "landing")
+                progress.update(world.latest(), gcs.statuses(), "landing")
             time.sleep(0.25)  # display refresh
 
     def _stop_all(self) -> None:

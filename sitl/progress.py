@@ -6,7 +6,6 @@ import math
 import sys
 import time
 from collections.abc import Mapping
-from typing import Any
 
 from rich.console import Console, Group
 from rich.live import Live
@@ -14,6 +13,7 @@ from rich.table import Table
 from rich.text import Text
 
 from flightsw.wire import AgentStatusMsg
+from sitl.world import WorldStatusMsg
 
 
 def _num(value: object, fmt: str = "{:.2f}") -> str:
@@ -24,19 +24,19 @@ def _num(value: object, fmt: str = "{:.2f}") -> str:
 
 def render(
     title: str,
-    world: Mapping[str, Any] | None,
+    world: WorldStatusMsg | None,
     agents: Mapping[int, AgentStatusMsg],
     size: int,
     note: str = "",
 ) -> Group:
     head = Text(title, style="bold")
-    if world:
+    if world is not None:
         head.append(
-            f"   t = {_num(world.get('t_s'), '{:.1f}')} s"
-            f"   leader {world.get('leader_id') or '-'}"
-            f"   d_rms {_num(world.get('d_rms_m'))} m"
-            f"   min separation {_num(world.get('min_separation_m'))} m"
-            f"   collisions {world.get('collisions', 0)}"
+            f"   t = {_num(world.t_s, '{:.1f}')} s"
+            f"   leader {world.leader_id or '-'}"
+            f"   d_rms {_num(world.d_rms_m)} m"
+            f"   min separation {_num(world.min_separation_m)} m"
+            f"   collisions {world.collisions}"
         )
     table = Table(box=None, pad_edge=False)
     for col in ("vehicle", "stage", "phase", "slot", "leader", "d_rms [m]", "detail"):
@@ -86,7 +86,7 @@ class Progress:
             self._live.__exit__(None, None, None)
 
     def update(
-        self, world: Mapping[str, Any] | None, agents: Mapping[int, AgentStatusMsg], note: str = ""
+        self, world: WorldStatusMsg | None, agents: Mapping[int, AgentStatusMsg], note: str = ""
     ) -> None:
         if self._live is not None:
             self._live.update(render(self.title, world, agents, self.size, note))
@@ -96,13 +96,14 @@ class Progress:
             return
         self._last_line_s = now
         stages = ",".join(f"{vid}:{a.stage}/{a.phase or '-'}" for vid, a in sorted(agents.items()))
-        w = world or {}
-        self.console.print(
-            f"[{self.title}] t={_num(w.get('t_s'), '{:.1f}')} s leader={w.get('leader_id', '-')}"
-            f" d_rms={_num(w.get('d_rms_m'))} min_sep={_num(w.get('min_separation_m'))}"
-            f" {stages} {note}",
-            highlight=False,
-        )
+        if world is None:
+            head = "t=- s leader=- d_rms=- min_sep=-"
+        else:
+            head = (
+                f"t={_num(world.t_s, '{:.1f}')} s leader={world.leader_id}"
+                f" d_rms={_num(world.d_rms_m)} min_sep={_num(world.min_separation_m)}"
+            )
+        self.console.print(f"[{self.title}] {head} {stages} {note}", highlight=False)
 
     def say(self, text: str) -> None:
         self.console.print(text, highlight=False)

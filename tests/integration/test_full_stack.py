@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from flightsw.errors import EXIT_RUNTIME_FAILURE
 from flightsw.flightlog import read_flight_log
 from flightsw.keys import detection_key, plan_key, state_key
 from flightsw.overrides import apply_overrides
@@ -190,10 +191,11 @@ def test_agent_without_autopilot_exits_with_a_clear_message(tmp_path):
         env=dict(os.environ, PYTHONUNBUFFERED="1"),
     )  # fmt: skip
     elapsed = time.monotonic() - t0
-    assert proc.returncode == 2
-    assert f"no autopilot with system id 1 answered on udpin://0.0.0.0:{port} within 3 s" in (
-        proc.stderr
-    )
+    assert proc.returncode == EXIT_RUNTIME_FAILURE  # not a usage error (2)
+    assert (
+        "flightsw agent: failed: no autopilot with system id 1 answered on "
+        f"udpin://0.0.0.0:{port} within 3 s"
+    ) in proc.stderr
     assert "Traceback" not in proc.stderr
     assert elapsed < 20.0
     assert np.isfinite(elapsed)
