@@ -1,6 +1,6 @@
 """Avoidance planner benchmark: latency, convergence, optimality gap, time margin.
 
-    python tools/bench_avoidance.py [--cases 30] [--json FILE]
+    python -m tools.bench_avoidance [--cases 30] [--json FILE]
 
 1. Planner latency (grid + GA + waypoints, ``make_plan``) p50 / p99 over ``--cases`` seeded
    random encounters for swarms of 3, 8, 16 and 32 (two-layer V), measured side by side.
@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-from benchlib import ROOT, write_report
 
 from flightsw.core.avoidance import GridFrame, build_problem, cell_size_m
 from flightsw.core.avoidance_exact import solve_exact
@@ -32,6 +31,7 @@ from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
 from flightsw.core.tshape import fr_to_ne
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
+from tools.benchlib import ROOT, write_report
 
 MIN_SEP = 2.0
 MAX_ACCEL = 2.0

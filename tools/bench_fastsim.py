@@ -1,6 +1,6 @@
 """Fast-simulator speed: how many times faster than real time, and how cost grows with n.
 
-    python tools/bench_fastsim.py [--json FILE] [--sizes 3 8 16 32 64] [--seconds 60]
+    python -m tools.bench_fastsim [--json FILE] [--sizes 3 8 16 32 64] [--seconds 60]
 
 Runs the whole ``paper_v8`` mission (obstacle included) and reports its real-time factor,
 then flies the same scenario for a fixed simulated time with 3..64 drones (two-layer V) and
@@ -15,10 +15,10 @@ import sys
 from pathlib import Path
 
 import msgspec
-from benchlib import ROOT, write_report
 
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
+from tools.benchlib import ROOT, write_report
 
 
 def main(argv: list[str] | None = None) -> int:

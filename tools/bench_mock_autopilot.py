@@ -6,7 +6,7 @@ vehicle's offboard port so the telemetry is received and counted, arms every veh
 takes it off (so the vehicles hover at full telemetry rates), then measures the process's
 CPU time from ``/proc/<pid>/stat`` over the measuring window.
 
-    .venv/bin/python tools/bench_mock_autopilot.py [--seconds 10] [--json FILE]
+    .venv/bin/python -m tools.bench_mock_autopilot [--seconds 10] [--json FILE]
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ the subscriber callback (zenoh alone) and to the control loop's drain (polled ev
 and the CPU time each message costs the sender (encode + put) and the receiver (callback:
 decode, checks, queue).
 
-    .venv/bin/python tools/bench_peer_bus.py [--seconds 20] [--burst 20000]
+    .venv/bin/python -m tools.bench_peer_bus [--seconds 20] [--burst 20000]
 """
 
 from __future__ import annotations

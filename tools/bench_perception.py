@@ -1,6 +1,6 @@
 """Perception benchmark: the Kalman tracker against the paper's equation (3), over many cases.
 
-    python tools/bench_perception.py [--variants 50] [--window-s 1.0] [--json FILE]
+    python -m tools.bench_perception [--variants 50] [--window-s 1.0] [--json FILE]
 
 Cases: the paper scenarios and ``--variants`` seeded random encounters (obstacle speed 0-3 m/s
 from any direction, crossing the route where the swarm will be, up to 20 m to either side),
@@ -29,13 +29,13 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
-from benchlib import ROOT, write_report
 
 from flightsw.core.agent import Mission
 from flightsw.core.config import ObstacleConfig, Scenario
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from sitl.obstacles import ObstacleWorld
+from tools.benchlib import ROOT, write_report
 
 replace = msgspec.structs.replace
 

@@ -1,6 +1,6 @@
 """Registration benchmark: time of the re-formation registration, and TPS-RPM recovery rate.
 
-    python tools/bench_registration.py [--json FILE] [--quick]
+    python -m tools.bench_registration [--json FILE] [--quick]
 
 Scenes: the formation's slots (a two-layer V for 8 drones, a square grid for 64 and more,
 5 m spacing), deformed by a small random affine map, a smooth warp (0.5 m) and noise (0.3 m),
@@ -17,19 +17,16 @@ import argparse
 import json
 import math
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from flightsw.core.assignment import assign_slots  # noqa: E402
-from flightsw.core.formation import grid_slots_fr_m, v2_slots_fr_m, v_slots_fr_m  # noqa: E402
-from flightsw.core.tps import TpsRpmParams, tps_rpm  # noqa: E402
-from tests.unit.registration_helpers import deformed_formation, recovery_rate  # noqa: E402
+from flightsw.core.assignment import assign_slots
+from flightsw.core.formation import grid_slots_fr_m, v2_slots_fr_m, v_slots_fr_m
+from flightsw.core.tps import TpsRpmParams, tps_rpm
+from tests.unit.registration_helpers import deformed_formation, recovery_rate
+from tools.benchlib import ROOT
 
 SPACING_M = 5.0
 

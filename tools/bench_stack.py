@@ -15,7 +15,7 @@ agent, its planner process, the mock autopilot, the world) and of the whole mach
 share taken by anything else on the machine is known. Before the runs it measures the bare
 Zenoh transport between two processes with ``tools/bench_peer_bus.py``.
 
-    .venv/bin/python tools/bench_stack.py [--scenarios demo_v3 bench_v8] [--json FILE]
+    .venv/bin/python -m tools.bench_stack [--scenarios demo_v3 bench_v8] [--json FILE]
                                           [--no-peer-bus] [--out DIR]
 
 The aim is setpoint interval p99 <= 60 ms and max <= 150 ms at 20 Hz (PX4 leaves offboard
@@ -38,13 +38,13 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
-from benchlib import ROOT, write_report
 
 from flightsw.core.config import Scenario
 from flightsw.flightlog import read_flight_log
 from flightsw.scenario_file import load_scenario
 from sitl.launcher import Stack, StackOptions
 from sitl.progress import Progress
+from tools.benchlib import ROOT, write_report
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 AIM_P99_MS = 60.0
@@ -312,7 +312,7 @@ PEER_BUS_LINE = re.compile(
 
 def peer_bus_latency(seconds: float) -> dict:
     """Bare Zenoh transport between two processes (``tools/bench_peer_bus.py``)."""
-    cmd = [sys.executable, str(ROOT / "tools" / "bench_peer_bus.py"), "--seconds", str(seconds),
+    cmd = [sys.executable, "-m", "tools.bench_peer_bus", "--seconds", str(seconds),
            "--burst", "2000"]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 90, cwd=ROOT)
     out: dict = {"seconds": seconds, "returncode": proc.returncode}

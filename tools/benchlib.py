@@ -1,15 +1,13 @@
-"""What every benchmark script shares: the project root on the path, and its JSON report."""
+"""What every benchmark script shares: the repository root, and the JSON report."""
 
 from __future__ import annotations
 
 import json
 import platform
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+"""The repository: scenarios are read from, and reports written under, it."""
 
 
 def write_report(path: Path, report: dict) -> None:

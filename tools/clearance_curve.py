@@ -1,7 +1,7 @@
 """Mission time against clearance: each method with its safety margin swept, so methods are
 compared at equal safety.
 
-    python tools/clearance_curve.py [--margins 1.0,2.0] [--conditions field] [--seeds 5]
+    python -m tools.clearance_curve [--margins 1.0,2.0] [--conditions field] [--seeds 5]
                                     [--sizes 3,8] [--workers 2] [--json FILE] [--png FILE]
                                     [--store FILE] [--set KEY=VALUE ...]
 
@@ -25,11 +25,10 @@ import sys
 import time
 from pathlib import Path
 
-from benchlib import ROOT, write_report
-from sweep import add_sweep_arguments, at_margin, costs, fly_keyed, fmt, spread
-
 from flightsw.core.config import Scenario
 from flightsw.scenario_file import load_scenario
+from tools.benchlib import ROOT, write_report
+from tools.sweep import add_sweep_arguments, at_margin, costs, fly_keyed, fmt, spread
 
 SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
 SETTINGS: dict[str, list[dict[str, float]]] = {

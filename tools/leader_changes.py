@@ -1,6 +1,6 @@
 """Where the dynamic leader changes: paper_v3's swarm against a sweep of encounters.
 
-    python tools/leader_changes.py [--seeds 3] [--heading-deg 0] [--speeds 0,1,2,2.5,3]
+    python -m tools.leader_changes [--seeds 3] [--heading-deg 0] [--speeds 0,1,2,2.5,3]
         [--radii 1,3,6] [--offsets -8,-6,-4,-2,-1,0,1,2,4,6,8] [--route-m 150] [--workers 2]
         [--set KEY=VALUE] [--json FILE]
 
@@ -31,12 +31,12 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
-from benchlib import ROOT, write_report
 
 from flightsw.core.config import ObstacleConfig, Scenario
 from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
+from tools.benchlib import ROOT, write_report
 
 OFFSETS_M = (-8.0, -6.0, -4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0, 6.0, 8.0)
 RADII_M = (1.0, 3.0, 6.0)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Record the golden flight log that ``tests/unit/test_golden_log.py`` replays.
 
-    python tools/make_golden_log.py [--until 17] [--vehicle 1] [--out tests/data/...]
+    python -m tools.make_golden_log [--until 17] [--vehicle 1] [--out tests/data/...]
 
 Flies ``configs/scenarios/demo_v3.toml`` on the full stack (mock PX4 autopilot, the world,
 one ``flightsw agent`` per vehicle: real MAVSDK telemetry, real Zenoh messages) with the

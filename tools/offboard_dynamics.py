@@ -1,7 +1,7 @@
 """How hard the vehicles accelerate on the full stack: peak and p99 horizontal acceleration,
 peak speed and mission time, beside the fast simulator's flight of the same scenario.
 
-    python tools/offboard_dynamics.py [--scenario configs/scenarios/paper_v3.toml]
+    python -m tools.offboard_dynamics [--scenario configs/scenarios/paper_v3.toml]
         [--json runs/offboard_dynamics.json]
 
 In offboard PX4 limits acceleration only by tilt (about g); the agent shapes its setpoints
@@ -19,11 +19,11 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from benchlib import ROOT, write_report
 
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from sitl.launcher import StackOptions, run_stack
+from tools.benchlib import ROOT, write_report
 
 WINDOW_S = 0.2
 

@@ -1,7 +1,7 @@
 """The paper's mission-time comparison, reproduced in the fast simulator beside its numbers,
 at several speed margins, in ideal and field conditions, over seeds.
 
-    python tools/paper_table.py [--margins 2.0,1.25,1.1,1.0] [--conditions ideal,field]
+    python -m tools.paper_table [--margins 2.0,1.25,1.1,1.0] [--conditions ideal,field]
                                 [--seeds 10] [--sizes 3,8] [--set KEY=VALUE ...]
                                 [--workers 2] [--json FILE] [--png FILE] [--store FILE]
 
@@ -27,11 +27,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchlib import ROOT, write_report
-from sweep import add_sweep_arguments, at_margin, cost_spreads, costs, fly_keyed, fmt, spread
-
 from flightsw.core.config import Scenario
 from flightsw.scenario_file import load_scenario
+from tools.benchlib import ROOT, write_report
+from tools.sweep import add_sweep_arguments, at_margin, cost_spreads, costs, fly_keyed, fmt, spread
 
 PAPER_RATIO = {"CPSR": {3: 181.0 / 166.0, 8: 198.0 / 166.0}, "Unique": {3: 213.0 / 166.0}}
 """The paper's mission times over its no-obstacle 166 s (its "Unique" is the 3-drone swarm)."""

@@ -1,6 +1,6 @@
 """Render the paper's figures from run directories (fast simulator or full stack).
 
-    python tools/plot.py RUN_DIR [RUN_DIR ...] [--out DIR] [--logs LOG_DIR]
+    python -m tools.plot RUN_DIR [RUN_DIR ...] [--out DIR] [--logs LOG_DIR]
 
 A directory holding ``result.json`` and ``series.npz`` is one run; a directory of such
 directories is several (for example one per method), drawn side by side with a mission-time

@@ -19,12 +19,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
-from benchlib import ROOT
 from rich.progress import MofNCompleteColumn, Progress
 
 from flightsw.core.config import Scenario
 from flightsw.overrides import add_set_argument, apply_overrides
 from sitl.fastsim import run_fast
+from tools.benchlib import ROOT
 
 DROPPED = ("plan_latency_ms", "obstacle_events", "energy_model")
 """Metrics a sweep does not keep per flight (long lists, constant text)."""

@@ -1,6 +1,6 @@
 """The paper's registration in flight: TPS-RPM (λ > 0) against the optimal assignment (λ = 0).
 
-    python tools/tps_in_flight.py [--lambda 0.5] [--seed 1] [--scenarios paper_v3,paper_v8]
+    python -m tools.tps_in_flight [--lambda 0.5] [--seed 1] [--scenarios paper_v3,paper_v8]
                                   [--repeats 1] [--draws 50] [--set KEY=VALUE ...]
                                   [--reuse] [--out DIR] [--json FILE]
 
@@ -46,7 +46,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from benchlib import ROOT, write_report
 
 # The counting needs only these; flying, replaying and drawing import the rest when they run.
 from flightsw.core.assignment import (
@@ -58,6 +57,7 @@ from flightsw.core.assignment import (
 from flightsw.core.formation import v_slots_fr_m
 from flightsw.core.tps import TpsRpmParams, tps_rpm
 from flightsw.core.tshape import fr_to_ne
+from tools.benchlib import ROOT, write_report
 
 if TYPE_CHECKING:
     from sitl.figures import Run

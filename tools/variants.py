@@ -1,6 +1,6 @@
 """Methods compared over seeded random encounters: mission-time ratios, collisions, safety.
 
-    python tools/variants.py [--variants 50] [--seed 2024] [--route-m 140] [--json FILE]
+    python -m tools.variants [--variants 50] [--seed 2024] [--route-m 140] [--json FILE]
                              [--workers 2] [--margin 2.0] [--set KEY=VALUE ...] [--store FILE]
 
 Each variant is a V of 3, 5, 8, 12 or 16 drones (in turn) flying a route shorter than the
@@ -29,13 +29,13 @@ import time
 
 import msgspec
 import numpy as np
-from benchlib import ROOT, write_report
-from sweep import add_sweep_arguments, cost_spreads, costs, fly_keyed, fmt, spread
 
 from flightsw.core.config import ObstacleConfig, Scenario
 from flightsw.core.formation import formation_slots_fr_m
 from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
+from tools.benchlib import ROOT, write_report
+from tools.sweep import add_sweep_arguments, cost_spreads, costs, fly_keyed, fmt, spread
 
 SIZES = (3, 5, 8, 12, 16)
 METHODS = ("cpsr", "unique", "orca")

@@ -3,7 +3,7 @@
 ``tests/data/golden_demo_v3_agent1.mcap`` is what vehicle 1's ``flightsw agent`` wrote in
 the first 19 s of ``demo_v3`` on the full stack (mock PX4 through MAVSDK, peers over Zenoh):
 the obstacle's detection, the plan and the start of the avoidance. When the log format or
-``step`` changes on purpose, record it again with ``python tools/make_golden_log.py``.
+``step`` changes on purpose, record it again with ``python -m tools.make_golden_log``.
 """
 
 from __future__ import annotations

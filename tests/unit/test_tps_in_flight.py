@@ -3,19 +3,12 @@ scenes where the two must agree or must differ."""
 
 from __future__ import annotations
 
-import importlib
-import sys
-
 import numpy as np
 
 from flightsw.core.assignment import active_slots_fr_m, assign_slots, assignment_cost_m2
 from flightsw.core.formation import v_slots_fr_m
 from flightsw.core.tps import TpsRpmParams, tps_rpm
-from tests.conftest import ROOT
-
-if str(ROOT / "tools") not in sys.path:
-    sys.path.insert(0, str(ROOT / "tools"))
-tps_in_flight = importlib.import_module("tps_in_flight")
+from tools import tps_in_flight
 
 LAM = 0.5
 SPACING_M = 8.0
