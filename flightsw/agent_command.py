@@ -12,10 +12,10 @@ import asyncio
 import json
 import logging
 import sys
-import time
 from pathlib import Path
 
 from flightsw.errors import UsageError
+from flightsw.log_files import agent_log_stem
 from flightsw.px4_ports import agent_url
 from flightsw.scenario_file import load_scenario
 from flightsw.zenoh_config import add_zenoh_arguments
@@ -93,8 +93,7 @@ def run(args: argparse.Namespace) -> int:
     if args.system_id is not None and not 1 <= args.system_id <= 255:
         raise UsageError(f"--system-id {args.system_id}: must be in 1..255")
     args.log_dir.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%dT%H%M%S")
-    stem = args.log_dir / f"agent{args.id}-{stamp}"
+    stem = agent_log_stem(args.log_dir, args.id)
     logging.getLogger().handlers.clear()
     setup_logging(stem.with_suffix(".log"), args.log_format)
     return asyncio.run(_run(args, scenario, url, stem.with_suffix(".mcap")))

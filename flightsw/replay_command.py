@@ -8,6 +8,7 @@ from pathlib import Path
 
 from flightsw.errors import UsageError
 from flightsw.flightlog import read_flight_log
+from flightsw.log_files import whatif_log_path
 from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.replay import replay, what_if
 
@@ -48,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"{args.log}: no complete tick in this log")
     if args.overrides:
         scenario = apply_overrides(log.header.scenario, args.overrides)
-        out = args.out if args.out is not None else args.log.with_suffix(".whatif.mcap")
+        out = args.out if args.out is not None else whatif_log_path(args.log)
         if out.resolve() == args.log.resolve():
             raise UsageError("--out must not be the replayed log")
         result = what_if(

@@ -21,6 +21,7 @@ from flightsw.core.config import Scenario
 from flightsw.core.messages import PlanMsg
 from flightsw.core.planner import make_plan
 from flightsw.flightlog import FlightLogWriter, ManualClock
+from flightsw.log_files import sim_log_path
 from sitl.bus import InMemoryBus
 from sitl.dynamics import Multicopter, MulticopterParams, MulticopterState
 from sitl.obstacles import ObstacleWorld
@@ -68,7 +69,7 @@ def run_fast(scenario: Scenario, options: FastSimOptions | None = None) -> SimRe
             logs = [
                 stack.enter_context(
                     FlightLogWriter(
-                        options.log_dir / f"vehicle{i + 1}.mcap",
+                        sim_log_path(options.log_dir, i + 1),
                         scenario=scenario,
                         vehicle_id=i + 1,
                         scenario_toml=options.scenario_toml,

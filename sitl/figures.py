@@ -13,7 +13,6 @@ import itertools
 import json
 import logging
 import math
-import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from flightsw.flightlog import DIAGNOSTICS_TOPIC, HEADER_TOPIC
+from flightsw.log_files import newest_log_per_vehicle
 from sitl.result import SimSeries
 
 log = logging.getLogger(__name__)
@@ -112,26 +112,6 @@ def read_agent_trace(path: Path) -> AgentTrace:
     )
 
 
-_STAMPED = re.compile(r"agent(\d+)-(\d{8}T\d{6})$")
-
-
-def find_agent_logs(log_dir: Path) -> list[Path]:
-    """The flight log of each vehicle in ``log_dir``: ``agentN-STAMP.mcap`` as the agent
-    names them (the newest of each vehicle) or ``vehicleN.mcap`` as the fast simulator
-    does; what-if logs (``*.whatif.mcap``) are left out."""
-    newest: dict[int, tuple[str, Path]] = {}
-    for p in sorted(log_dir.glob("*.mcap")):
-        if p.name.endswith(".whatif.mcap"):
-            continue
-        m = _STAMPED.match(p.stem) or re.match(r"vehicle(\d+)$", p.stem)
-        if m is None:
-            continue
-        vid, stamp = int(m.group(1)), (m.group(2) if m.lastindex == 2 else "")
-        if vid not in newest or stamp >= newest[vid][0]:
-            newest[vid] = (stamp, p)
-    return [newest[v][1] for v in sorted(newest)]
-
-
 @dataclass(frozen=True)
 class Run:
     name: str
@@ -147,7 +127,7 @@ class Run:
         with np.load(run_dir / "series.npz") as data:
             series = SimSeries(**{k: data[k] for k in data.files})
         agents = []
-        for p in find_agent_logs(log_dir if log_dir is not None else run_dir / "agents"):
+        for p in newest_log_per_vehicle(log_dir if log_dir is not None else run_dir / "agents"):
             try:
                 agents.append(read_agent_trace(p))
             except (OSError, ValueError, KeyError) as exc:  # one bad file costs its panel only

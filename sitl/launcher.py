@@ -23,6 +23,7 @@ from typing import Literal
 
 from flightsw.core.config import Scenario
 from flightsw.errors import UsageError
+from flightsw.log_files import agent_logs
 from flightsw.peer_bus import GroundStation
 from flightsw.px4_ports import agent_url
 from flightsw.scenario_file import write_scenario_json
@@ -112,12 +113,6 @@ class StackResult:
             and bool(self.metrics)
             and bool(self.metrics.get("completed"))
         )
-
-
-def agent_logs(agents_dir: Path) -> set[Path]:
-    """The agents' flight logs in a run directory. A directory reused by a later run keeps
-    the earlier runs' logs; a run merges only the ones it wrote (the set difference)."""
-    return set(agents_dir.glob("agent*.mcap"))
 
 
 class Stack:

@@ -41,6 +41,7 @@ import numpy as np
 
 from flightsw.core.config import Scenario
 from flightsw.flightlog import read_flight_log
+from flightsw.log_files import agent_logs
 from flightsw.scenario_file import load_scenario
 from sitl.launcher import Stack, StackOptions
 from sitl.progress import Progress
@@ -198,7 +199,7 @@ LOOP_KEYS = (
 def agent_rows(out: Path) -> list[dict]:
     """Per agent: the loop statistics of its ``stopped`` event, plus what else the log says."""
     rows = []
-    for path in sorted((out / "agents").glob("agent*.mcap")):
+    for path in sorted(agent_logs(out / "agents")):
         flight = read_flight_log(path)
         stopped = [e for e in flight.events if e.kind == "stopped"]
         planner = [e for e in flight.events if e.kind == "planner"]

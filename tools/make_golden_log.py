@@ -28,6 +28,7 @@ from pathlib import Path
 from flightsw.core.agent import Phase
 from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
 from flightsw.flightlog import FlightLog, read_flight_log
+from flightsw.log_files import agent_logs
 from flightsw.overrides import apply_overrides
 from flightsw.replay import replay
 from flightsw.scenario_file import load_scenario
@@ -114,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         if crashed or result.failure not in ("", None):
             print(f"make_golden_log: the run failed: {result.failure} {crashed}", file=sys.stderr)
             return 1
-        logs = sorted((run_dir / "agents").glob(f"agent{args.vehicle}-*.mcap"))
+        logs = sorted(agent_logs(run_dir / "agents", args.vehicle))
         if not logs:
             print(f"make_golden_log: no flight log of vehicle {args.vehicle}", file=sys.stderr)
             return 1

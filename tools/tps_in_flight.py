@@ -57,6 +57,7 @@ from flightsw.core.assignment import (
 from flightsw.core.formation import v_slots_fr_m
 from flightsw.core.tps import TpsRpmParams, tps_rpm
 from flightsw.core.tshape import fr_to_ne
+from flightsw.log_files import LOG_SUFFIX, newest_log_per_vehicle
 from tools.benchlib import ROOT, write_report
 
 if TYPE_CHECKING:
@@ -356,10 +357,14 @@ def fly(scenario, run_dir: Path, logs: bool, reuse: bool) -> dict:
     from sitl.fastsim import FastSimOptions, run_fast
 
     log_dir = run_dir / "agents"
-    if reuse and (run_dir / "result.json").exists() and (not logs or any(log_dir.glob("*.mcap"))):
+    if (
+        reuse
+        and (run_dir / "result.json").exists()
+        and (not logs or newest_log_per_vehicle(log_dir))
+    ):
         return json.loads((run_dir / "result.json").read_text())
     if log_dir.exists():
-        for p in log_dir.glob("*.mcap"):
+        for p in log_dir.glob(f"*{LOG_SUFFIX}"):
             p.unlink()
     t0 = time.perf_counter()
     result = run_fast(scenario, FastSimOptions(log_dir=log_dir if logs else None))
@@ -709,7 +714,7 @@ def scenario_report(name: str, args: argparse.Namespace) -> dict:
     λ > 0 flight's registrations, draw its figures."""
     from flightsw.overrides import apply_overrides
     from flightsw.scenario_file import load_scenario
-    from sitl.figures import Run, find_agent_logs, render_all
+    from sitl.figures import Run, render_all
 
     lam_label = f"lambda{args.lam:g}"
     base = load_scenario(ROOT / "configs" / "scenarios" / f"{name}.toml")
@@ -740,7 +745,9 @@ def scenario_report(name: str, args: argparse.Namespace) -> dict:
     ]
 
     t0 = time.perf_counter()
-    flights = [registrations_from_log(p) for p in find_agent_logs(dirs[lam_label] / "agents")]
+    flights = [
+        registrations_from_log(p) for p in newest_log_per_vehicle(dirs[lam_label] / "agents")
+    ]
     replay_s = time.perf_counter() - t0
     comparisons = {
         f.vehicle_id: [

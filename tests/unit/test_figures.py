@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightsw.log_files import newest_log_per_vehicle
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import FastSimOptions, run_fast
 from sitl.figures import (
     Run,
-    find_agent_logs,
     find_runs,
     pairwise_distances_m,
     read_agent_trace,
@@ -47,10 +47,10 @@ def test_agent_logs_are_found_newest_per_vehicle_without_what_ifs(tmp_path):
                  "agent1-20260102T000000.whatif.mcap", "agent2-20260101T000000.mcap",
                  "agent2-20260101T000000.log", "notes.mcap"):  # fmt: skip
         (tmp_path / name).write_bytes(b"")
-    found = [p.name for p in find_agent_logs(tmp_path)]
+    found = [p.name for p in newest_log_per_vehicle(tmp_path)]
     assert found == ["agent1-20260102T000000.mcap", "agent2-20260101T000000.mcap"]
     (tmp_path / "vehicle3.mcap").write_bytes(b"")
-    assert [p.name for p in find_agent_logs(tmp_path)][-1] == "vehicle3.mcap"
+    assert [p.name for p in newest_log_per_vehicle(tmp_path)][-1] == "vehicle3.mcap"
 
 
 def test_a_torn_flight_log_gives_the_trace_up_to_its_last_flush(tmp_path):
