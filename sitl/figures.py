@@ -10,10 +10,8 @@ temperature of its registrations and the leader it believed in.
 from __future__ import annotations
 
 import itertools
-import json
 import logging
 import math
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,17 +19,12 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
-import msgspec
 import numpy as np
-import zstandard
 from matplotlib.patches import Circle
-from mcap.exceptions import McapError
-from mcap.records import Channel, Message
-from mcap.stream_reader import StreamReader
 
-from flightsw.flightlog import DIAGNOSTICS_TOPIC, HEADER_TOPIC
+from flightsw.flightlog import DIAGNOSTICS_TOPIC, HEADER_TOPIC, read_channels
 from flightsw.log_files import newest_log_per_vehicle
-from sitl.result import SimSeries
+from sitl.result import SimMetrics, SimResult, SimSeries
 
 log = logging.getLogger(__name__)
 
@@ -62,9 +55,6 @@ class AgentTrace:
     """The log was not closed (the process was killed): the trace ends at its last flush."""
 
 
-_TORN = (McapError, ValueError, struct.error, EOFError, zstandard.ZstdError)
-
-
 def _num(v: object) -> float:
     return float(v) if not isinstance(v, str) else float(v.replace("Infinity", "inf"))
 
@@ -72,26 +62,12 @@ def _num(v: object) -> float:
 def read_agent_trace(path: Path) -> AgentTrace:
     """The diagnostics channel of one flight log (closed or torn), without decoding the
     rest of the file: a few hundred ms for a 3-minute flight."""
-    topics: dict[int, str] = {}
-    header: dict | None = None
-    rows: list[dict] = []
-    truncated = True
-    with open(path, "rb") as f:
-        try:
-            for record in StreamReader(f, validate_crcs=True).records:
-                if isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                elif isinstance(record, Message):
-                    topic = topics.get(record.channel_id)
-                    if topic == DIAGNOSTICS_TOPIC:
-                        rows.append(msgspec.json.decode(record.data))
-                    elif topic == HEADER_TOPIC and header is None:
-                        header = msgspec.json.decode(record.data)
-            truncated = False
-        except _TORN:
-            pass
-    if header is None:
+    channels = read_channels(path, (HEADER_TOPIC, DIAGNOSTICS_TOPIC))
+    rows = [raw for _ns, raw in channels.messages[DIAGNOSTICS_TOPIC]]
+    headers = channels.messages[HEADER_TOPIC]
+    if not headers:
         raise ValueError(f"{path}: not a flight log (no header)")
+    header = headers[0][1]
 
     def column(key: str, dtype=float) -> np.ndarray:
         if dtype is float:
@@ -108,14 +84,14 @@ def read_agent_trace(path: Path) -> AgentTrace:
         leader_id=column("leader_id", int),
         plan_epoch=column("plan_epoch", int),
         registration_lambda=float(method.get("lambda", 0.0)),
-        truncated=truncated,
+        truncated=channels.truncated,
     )
 
 
 @dataclass(frozen=True)
 class Run:
     name: str
-    metrics: dict
+    metrics: SimMetrics
     series: SimSeries
     agents: tuple[AgentTrace, ...] = ()
     """What each vehicle logged (empty: the run has no flight logs)."""
@@ -123,16 +99,15 @@ class Run:
     @classmethod
     def load(cls, run_dir: Path, log_dir: Path | None = None) -> Run:
         """A run directory; flight logs from ``log_dir`` (default ``run_dir/agents``)."""
-        metrics = json.loads((run_dir / "result.json").read_text())
-        with np.load(run_dir / "series.npz") as data:
-            series = SimSeries(**{k: data[k] for k in data.files})
+        result = SimResult.load(run_dir)
+        metrics, series = result.metrics, result.series
         agents = []
         for p in newest_log_per_vehicle(log_dir if log_dir is not None else run_dir / "agents"):
             try:
                 agents.append(read_agent_trace(p))
             except (OSError, ValueError, KeyError) as exc:  # one bad file costs its panel only
                 log.warning("%s: left out of the figures: %s", p, exc)
-        name = f"{metrics['method']} ({metrics['drones']} drones)"
+        name = f"{metrics.method} ({metrics.drones} drones)"
         return cls(name, metrics, series, tuple(agents))
 
     @property
@@ -172,15 +147,15 @@ def _event_times(run: Run) -> list[tuple[float, str, object, str]]:
     disturbance, re-formed."""
     m = run.metrics
     out = []
-    detection = m.get("first_detection_s")
+    detection = m.first_detection_s
     plan = _plan_adopted_s(run)
     reformed = None
-    if detection is not None and m.get("reform_time_s") is not None:
-        reformed = detection + m["reform_time_s"]
+    if detection is not None and m.reform_time_s is not None:
+        reformed = detection + m.reform_time_s
     for t, label, style, colour in (
         (detection, "detection", ":", "k"),
         (plan, "plan adopted", "--", "tab:cyan"),
-        (m.get("highest_disturbance_s"), "highest disturbance", "-.", "0.3"),
+        (m.highest_disturbance_s, "highest disturbance", "-.", "0.3"),
         (reformed, "re-formed", "-", "tab:olive"),
     ):
         if t is not None:
@@ -206,12 +181,11 @@ def _obstacle_zone(ax, run: Run) -> None:
         ax.plot(path[:, 1], path[:, 0], ":", color="red", lw=1.0)
         ax.add_patch(Circle((path[0, 1], path[0, 0]), r, color="red", alpha=0.15))
         ax.add_patch(Circle((path[-1, 1], path[-1, 0]), r, color="red", alpha=0.35))
-        events = m.get("obstacle_events") or []
-        ev = events[j] if j < len(events) else {}
-        if ev.get("threat_s") is not None and ev.get("threat_danger_radius_m"):
-            k = int(np.searchsorted(s.t_s, ev["threat_s"]))
+        ev = m.obstacle_events[j] if j < len(m.obstacle_events) else None
+        if ev is not None and ev.threat_s is not None and ev.threat_danger_radius_m:
+            k = int(np.searchsorted(s.t_s, ev.threat_s))
             k = min(k, len(path) - 1)
-            ax.add_patch(Circle((path[k, 1], path[k, 0]), ev["threat_danger_radius_m"],
+            ax.add_patch(Circle((path[k, 1], path[k, 0]), ev.threat_danger_radius_m,
                                 fill=False, ls="--", color="red", lw=1.0,
                                 label="danger zone at threat"))  # fmt: skip
 
@@ -292,8 +266,9 @@ def plot_distances(run: Run, path: Path) -> None:
         stack = np.stack(list(pairs.values()))
         ax.plot(s.t_s, stack.min(axis=0), lw=1.2, label="min over pairs")
         ax.plot(s.t_s, stack.mean(axis=0), lw=1.2, label="mean over pairs")
-    min_sep = m.get("min_separation_required_m") or 2.0
-    ax.axhline(min_sep, color="red", lw=1.0, ls="--", label=f"minimum separation {min_sep:g} m")
+    min_sep = m.min_separation_required_m
+    if min_sep is not None:
+        ax.axhline(min_sep, color="red", lw=1.0, ls="--", label=f"minimum separation {min_sep:g} m")
     _events(ax, run)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("distance between drones (m)")
@@ -423,7 +398,7 @@ def plot_mission_times(runs: list[Run], path: Path) -> None:
     """Mission time per run beside the paper's (Figure "Time for mission completion")."""
     fig, ax = plt.subplots(figsize=(9, 4), layout="constrained")
     labels = [r.name for r in runs] + [f"paper: {k}" for k in PAPER_MISSION_TIME_S]
-    values = [r.metrics.get("mission_time_s") or math.nan for r in runs]
+    values = [r.metrics.mission_time_s or math.nan for r in runs]
     values += list(PAPER_MISSION_TIME_S.values())
     colours = ["tab:blue"] * len(runs) + ["0.6"] * len(PAPER_MISSION_TIME_S)
     bars = ax.bar(range(len(values)), values, color=colours)
@@ -445,7 +420,7 @@ def render_all(runs: list[Run], out_dir: Path) -> list[Path]:
     written = [out_dir / "traces.png"]
     plot_traces(runs, written[0])
     for run in runs:
-        tag = "" if len(runs) == 1 else f"_{run.metrics['method']}_{run.metrics['drones']}"
+        tag = "" if len(runs) == 1 else f"_{run.metrics.method}_{run.metrics.drones}"
         for name, plot in (("snapshots", plot_snapshots), ("distances", plot_distances)):
             written.append(out_dir / f"{name}{tag}.png")
             plot(run, written[-1])

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass
+import typing
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 
@@ -112,6 +114,24 @@ class SimMetrics:
     highest_disturbance_s: float | None
     safety_interventions: int
     """Times a vehicle's safety filter started overriding its setpoint (all vehicles)."""
+    min_separation_required_m: float | None = None
+    """The scenario's ``swarm.min_separation_m`` (None in results written before it was
+    recorded)."""
+
+    @classmethod
+    def from_json_dict(cls, raw: dict) -> SimMetrics:
+        """The metrics of a ``result.json`` (as :meth:`to_json_dict` writes them, with the
+        full stack's additions); keys this version does not know are ignored, and a number
+        written as null where the field wants one (a non-finite value) reads as NaN."""
+        hints = typing.get_type_hints(cls)
+        fixed = dict(raw)
+        for f in fields(cls):
+            value = fixed.get(f.name)
+            if value is None and hints[f.name] is float:
+                fixed[f.name] = math.nan
+            elif isinstance(value, list) and hints[f.name] == list[float]:
+                fixed[f.name] = [math.nan if x is None else x for x in value]
+        return msgspec.convert(fixed, cls, strict=False)
 
     def to_json_dict(self) -> dict:
         def clean(v):
@@ -150,6 +170,15 @@ class SimSeries:
 class SimResult:
     metrics: SimMetrics
     series: SimSeries
+
+    @classmethod
+    def load(cls, out_dir: str | Path) -> SimResult:
+        """What :meth:`save` wrote into ``out_dir``."""
+        out = Path(out_dir)
+        metrics = SimMetrics.from_json_dict(json.loads((out / "result.json").read_text()))
+        with np.load(out / "series.npz") as data:
+            series = SimSeries(**{k: data[k] for k in data.files})
+        return cls(metrics, series)
 
     def save(self, out_dir: str | Path) -> Path:
         """Write ``result.json``, ``series.npz`` and ``trajectories.png`` into ``out_dir``."""

@@ -231,6 +231,7 @@ class MissionScorer:
             time_above_cruise_s=[float(x) for x in referee.time_above_cruise_s],
             cruise_speed_m_s=scenario.swarm.cruise_speed_m_s,
             max_speed_m_s=scenario.swarm.max_speed_m_s,
+            min_separation_required_m=scenario.swarm.min_separation_m,
             speed_margin=scenario.swarm.max_speed_m_s / scenario.swarm.cruise_speed_m_s,
             conditions=scenario.sim.conditions,
             registration_lambda=scenario.method.lambda_,

@@ -33,7 +33,7 @@ def test_every_figure_is_written_for_two_methods(tmp_path):
     for method in ("cpsr", "unique"):
         run_fast(scenario.with_method(method)).save(tmp_path / method)
     runs = find_runs([tmp_path])
-    assert [r.metrics["method"] for r in runs] == ["cpsr", "unique"]
+    assert [r.metrics.method for r in runs] == ["cpsr", "unique"]
     assert isinstance(runs[0], Run)
     written = render_all(runs, tmp_path / "figures")
     names = {p.name for p in written}
