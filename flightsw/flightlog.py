@@ -42,7 +42,7 @@ import struct
 import time
 import types
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -133,7 +133,9 @@ def _struct_tag(cls: type) -> tuple[str, Any] | None:
     if not issubclass(cls, msgspec.Struct):
         return None
     config = cls.__struct_config__
-    return None if config.tag is None else (config.tag_field, config.tag)
+    if config.tag is None or config.tag_field is None:  # msgspec sets both or neither
+        return None
+    return (config.tag_field, config.tag)
 
 
 @dataclass(frozen=True)
@@ -359,7 +361,7 @@ def _key_decoder(tp: Any) -> Callable[[str], Any]:
     return _identity
 
 
-def _record_decoder(cls: type, exclude: frozenset[str] = frozenset()) -> Callable[[Any], Any]:
+def _record_decoder(cls: type, exclude: frozenset[str] = frozenset()) -> Callable[..., Any]:
     fields = [f for f in _record_fields(cls) if f.init and f.name not in exclude]
     triples: list[tuple[str, str, Callable[[Any], Any]]] = []
 
@@ -977,7 +979,51 @@ incomplete zstd frame)."""
 def read_flight_log(path: str | Path) -> FlightLog:
     """Read a flight log, closed or not; raise :class:`FlightLogError` if it is not one."""
     path = Path(path)
-    topics: dict[int, str] = {}
+    scan = _scan(path, None)
+    header = _read_header(path, scan.messages.get(HEADER_TOPIC, []), scan.metadata)
+    ticks, times = _read_ticks(path, scan.messages)
+    events = [_read_event(ns, data) for ns, data in scan.messages.get(EVENTS_TOPIC, [])]
+    return FlightLog(header, ticks, times, events, scan.truncated)
+
+
+@dataclass(frozen=True)
+class Channels:
+    """Some channels of a flight log, undecoded beyond JSON."""
+
+    messages: dict[str, list[tuple[int, Any]]]
+    """Per topic asked for, ``(log_time_ns, message)`` in log order ([] if none)."""
+    truncated: bool
+    """The file has no footer: the messages end at the last complete record."""
+
+
+def read_channels(path: str | Path, topics: Iterable[str]) -> Channels:
+    """The messages of ``topics`` (e.g. :data:`DIAGNOSTICS_TOPIC`) of a flight log, closed or
+    torn, without decoding the others: quicker than :func:`read_flight_log` when a figure
+    needs one series. Raises :class:`FlightLogError` if it is not a flight log."""
+    path = Path(path)
+    wanted = frozenset(topics)
+    scan = _scan(path, wanted)
+    if HEADER_TOPIC not in scan.topics_seen and scan.metadata is None:
+        raise FlightLogError(f"{path}: no flightsw header in this file")
+    return Channels(
+        {t: [(ns, msgspec.json.decode(data)) for ns, data in scan.messages.get(t, [])]
+         for t in wanted},
+        scan.truncated,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Scan:
+    messages: dict[str, list[tuple[int, bytes]]]
+    metadata: dict[str, str] | None
+    topics_seen: frozenset[str]
+    truncated: bool
+
+
+def _scan(path: Path, topics: frozenset[str] | None) -> _Scan:
+    """The raw messages of ``topics`` (None: all) and the flightsw metadata record, reading
+    up to the end or to a torn last record."""
+    ids: dict[int, str] = {}
     by_topic: dict[str, list[tuple[int, bytes]]] = {}
     metadata: dict[str, str] | None = None
     truncated = True
@@ -990,21 +1036,18 @@ def read_flight_log(path: str | Path) -> FlightLog:
         try:
             for record in reader.records:
                 if isinstance(record, Message):
-                    topic = topics.get(record.channel_id)
-                    if topic is not None:
+                    topic = ids.get(record.channel_id)
+                    if topic is not None and (topics is None or topic in topics):
                         by_topic.setdefault(topic, []).append((record.log_time, record.data))
                 elif isinstance(record, Channel):
-                    topics[record.id] = record.topic
+                    ids[record.id] = record.topic
                 elif isinstance(record, Metadata) and record.name == METADATA_NAME:
                     metadata = dict(record.metadata)
             truncated = False  # the records ended at the footer and the closing magic
         except _TRUNCATION_ERRORS as exc:
-            if not topics and metadata is None:
+            if not ids and metadata is None:
                 raise FlightLogError(f"{path}: not a flight log ({exc})") from None
-    header = _read_header(path, by_topic.get(HEADER_TOPIC, []), metadata)
-    ticks, times = _read_ticks(path, by_topic)
-    events = [_read_event(ns, data) for ns, data in by_topic.get(EVENTS_TOPIC, [])]
-    return FlightLog(header, ticks, times, events, truncated)
+    return _Scan(by_topic, metadata, frozenset(ids.values()), truncated)
 
 
 def _read_header(

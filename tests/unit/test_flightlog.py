@@ -280,6 +280,29 @@ def test_torn_files_read_up_to_the_last_complete_record(recorded_flight, tmp_pat
     assert counts == sorted(counts) and counts[-1] > 0 and counts[-1] <= len(full.ticks)
 
 
+def test_one_channel_is_read_alone_closed_or_torn(recorded_flight, tmp_path):
+    """``read_channels`` gives the same diagnostics as the whole reader, in tick order, and
+    of a torn file those up to its last complete record."""
+    log_dir, _ = recorded_flight
+    path = log_dir / "vehicle1.mcap"
+    full = read_flight_log(path)
+    got = flightlog.read_channels(path, [flightlog.DIAGNOSTICS_TOPIC])
+    rows = [raw for _ns, raw in got.messages[flightlog.DIAGNOSTICS_TOPIC]]
+    assert not got.truncated and len(rows) == len(full.ticks)
+    assert [r["tick"] for r in rows] == list(range(len(rows)))
+    assert rows[-1]["t_s"] == pytest.approx(full.ticks[-1][0].t_s)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    torn = flightlog.read_channels(cut, [flightlog.DIAGNOSTICS_TOPIC, flightlog.HEADER_TOPIC])
+    assert torn.truncated and len(torn.messages[flightlog.HEADER_TOPIC]) == 1
+    assert 0 < len(torn.messages[flightlog.DIAGNOSTICS_TOPIC]) < len(rows)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"hello world, this is not MCAP")
+    with pytest.raises(flightlog.FlightLogError):
+        flightlog.read_channels(junk, [flightlog.DIAGNOSTICS_TOPIC])
+
+
 def test_not_a_flight_log(tmp_path):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"hello world, this is not MCAP")
