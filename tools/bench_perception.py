@@ -31,8 +31,9 @@ import msgspec
 import numpy as np
 
 from flightsw.core.agent import Mission
-from flightsw.core.config import ObstacleConfig, Scenario
+from flightsw.core.config import Scenario
 from flightsw.scenario_file import load_scenario
+from sitl.encounters import Encounter, on_route
 from sitl.fastsim import run_fast
 from sitl.obstacles import ObstacleWorld
 from tools.benchlib import ROOT, write_report
@@ -62,13 +63,11 @@ def random_encounter(base: Scenario, rng: np.random.Generator, route_m: float) -
         speed = rng.uniform(0.0, 3.0)
         heading = rng.uniform(-math.pi, math.pi)
         vel = (speed * math.cos(heading), speed * math.sin(heading))
-        start = (offset_n - vel[0] * t_meet, meet_e - vel[1] * t_meet)
         radius = float(rng.uniform(1.0, 6.0))
-        if math.hypot(*start) - radius > base.sensor.range_m + 15.0:
+        encounter = Encounter((offset_n, meet_e), t_meet, vel, radius)
+        if math.hypot(*encounter.start_ne_m()) - radius > base.sensor.range_m + 15.0:
             break
-    mission = replace(base.mission, goal_ne_m=[0.0, route_m], time_limit_s=route_m / v_swarm + 60)
-    obstacle = ObstacleConfig(start_ne_m=list(start), velocity_ne_m_s=list(vel), radius_m=radius)
-    return replace(base, mission=mission, obstacles=[obstacle])
+    return on_route(base, route_m, [encounter.obstacle()], time_limit_s=route_m / v_swarm + 60)
 
 
 def nominal_collision_s(s: Scenario, depart_s: float) -> float | None:

@@ -29,12 +29,12 @@ from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import msgspec
 import numpy as np
 
-from flightsw.core.config import ObstacleConfig, Scenario
+from flightsw.core.config import Scenario
 from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
+from sitl.encounters import Encounter, on_route
 from sitl.fastsim import run_fast
 from tools.benchlib import ROOT, write_report
 
@@ -55,16 +55,10 @@ def encounter(base: Scenario, north_m: float, radius_m: float, speed_m_s: float,
     pivot = np.array([north_m, east0_m - speed_m_s * meet_s])
     h = math.radians(heading_deg)
     vel = speed_m_s * np.array([math.sin(h), -math.cos(h)])
-    start = pivot - vel * meet_s
-    obstacle = ObstacleConfig(
-        start_ne_m=[float(start[0]), float(start[1])],
-        velocity_ne_m_s=[float(vel[0]), float(vel[1])],
-        radius_m=radius_m,
+    meeting = Encounter(
+        (float(pivot[0]), float(pivot[1])), meet_s, (float(vel[0]), float(vel[1])), radius_m
     )
-    mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, route_m])
-    return msgspec.structs.replace(base, mission=mission, obstacles=[obstacle]).with_method(
-        "cpsr", seed=seed
-    )
+    return on_route(base, route_m, [meeting.obstacle()]).with_method("cpsr", seed=seed)
 
 
 def fly(scenario: Scenario) -> dict:

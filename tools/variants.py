@@ -30,10 +30,11 @@ import time
 import msgspec
 import numpy as np
 
-from flightsw.core.config import ObstacleConfig, Scenario
+from flightsw.core.config import Scenario
 from flightsw.core.formation import formation_slots_fr_m
 from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
+from sitl.encounters import Encounter, on_route
 from tools.benchlib import ROOT, write_report
 from tools.sweep import add_sweep_arguments, cost_spreads, costs, fly_keyed, fmt, spread
 
@@ -51,7 +52,6 @@ def make_variant(base: Scenario, index: int, rng: np.random.Generator, route_m: 
     half_width = float(np.abs(slots[:, 1]).max())
     cruise = swarm.cruise_speed_m_s
     start = np.asarray(base.mission.start_ne_m, float)
-    goal = start + np.array([0.0, route_m])  # east, as the paper's route
     # The reference reaches the meeting point this long after departure (plus the form-up).
     s_meet = MEET_FRACTION * route_m
     t_meet = 2.5 + cruise / (2.0 * swarm.max_accel_m_s2) + s_meet / cruise
@@ -63,26 +63,19 @@ def make_variant(base: Scenario, index: int, rng: np.random.Generator, route_m: 
         heading = float(rng.uniform(0.0, 2.0 * math.pi))
         vel = speed * np.array([math.cos(heading), math.sin(heading)])
         meet = start + np.array([-offset, s_meet])  # offset to the right = south
-        obs0 = meet - vel * t_meet
+        encounter = Encounter(
+            (float(meet[0]), float(meet[1])), t_meet, (float(vel[0]), float(vel[1])), radius
+        )
+        obs0 = encounter.start_ne_m()
         rel_speed = float(np.linalg.norm(vel - np.array([0.0, cruise])))
         spawn_ne = start + np.column_stack([-spawn_fr[:, 1], spawn_fr[:, 0]])
         gap = float(np.linalg.norm(spawn_ne - obs0, axis=1).min()) - radius
         if rel_speed >= 0.5 and gap >= 30.0:
             break
-    obstacle = ObstacleConfig(
-        start_ne_m=[float(obs0[0]), float(obs0[1])],
-        velocity_ne_m_s=[float(vel[0]), float(vel[1])],
-        radius_m=radius,
-    )
-    mission = msgspec.structs.replace(
-        base.mission,
-        goal_ne_m=[float(goal[0]), float(goal[1])],
-        time_limit_s=route_m / cruise + 150.0,
-    )
-    scenario = msgspec.structs.replace(
-        base, name=f"variant_{index:03d}", swarm=swarm, mission=mission, obstacles=[obstacle]
-    )
-    scenario = scenario.with_method(seed=index + 1)
+    scenario = on_route(
+        msgspec.structs.replace(base, swarm=swarm), route_m, [encounter.obstacle()],
+        time_limit_s=route_m / cruise + 150.0, name=f"variant_{index:03d}",
+    ).with_method(seed=index + 1)  # fmt: skip
     draw = {
         "variant": index, "drones": size, "radius_m": radius, "offset_m": offset,
         "speed_m_s": speed, "heading_deg": math.degrees(heading),

@@ -10,9 +10,9 @@ import pytest
 import sitl.fastsim
 from flightsw.core.agent import Mission
 from flightsw.core.avoidance import MOVES, GridFrame, build_problem, cell_size_m, evaluate
-from flightsw.core.config import ObstacleConfig
 from flightsw.core.planner import make_plan
 from flightsw.scenario_file import load_scenario
+from sitl.encounters import obstacle_config, on_route
 from sitl.fastsim import run_fast
 from tests.conftest import SCENARIOS
 
@@ -176,20 +176,11 @@ def test_a_leader_left_behind_by_its_swerve_hands_over_to_uav2(monkeypatch):
 def _encounter(size, obstacle_ne_m, obstacle_vel_ne_m_s, radius_m, seed):
     """A V of ``size`` on a 140 m route east with one obstacle (a draw of
     ``tools/variants.py``, seed 2024), flown by the unique baseline."""
-    base = scenario("paper_v3")
-    return msgspec.structs.replace(
-        base,
-        name=f"encounter_{size}",
-        swarm=msgspec.structs.replace(base.swarm, size=size),
-        mission=msgspec.structs.replace(base.mission, goal_ne_m=[0.0, 140.0], time_limit_s=220.0),
-        obstacles=[
-            ObstacleConfig(
-                start_ne_m=list(obstacle_ne_m),
-                velocity_ne_m_s=list(obstacle_vel_ne_m_s),
-                radius_m=radius_m,
-            )
-        ],
-    ).with_method("unique", seed=seed)
+    obstacle = obstacle_config(obstacle_ne_m, obstacle_vel_ne_m_s, radius_m)
+    return on_route(
+        scenario("paper_v3"), 140.0, [obstacle], time_limit_s=220.0, name=f"encounter_{size}",
+        size=size,
+    ).with_method("unique", seed=seed)  # fmt: skip
 
 
 def test_unique_does_not_wait_in_the_way_of_an_obstacle_that_follows_the_swarm():
