@@ -1,23 +1,28 @@
 """What the comparison tools share: flights keyed and stored as they finish, costs against
 the no-obstacle flight, and spread over seeds.
 
-A flight is one fast-simulator mission, named by a key that says everything that makes it
-(case, margin, conditions, seed). :func:`fly_keyed` flies the flights a store does not hold
-yet, ``workers`` at a time, and appends each result to the store (JSON lines) the moment it
-finishes: an interrupted sweep started again flies only what is missing, and a finished
-flight is never flown twice. :func:`costs` sets a flight beside its no-obstacle twin (the
-same swarm, margin, conditions and seed); :func:`spread` sums a column up over seeds.
+A flight is one fast-simulator mission, named by a key that says what it is (case, margin,
+conditions, seed) and stored under that key and a digest of its whole scenario, so that a
+``--set`` or a changed scenario file flies again instead of reusing another grid's flight
+(a change of the code is not seen: delete the store then). :func:`fly_keyed` flies the
+flights a store does not hold yet, ``workers`` at a time, and appends each result to the
+store (JSON lines) the moment it finishes: an interrupted sweep started again flies only
+what is missing, and a finished flight is never flown twice. :func:`costs` sets a flight
+beside its no-obstacle twin (the same swarm, margin, conditions and seed); :func:`spread`
+sums a column up over seeds.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+import msgspec
 import numpy as np
 from rich.progress import MofNCompleteColumn, Progress
 
@@ -56,8 +61,18 @@ def fly(scenario: Scenario) -> dict:
     return row
 
 
+def scenario_digest(scenario: Scenario) -> str:
+    """A short digest of everything in ``scenario``: the same flight, the same digest."""
+    return hashlib.sha256(msgspec.json.encode(scenario)).hexdigest()[:16]
+
+
+def store_key(key: str, scenario: Scenario) -> str:
+    return f"{key}@{scenario_digest(scenario)}"
+
+
 def load_store(path: Path | None) -> dict[str, dict]:
-    """The flights a store holds, by key. A torn last line (a killed sweep) is ignored."""
+    """The flights a store holds, by stored key (:func:`store_key`). A torn last line (a
+    killed sweep) is ignored."""
     if path is None or not path.exists():
         return {}
     done = {}
@@ -73,7 +88,9 @@ def load_store(path: Path | None) -> dict[str, dict]:
 def fly_keyed(flights: dict[str, Scenario], workers: int, store: Path | None) -> dict[str, dict]:
     """The metrics of every flight in ``flights`` (key -> scenario), flying only those the
     store lacks and appending each to it as it finishes, with a progress bar (time left)."""
-    done = load_store(store)
+    stored = load_store(store)
+    keys = {k: store_key(k, s) for k, s in flights.items()}
+    done = {k: stored[keys[k]] for k in flights if keys[k] in stored}
     todo = [k for k in flights if k not in done]
     if store is not None:
         store.parent.mkdir(parents=True, exist_ok=True)
@@ -87,7 +104,7 @@ def fly_keyed(flights: dict[str, Scenario], workers: int, store: Path | None) ->
             done[key] = metrics
             if store is not None:
                 with store.open("a") as f:
-                    f.write(json.dumps({"key": key, "metrics": metrics}) + "\n")
+                    f.write(json.dumps({"key": keys[key], "metrics": metrics}) + "\n")
             bar.advance(task)
 
         if workers <= 1:

@@ -5,23 +5,42 @@ from __future__ import annotations
 
 import json
 
+import msgspec
 import pytest
 
+from flightsw.scenario_file import load_scenario
+from tests.conftest import SCENARIOS
 from tools import sweep
 
 
-class NotAScenario:
-    """Flying this fails: a flight the store holds must not be flown."""
+def unflyable(name: str):
+    """A scenario that cannot be flown (no vehicles' worth of time): flying it fails, so a
+    flight the store holds must not be flown."""
+    base = load_scenario(SCENARIOS / "demo_v3.toml")
+    return msgspec.structs.replace(base, name=name, obstacles="not a list")
 
 
 def test_stored_flights_are_not_flown_again_and_a_torn_line_is_ignored(tmp_path):
     store = tmp_path / "flights.jsonl"
     done = {"mission_time_s": 100.0}
-    store.write_text(json.dumps({"key": "a", "metrics": done}) + "\n" + '{"key": "b", "met')
-    assert sweep.load_store(store) == {"a": done}
-    assert sweep.fly_keyed({"a": NotAScenario()}, workers=1, store=store) == {"a": done}
+    a = unflyable("a")
+    line = json.dumps({"key": sweep.store_key("a", a), "metrics": done})
+    store.write_text(line + "\n" + '{"key": "b", "met')
+    assert sweep.load_store(store) == {sweep.store_key("a", a): done}
+    assert sweep.fly_keyed({"a": a}, workers=1, store=store) == {"a": done}
     with pytest.raises(Exception):  # noqa: B017 - any failure: the missing one is flown
-        sweep.fly_keyed({"a": NotAScenario(), "c": NotAScenario()}, workers=1, store=store)
+        sweep.fly_keyed({"a": a, "c": unflyable("c")}, workers=1, store=store)
+
+
+def test_a_changed_scenario_under_the_same_key_is_flown_again(tmp_path):
+    """The key names the case; a --set (here: another name) makes it another flight."""
+    store = tmp_path / "flights.jsonl"
+    a = unflyable("a")
+    store.write_text(json.dumps({"key": sweep.store_key("a", a), "metrics": {}}) + "\n")
+    changed = unflyable("a, bolder")
+    assert sweep.store_key("a", changed) != sweep.store_key("a", a)
+    with pytest.raises(Exception):  # noqa: B017 - flown, not taken from the store
+        sweep.fly_keyed({"a": changed}, workers=1, store=store)
 
 
 def test_costs_against_the_no_obstacle_twin():
