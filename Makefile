@@ -9,8 +9,10 @@ STAMP := $(VENV)/.installed
 run: $(STAMP)  ## the 3-drone paper scenario, full stack (mock autopilots, world, 3 agents)
 	$(BIN)/flightsw sim configs/scenarios/paper_v3.toml --out runs/paper_v3
 
-test: $(STAMP)  ## lint and the whole test suite
+test: $(STAMP)  ## lint, formatting, types and the whole test suite
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)
@@ -27,4 +29,4 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .ruff_cache
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache .mypy_cache

@@ -35,7 +35,7 @@ from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Literal, Protocol, cast
 
 import numpy as np
 
@@ -138,6 +138,11 @@ def _percentiles(name: str, values_ms: np.ndarray) -> dict[str, float]:
         f"{name}_p99_ms": float(np.percentile(values_ms, 99)),
         f"{name}_max_ms": float(np.max(values_ms)),
     }
+
+
+def _origin_lla(scenario: Scenario) -> tuple[float, float, float]:
+    """The mission's origin (latitude, longitude, altitude): the config holds exactly three."""
+    return cast("tuple[float, float, float]", tuple(scenario.mission.origin_lla))
 
 
 def _plan_in_worker(request: PlanRequest, params: PlannerParams) -> PlanMsg:
@@ -324,7 +329,7 @@ class AgentRuntime:
         opts, mission = self.options, self.mission
         await self.autopilot.connect(opts.connect_timeout_s)
         self.flight_log.event("connected", "autopilot found")
-        await self.autopilot.prepare(tuple(opts.scenario.mission.origin_lla), opts.ready_timeout_s)
+        await self.autopilot.prepare(_origin_lla(opts.scenario), opts.ready_timeout_s)
         swarm = opts.scenario.swarm
         await self.autopilot.apply_limits(swarm.max_speed_m_s, swarm.max_accel_m_s2)
         await self.autopilot.set_offboard_loss(opts.scenario.mission.offboard_loss)
@@ -371,7 +376,7 @@ class AgentRuntime:
                 continue
             self._adsb_seq += 1
             det = adsb_detection(
-                report, tuple(self.options.scenario.mission.origin_lla),
+                report, _origin_lla(self.options.scenario),
                 t_s=t_s - (now - report.received_s), observer_id=self.options.vehicle_id,
                 seq=self._adsb_seq, observer_ne_m=own_ne, observer_vel_ne_m_s=own_vel,
                 radius_m=self.options.scenario.sensor.adsb_radius_m,

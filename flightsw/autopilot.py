@@ -15,7 +15,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -115,8 +115,9 @@ class MavsdkAutopilot:
         """The vehicle's MAVLink system id (PX4's ``MAV_SYS_ID``): where several vehicles
         share a port, the one to fly; None takes the first autopilot that answers."""
         self.frame: VehicleFrame | None = None
-        self._mavsdk = None
-        self._system = None
+        # mavsdk.asyncio's Mavsdk and System once connected (the binding has no type hints).
+        self._mavsdk: Any = None
+        self._system: Any = None
         self._plugins: list = []
         self._tasks: list[asyncio.Task] = []
         self._latest: Telemetry | None = None

@@ -96,6 +96,12 @@ class PeerBus(Protocol):
     def close(self) -> None: ...
 
 
+class _Declared(Protocol):
+    """A Zenoh publisher, subscriber or liveliness token, undeclared on close."""
+
+    def undeclare(self) -> object: ...
+
+
 _KIND_OF_KEY = {"state": StateMsg, "detection": DetectionMsg, "plan": PlanMsg}
 
 
@@ -217,7 +223,13 @@ class ZenohPeerBus:
         if self._closed:
             return
         self._closed = True
-        for entity in (self._token, *self._subs, *self._pubs.values(), self._status_pub):
+        entities: tuple[_Declared, ...] = (
+            self._token,
+            *self._subs,
+            *self._pubs.values(),
+            self._status_pub,
+        )
+        for entity in entities:
             with contextlib.suppress(zenoh.ZError):  # the session was closed first
                 entity.undeclare()
 
@@ -381,7 +393,8 @@ class GroundStation:
             return self._changed.wait_for(fresh, timeout_s)
 
     def close(self) -> None:
-        for entity in (*self._subs, self._pub):
+        entities: tuple[_Declared, ...] = (*self._subs, self._pub)
+        for entity in entities:
             with contextlib.suppress(zenoh.ZError):
                 entity.undeclare()
 

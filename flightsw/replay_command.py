@@ -52,11 +52,11 @@ def run(args: argparse.Namespace) -> int:
         out = args.out if args.out is not None else whatif_log_path(args.log)
         if out.resolve() == args.log.resolve():
             raise UsageError("--out must not be the replayed log")
-        result = what_if(
+        changed = what_if(
             log, scenario, args.overrides, out_path=out,
             t_from=args.t_from, t_to=args.t_to, replan=args.replan,
         )  # fmt: skip
-        print(result.describe())
+        print(changed.describe())
         return 0
     result = replay(log, t_from=args.t_from, t_to=args.t_to)
     if result.ticks_compared == 0:

@@ -113,8 +113,8 @@ def _describe(message: str, raw: dict[str, Any]) -> str:
     if msg.startswith("Expected") and "got" not in msg and got is not _MISSING:
         msg = f"{msg}, got {got!r}"
     if msg.startswith("Invalid enum value"):
-        allowed = _allowed_literals(path)
-        msg = f"{msg}" + (f" (allowed: {', '.join(map(repr, allowed))})" if allowed else "")
+        literals = _allowed_literals(path)
+        msg = f"{msg}" + (f" (allowed: {', '.join(map(repr, literals))})" if literals else "")
     return f"{key or '(top level)'}: {_plain(msg)}"
 
 

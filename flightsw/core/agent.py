@@ -38,6 +38,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
+from typing import TypedDict, cast
 
 import numpy as np
 
@@ -103,13 +104,23 @@ class Phase(StrEnum):
     ARRIVED = "arrived"
 
 
+class _CommonTrackerArgs(TypedDict):
+    """The :class:`TrackerParams` fields set alike for every sensor source."""
+
+    range_sigma_m: float
+    bearing_sigma_rad: float
+    observer_sigma_m: float
+    paper_window_s: float
+    view_heading_rad: float
+
+
 def _tracker_params(scenario: Scenario, route_heading_rad: float) -> TrackerParams:
     """The tracker for the scenario's sensor. ADS-B reports (``sensor.source = "adsb"``)
     come about twice a second per vehicle, from a cooperative transmitter, without clutter,
     and from any range all around: two reports confirm a track, and a track coasts only
     when a report is late by more than two periods."""
     sensor = scenario.sensor
-    common = dict(
+    common: _CommonTrackerArgs = dict(
         range_sigma_m=max(sensor.range_noise_m, 0.01),
         bearing_sigma_rad=max(sensor.bearing_noise_rad, 1e-4),
         observer_sigma_m=scenario.swarm.position_sigma_m,
@@ -213,7 +224,8 @@ class Mission:
     @cached_property
     def cruise_vel_ne_m_s(self) -> np.ndarray:
         """The swarm's planned velocity along the route."""
-        return self.route.direction_ne * self.route.cruise_speed_m_s
+        vel: np.ndarray = self.route.direction_ne * self.route.cruise_speed_m_s
+        return vel
 
     @cached_property
     def slot_offsets_ne_m(self) -> np.ndarray:
@@ -363,9 +375,10 @@ def _receive(
         elif isinstance(msg, PlanMsg):
             plans.append(msg)
         else:
-            old = peers.get(msg.sender_id)
-            if old is None or msg.t_s >= old.t_s:
-                peers[msg.sender_id] = msg
+            peer = cast(StateMsg, msg)  # passed check_message, and neither of the others
+            old = peers.get(peer.sender_id)
+            if old is None or peer.t_s >= old.t_s:
+                peers[peer.sender_id] = peer
     return peers, detections, plans, dropped
 
 
@@ -422,8 +435,8 @@ def _perceive(
                        mission.min_separation_m, params, mission.threat)
             )  # fmt: skip
         pos, vel = now.pos_ne_m.tolist(), now.vel_ne_m_s.tolist()
-        own = track.paper.get(state.vehicle_id)
-        fresh = own is not None and t_s - own.t_s <= 1.0
+        paper = track.paper.get(state.vehicle_id)
+        own = paper if paper is not None and t_s - paper.t_s <= 1.0 else None  # fresh
         views.append(
             TrackView(
                 track_id=track.track_id,
@@ -433,12 +446,13 @@ def _perceive(
                 pos_sigma_m=max_std_m(now.P[:2, :2]),
                 hits=track.hits,
                 motion=filter_motion(pos, vel, own_ne),
-                paper_v_obs_m_s=own.v_obs_m_s if fresh else math.nan,
-                paper_vel_ne_m_s=own.velocity_ne_m_s if fresh else (math.nan, math.nan),
-                paper_motion=own.motion if fresh else Motion.UNKNOWN,
+                paper_v_obs_m_s=own.v_obs_m_s if own is not None else math.nan,
+                paper_vel_ne_m_s=own.velocity_ne_m_s if own is not None else (math.nan, math.nan),
+                paper_motion=own.motion if own is not None else Motion.UNKNOWN,
             )
         )
     raised = [th for th in threats if th.raised]
+    threat: Threat | None
     if raised:
         threat = min(raised, key=lambda th: th.time_to_impact_s)
     else:
@@ -448,7 +462,7 @@ def _perceive(
 
 def _reference(
     mission: Mission, phase: Phase, go_time_s: float | None, t_s: float, lag_s: float = 0.0
-):
+) -> tuple[np.ndarray, np.ndarray]:
     """Reference (desired centroid) position and velocity, ``(2,)`` each, north-east.
     ``lag_s``: route time the dedicated leader has waited (0 but in the unique baseline)."""
     if phase is Phase.FORM_UP or go_time_s is None:
@@ -777,7 +791,8 @@ def _lane_return_target(
     )
     limit = v_across / gain
     cut = e_across - max(-limit, min(limit, e_across))
-    return np.asarray(slot_ne, dtype=float) - cut * across
+    target: np.ndarray = np.asarray(slot_ne, dtype=float) - cut * across
+    return target
 
 
 def _slot_without_lost(state: AgentState, slot: int, live: Mapping[int, StateMsg]) -> int:

@@ -56,7 +56,8 @@ def squared_distances_m2(positions_m: np.ndarray, slots_m: np.ndarray) -> np.nda
     p = np.asarray(positions_m, dtype=float)
     s = np.asarray(slots_m, dtype=float)
     d = p[:, None, :] - s[None, :, :]
-    return np.einsum("ijk,ijk->ij", d, d)
+    sq: np.ndarray = np.einsum("ijk,ijk->ij", d, d)
+    return sq
 
 
 def assign_cost_matrix(cost_m2: np.ndarray, subset: SubsetRule = "front") -> np.ndarray:
@@ -71,7 +72,8 @@ def assign_cost_matrix(cost_m2: np.ndarray, subset: SubsetRule = "front") -> np.
         return np.zeros(0, dtype=int)
     if subset == "front" or n == m:
         _, cols = linear_sum_assignment(cost[:, :n])
-        return cols.astype(int)
+        slot_of_drone: np.ndarray = cols.astype(int)
+        return slot_of_drone
     if subset != "best":
         raise ValueError(f"unknown subset rule {subset!r}")
     scale = float(np.ptp(cost)) + 1.0
@@ -80,7 +82,8 @@ def assign_cost_matrix(cost_m2: np.ndarray, subset: SubsetRule = "front") -> np.
     # ``scale`` is subtracted, and no cost difference exceeds ``ptp(cost)``.
     biased[:, APEX_SLOT] -= 2.0 * scale
     _, cols = linear_sum_assignment(biased)
-    return cols.astype(int)
+    slot_of_drone = cols.astype(int)
+    return slot_of_drone
 
 
 def assign_slots(

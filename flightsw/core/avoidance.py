@@ -82,6 +82,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -213,15 +214,17 @@ def pass_lines(problem: AvoidanceProblem, elapsed_steps: np.ndarray | None = Non
     ``(H + 1,)`` at each cruise step, or at ``elapsed_steps`` (any shape, cruise steps)."""
     d = np.asarray(problem.pass_direction)
     obs = problem.obstacle_cells if elapsed_steps is None else obstacle_at(problem, elapsed_steps)
-    return obs @ d + problem.pass_margin_cells
+    lines: np.ndarray = obs @ d + problem.pass_margin_cells
+    return lines
 
 
-def obstacle_at(problem: AvoidanceProblem, elapsed_steps: np.ndarray) -> np.ndarray:
+def obstacle_at(problem: AvoidanceProblem, elapsed_steps: float | np.ndarray) -> np.ndarray:
     """The obstacle's centre ``(..., 2)`` at ``elapsed_steps`` (any shape, cruise steps from
     the plan's start), moving at the constant velocity of ``obstacle_cells``."""
     oc = problem.obstacle_cells
     vel = (oc[-1] - oc[0]) / (len(oc) - 1) if len(oc) > 1 else np.zeros(2)
-    return oc[0] + np.asarray(elapsed_steps, dtype=float)[..., None] * vel
+    centre: np.ndarray = oc[0] + np.asarray(elapsed_steps, dtype=float)[..., None] * vel
+    return centre
 
 
 def diagonal_slow_factor(step_speed_m_s: float, max_speed_m_s: float) -> float:
@@ -264,7 +267,8 @@ def in_the_way(
 def nominal_cells(problem: AvoidanceProblem, steps: np.ndarray) -> np.ndarray:
     """``(n, T, 2)``: each drone's formation cell (straight on from its start) at ``steps``."""
     k = np.asarray(steps)
-    return problem.start_cells[:, None, :] + np.stack([k, np.zeros_like(k)], axis=-1)
+    cells: np.ndarray = problem.start_cells[:, None, :] + np.stack([k, np.zeros_like(k)], axis=-1)
+    return cells
 
 
 def done_at(
@@ -280,7 +284,8 @@ def done_at(
     if exempt.any():
         in_cell = (pos == nominal_cells(problem, steps)).all(axis=-1)  # (..., n, T)
         past = past | (in_cell & exempt[:, None])
-    return past.all(axis=-2)
+    done: np.ndarray = past.all(axis=-2)
+    return done
 
 
 def cell_size_m(min_separation_m: float, tracking_margin_m: float = 1.0) -> float:
@@ -367,7 +372,8 @@ class Evaluation:
     def cost(self) -> np.ndarray:
         """``fitness`` without the tie-breaker: the paper's terms and the penalties, the cost
         :func:`flightsw.core.avoidance_exact.solve_exact` minimises."""
-        return self.fitness - self.tie_break
+        cost: np.ndarray = self.fitness - self.tie_break
+        return cost
 
 
 def trajectories(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
@@ -382,7 +388,8 @@ def _duplicates(keys: np.ndarray) -> np.ndarray:
     """Count, along axis 1, entries equal to another entry: ``keys`` ``(P, n, T)``."""
     s = np.sort(keys, axis=1)
     equal = s[:, 1:, :] == s[:, :-1, :]
-    return equal.sum(axis=1)  # (P, T)
+    count: np.ndarray = equal.sum(axis=1)  # (P, T)
+    return count
 
 
 def _into_vacated(cell_key: np.ndarray, genes: np.ndarray) -> np.ndarray:
@@ -401,7 +408,8 @@ def _into_vacated(cell_key: np.ndarray, genes: np.ndarray) -> np.ndarray:
     move = codes % 9
     hit = (cell[:, 1:] == cell[:, :-1]) & (flag[:, 1:] != flag[:, :-1])
     hit &= move[:, 1:] != move[:, :-1]
-    return hit.sum(axis=1)
+    count: np.ndarray = hit.sum(axis=1)
+    return count
 
 
 def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
@@ -419,7 +427,7 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
 
     # Highest disturbance: first step at which every drone is done with the obstacle.
     past = done_at(problem, pos, np.arange(H + 1), lines)  # (P, H+1)
-    passed = past.any(axis=1)
+    passed = cast(np.ndarray, past.any(axis=1))  # (P,): ``past`` is 2-D
     K = np.where(passed, past.argmax(axis=1), H)  # (P,)
     active_steps = np.arange(H + 1)[None, :] <= K[:, None]  # (P, H+1) steps that count
     active_moves = active_steps[:, 1:]  # move k leads into step k+1
@@ -507,7 +515,8 @@ def _sharp_turns(
     v_now = MOVES[genes] / durations[:, None, :, None]
     change2 = ((v_now - v_before) ** 2).sum(axis=-1)
     limit = problem.max_turn_cells * np.minimum(durations, d_before)[:, None, :]
-    return change2 > limit**2 + 1e-9
+    sharp: np.ndarray = change2 > limit**2 + 1e-9
+    return sharp
 
 
 def side_moves(diagonal_allowed: bool) -> tuple[int, int]:
@@ -521,7 +530,7 @@ def side_moves(diagonal_allowed: bool) -> tuple[int, int]:
 def lane_moves(problem: AvoidanceProblem) -> tuple[int, ...]:
     """Every move that shifts a drone one lane: :func:`side_moves`, and the sideways ones too
     when a diagonal slows the swarm down (one drone dropping a cell back may then cost less)."""
-    moves = side_moves(problem.diagonal_allowed)
+    moves: tuple[int, ...] = side_moves(problem.diagonal_allowed)
     if problem.diagonal_allowed and problem.slow_factor != 1.0:
         moves = (*moves, RIGHT, LEFT)
     return moves
@@ -561,7 +570,8 @@ def _blocked_straight(problem: AvoidanceProblem) -> np.ndarray:
     genes = np.full((1, problem.n, problem.horizon), FORWARD, dtype=np.int64)
     pos = trajectories(problem, genes)[0]  # (n, H+1, 2)
     d = np.linalg.norm(pos - problem.obstacle_cells[None, :, :], axis=2)
-    return (d < problem.inflated_radius_cells).any(axis=1)
+    blocked: np.ndarray = (d < problem.inflated_radius_cells).any(axis=1)
+    return blocked
 
 
 def waypoints_cells(problem: AvoidanceProblem, rule: np.ndarray, steps: int) -> np.ndarray:

@@ -175,12 +175,12 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         history.append((parent[first], move[first]))
     if best_at is None:
         return best
-    k, idx, e, dev = best_at
+    k, node, e, dev = best_at
     # Walk back through the parents to the rule that led here.
     moves = []
     for step in range(k - 1, -1, -1):
         parent, move = history[step]
-        moves.append(joint[move[idx]])
-        idx = int(parent[idx])
+        moves.append(joint[move[node]])
+        node = int(parent[node])
     rule = np.array(moves[::-1]).T if moves else np.zeros((n, 0), dtype=np.int64)
     return ExactResult(best_cost, k, e, dev, rule, expanded)

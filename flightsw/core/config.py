@@ -9,7 +9,7 @@ Nothing downstream re-checks or calls ``.get``.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 from msgspec import Meta
@@ -26,6 +26,8 @@ OffboardLossAction = Literal["hold", "land", "return", "unchanged"]
 SensorSource = Literal["emulated", "adsb"]
 
 
+# Each section repeats ``frozen=True``: msgspec inherits it, but a type checker reads class
+# keywords per class.
 class _Section(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     pass
 
@@ -37,7 +39,7 @@ def _check_finite(section: str, **values: float | list[float]) -> None:
             raise ValueError(f"`{section}.{key}` must be finite")
 
 
-class SwarmConfig(_Section):
+class SwarmConfig(_Section, frozen=True):
     """The vehicles and their formation. Slots are (forward, right) offsets in metres."""
 
     size: Annotated[int, Meta(ge=1, le=256)]
@@ -78,7 +80,7 @@ class SwarmConfig(_Section):
             raise ValueError("`swarm.spacing_m` must be >= swarm.min_separation_m")
 
 
-class MissionConfig(_Section):
+class MissionConfig(_Section, frozen=True):
     """The route, in the swarm frame (local NED at ``origin_lla``), at a fixed altitude."""
 
     origin_lla: Annotated[list[float], Meta(min_length=3, max_length=3)]
@@ -110,7 +112,7 @@ class MissionConfig(_Section):
             raise ValueError("`mission.goal_ne_m` must be at least 1 m from mission.start_ne_m")
 
 
-class SensorConfig(_Section):
+class SensorConfig(_Section, frozen=True):
     """The onboard obstacle sensor: range, noise (1 sigma) and rate; the optional
     imperfections are off by default."""
 
@@ -142,7 +144,7 @@ class SensorConfig(_Section):
     (0.1 s at 10 Hz) it is the consecutive-return form as written."""
 
 
-class ObstacleConfig(_Section):
+class ObstacleConfig(_Section, frozen=True):
     """A disc obstacle moving at constant velocity in the swarm frame; optionally it changes
     to ``velocity_after_ne_m_s`` at ``change_at_s`` (it turns, speeds up or stops)."""
 
@@ -162,7 +164,7 @@ class ObstacleConfig(_Section):
             _check_finite("obstacles", velocity_after_ne_m_s=self.velocity_after_ne_m_s)
 
 
-class MethodConfig(_Section):
+class MethodConfig(_Section, frozen=True):
     """Which formation method flies, and its parameters."""
 
     name: MethodName = "cpsr"
@@ -184,7 +186,7 @@ class MethodConfig(_Section):
     """orca: how far ahead a conflict with a peer or an obstacle is avoided."""
 
 
-class BusConfig(_Section):
+class BusConfig(_Section, frozen=True):
     """The in-memory peer bus of the fast simulator."""
 
     latency_s: NonNegativeFloat = 0.0
@@ -214,7 +216,7 @@ FIELD_CONDITIONS: dict[str, float] = {
 ``docs/conditions.md``."""
 
 
-class SimConfig(_Section):
+class SimConfig(_Section, frozen=True):
     """The simulated world: its tick, the vehicles' spawn scatter and the imperfections of
     the vehicles' own state, the weather and the bus (all off in ideal conditions)."""
 
@@ -248,16 +250,16 @@ def conditions_preset(name: ConditionsName) -> dict[str, float]:
         "sim": msgspec.to_builtins(SimConfig()),
         "sensor": msgspec.to_builtins(SensorConfig()),
     }
-    ideal = {}
+    ideal: dict[str, float] = {}
     for key in FIELD_CONDITIONS:
-        node = defaults
+        node: Any = defaults
         for part in key.split("."):
             node = node[part]
         ideal[key] = node
     return ideal
 
 
-class Scenario(_Section):
+class Scenario(_Section, frozen=True):
     """A whole scenario file."""
 
     swarm: SwarmConfig

@@ -16,10 +16,15 @@ from scipy.spatial.distance import pdist
 
 
 class FormationSpec(Protocol):
-    size: int
-    formation: str
-    slots_fr_m: list[list[float]] | None
-    spacing_m: float
+    # Read-only members, so that a frozen config with a ``Literal`` formation name matches.
+    @property
+    def size(self) -> int: ...
+    @property
+    def formation(self) -> str: ...
+    @property
+    def slots_fr_m(self) -> list[list[float]] | None: ...
+    @property
+    def spacing_m(self) -> float: ...
 
 
 def v_slots_fr_m(n: int, spacing_m: float) -> np.ndarray:
@@ -92,7 +97,8 @@ def formation_slots_fr_m(swarm: FormationSpec) -> np.ndarray:
         slots = np.asarray(swarm.slots_fr_m, dtype=float)
     else:
         slots = _GENERATORS[swarm.formation](swarm.size, swarm.spacing_m)
-    return slots - slots[: swarm.size].mean(axis=0)
+    centred: np.ndarray = slots - slots[: swarm.size].mean(axis=0)
+    return centred
 
 
 def min_pairwise_distance_m(points: np.ndarray) -> float:

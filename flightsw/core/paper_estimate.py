@@ -30,6 +30,7 @@ filter) the estimate is radial only: ``−v_obs`` along the line of sight.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -116,7 +117,7 @@ def paper_estimate(
 def filter_motion(
     obstacle_ne_m: tuple[float, float] | list[float],
     obstacle_vel_ne_m_s: tuple[float, float] | list[float],
-    observer_ne_m: tuple[float, float] | list[float],
+    observer_ne_m: Sequence[float],
     threshold_m_s: float = STATIONARY_SPEED_M_S,
 ) -> Motion:
     """The same three-way classification from a filtered state, relative to an observer."""

@@ -193,7 +193,9 @@ def plan_end_s(plan: PlanMsg) -> float:
     return plan.t0_s + (len(plan.waypoints_ne_m[0]) - 1) * plan.step_s
 
 
-def plan_setpoint(plan: PlanMsg, vehicle_id: int, t_s: float):
+def plan_setpoint(
+    plan: PlanMsg, vehicle_id: int, t_s: float
+) -> tuple[np.ndarray, np.ndarray] | None:
     """Position ``(2,)`` and velocity ``(2,)`` on the plan at ``t_s``, or None if the vehicle
     is not in it. Linear between waypoints; held at the ends."""
     if vehicle_id not in plan.vehicle_ids:

@@ -31,8 +31,9 @@ depth; the reference gives up the rest.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -150,7 +151,9 @@ def advance(
     e_tps, temperature, changed_at = reg.e_tps, reg.temperature_m2, reg.changed_at_s
     end = plan_end_s(plan)
     for t in times[reg.samples :]:
-        scene = np.array([plan_setpoint(plan, vid, t)[0] for vid in plan.vehicle_ids])
+        # Not None: every vehicle asked for is one of the plan's.
+        setpoints = [plan_setpoint(plan, vid, t) for vid in plan.vehicle_ids]
+        scene = np.array([cast("tuple[np.ndarray, np.ndarray]", sp)[0] for sp in setpoints])
         ref, _ = route.reference(t - go_time_s)
         slots_ne = ref + model_ne
         left_m = route.length_m - route.distance_m(t - go_time_s)[0]
@@ -191,7 +194,8 @@ def short_of_slots_m(
     behind = (np.asarray(slots_ne_m)[None, :, :] - np.asarray(scene_ne_m)[:, None, :]) @ np.asarray(
         direction_ne
     )
-    return np.maximum(0.0, behind - recoverable)
+    short: np.ndarray = np.maximum(0.0, behind - recoverable)
+    return short
 
 
 def _ground_first(scene_ne_m: np.ndarray, slots_ne_m: np.ndarray, short: np.ndarray) -> np.ndarray:
@@ -214,7 +218,9 @@ def _ground_first(scene_ne_m: np.ndarray, slots_ne_m: np.ndarray, short: np.ndar
     return assign_cost_matrix(np.where(barred, sq + (sq.max() + 1.0) * n, sq))
 
 
-def _ground_first_cost(scene_ne_m: np.ndarray, slots_ne_m: np.ndarray, short: np.ndarray):
+def _ground_first_cost(
+    scene_ne_m: np.ndarray, slots_ne_m: np.ndarray, short: np.ndarray
+) -> Callable[[np.ndarray], float]:
     """The hysteresis' cost of an assignment when some vehicle may be short of its slot:
     ``Σ‖x_i − v_π(i)‖² + n · (max_i short[i, π(i)])²``."""
     sq = squared_distances_m2(scene_ne_m, slots_ne_m)

@@ -28,7 +28,8 @@ class RouteProfile:
     @cached_property
     def direction_ne(self) -> np.ndarray:
         d = np.asarray(self.goal_ne_m, float) - np.asarray(self.start_ne_m, float)
-        return d / np.linalg.norm(d)
+        unit: np.ndarray = d / np.linalg.norm(d)
+        return unit
 
     @cached_property
     def peak_speed_m_s(self) -> float:

@@ -91,7 +91,8 @@ class TpsWarp:
         u = (np.asarray(points_m, dtype=float) - self.centre_m) / self.scale_m
         k = _kernel(np.sqrt(squared_distances_m2(u, self.control)))
         fu = np.column_stack([np.ones(len(u)), u]) @ self.affine + k @ self.warp
-        return self.centre_m + self.scale_m * fu
+        mapped_m: np.ndarray = self.centre_m + self.scale_m * fu
+        return mapped_m
 
     def bending_energy(self) -> float:
         """``tr(wᵀΦw)`` (dimensionless), the TPS bending energy up to the integral's
@@ -161,7 +162,8 @@ def _sinkhorn(log_m: np.ndarray, iterations: int, tol: float) -> np.ndarray:
             break
         a[:-1] = 1.0 / eb[:-1]
         b[:-1] = 1.0 / (a @ e)[:-1]
-    return a[:, None] * e * b[None, :]
+    match: np.ndarray = a[:, None] * e * b[None, :]
+    return match
 
 
 def _fit_tps(

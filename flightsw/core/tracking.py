@@ -184,7 +184,7 @@ def max_std_m(P2: np.ndarray) -> float:
     return math.sqrt(max(0.0, 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)))
 
 
-def predicted_position_std_m(P: np.ndarray, dt_s: np.ndarray, cap_s: float) -> np.ndarray:
+def predicted_position_std_m(P: np.ndarray, dt_s: float | np.ndarray, cap_s: float) -> np.ndarray:
     """Largest standard deviation of the position predicted ``dt_s`` ahead (each capped at
     ``cap_s``) at constant velocity from a state covariance ``P`` ``(4, 4)``, without process
     noise: the position block of F P Fᵀ, P_pp + τ (P_pv + P_vp) + τ² P_vv, its largest
@@ -193,7 +193,8 @@ def predicted_position_std_m(P: np.ndarray, dt_s: np.ndarray, cap_s: float) -> n
     tau = np.minimum(np.asarray(dt_s, dtype=float), cap_s)[..., None, None]
     pos = P[:2, :2] + tau * (P[:2, 2:] + P[2:, :2]) + tau**2 * P[2:, 2:]
     a, b, d = pos[..., 0, 0], pos[..., 0, 1], pos[..., 1, 1]
-    return np.sqrt(np.maximum(0.0, 0.5 * (a + d) + np.hypot(0.5 * (a - d), b)))
+    std_m: np.ndarray = np.sqrt(np.maximum(0.0, 0.5 * (a + d) + np.hypot(0.5 * (a - d), b)))
+    return std_m
 
 
 def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
@@ -401,7 +402,9 @@ def _scan(state: TrackerState, scan: list[DetectionMsg], params: TrackerParams) 
     )
 
 
-def _merge_duplicates(tracks: list[Track], now: list[Track], params: TrackerParams) -> tuple:
+def _merge_duplicates(
+    tracks: list[Track], now: list[Track], params: TrackerParams
+) -> tuple[Track, ...]:
     """Drop a track that is statistically the same obstacle as a stronger one.
 
     Several observers may each start a track on a new obstacle in the same instant, and a

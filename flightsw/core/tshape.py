@@ -48,11 +48,15 @@ class TShape:
 
     def slots_ne_m(self) -> np.ndarray:
         """Slot positions in the swarm frame, ``(m, 2)`` north, east."""
-        return np.asarray(self.reference_ne_m) + fr_to_ne(self.slots_fr_m, self.heading_rad)
+        offsets_ne_m = fr_to_ne(self.slots_fr_m, self.heading_rad)
+        slots: np.ndarray = np.asarray(self.reference_ne_m) + offsets_ne_m
+        return slots
 
     def slot_ne_m(self, index: int) -> np.ndarray:
         """One slot's position in the swarm frame, ``(2,)``."""
-        return np.asarray(self.reference_ne_m) + fr_to_ne(self.slots_fr_m[index], self.heading_rad)
+        offset_ne_m = fr_to_ne(self.slots_fr_m[index], self.heading_rad)
+        slot: np.ndarray = np.asarray(self.reference_ne_m) + offset_ne_m
+        return slot
 
 
 def spawn_positions_ne_m(
