@@ -26,14 +26,10 @@ import contextlib
 import gc
 import logging
 import math
-import multiprocessing
-import os
 import signal
-import threading
 import time
 from collections import Counter
-from collections.abc import Callable
-from concurrent.futures import Future, ProcessPoolExecutor
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Literal, Protocol, cast
 
@@ -52,10 +48,10 @@ from flightsw.core.agent import (
     step,
 )
 from flightsw.core.config import Scenario
-from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
-from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
+from flightsw.core.messages import DetectionMsg, StateMsg
 from flightsw.core.validate import check_own_detection
 from flightsw.peer_bus import PeerBus
+from flightsw.planner_process import Planner, PlannerProcess
 from flightsw.setpoint_shaping import SetpointShaper
 from flightsw.wire import AgentStatusMsg, CommandMsg, Stage, start_epoch_problem
 
@@ -84,6 +80,11 @@ class AgentOptions:
     status_period_s: float = 0.5
     clock: Callable[[], float] = time.time
     """Wall clock shared by the swarm (Unix seconds): mission time is ``clock() - epoch``."""
+    monotonic: Callable[[], float] = time.monotonic
+    """The loop's own clock (s): tick times, setpoint times, the age of telemetry and ADS-B
+    reports (the autopilot stamps ``received_s`` on it)."""
+    sleep: Callable[[float], Awaitable[None]] = asyncio.sleep
+    """How the loop waits for its next tick (a test passes virtual time)."""
 
 
 ADSB_MAX_AGE_S = 2.0 * ADSB_REPORT_PERIOD_S
@@ -105,12 +106,14 @@ class LoopStats:
     """Per setpoint: was a plan being made (or a plan in force) at that moment."""
     own_detections_dropped: Counter = field(default_factory=Counter)
     """Own sensor returns (bus or ADS-B) that failed the checks, by reason."""
+    wall_start_s: float = 0.0
+    """When the loop started, on :attr:`AgentOptions.monotonic`."""
     cpu_start_s: float = field(default_factory=time.process_time)
-    wall_start_s: float = field(default_factory=time.monotonic)
 
-    def summary(self) -> dict[str, float]:
-        """Loop timing; ``*_planning_*``: only the setpoints sent while avoiding."""
-        wall = time.monotonic() - self.wall_start_s
+    def summary(self, now_s: float) -> dict[str, float]:
+        """Loop timing up to ``now_s`` (the clock of :attr:`wall_start_s`); ``*_planning_*``:
+        only the setpoints sent while avoiding."""
+        wall = now_s - self.wall_start_s
         out: dict[str, float] = {
             "setpoints": len(self.setpoint_times_s),
             "late_ticks": self.late_ticks,
@@ -145,95 +148,6 @@ def _origin_lla(scenario: Scenario) -> tuple[float, float, float]:
     return cast("tuple[float, float, float]", tuple(scenario.mission.origin_lla))
 
 
-def _plan_in_worker(request: PlanRequest, params: PlannerParams) -> PlanMsg:
-    return make_plan(request, params, clock=time.perf_counter)
-
-
-def _warm_up() -> None:
-    """Run in the planner process at start: imports done before the first plan is needed."""
-
-
-PLANNER_NICENESS = 10
-"""The planner process yields the CPU to the control loops: when the whole swarm plans at
-once on a small computer (or 8 vehicles share 2 cores in SITL), a planner at the loops'
-priority stalls the setpoint stream for hundreds of milliseconds; a plan late by as much
-still arrives seconds before the danger zone. (Not ``SCHED_IDLE``: side by side it bought
-no setpoint timing on 8 vehicles sharing 2 cores, and a saturated computer would starve the
-planner of the share that niceness still leaves it.)"""
-
-
-def _planner_process_init(parent_pid: int) -> None:
-    """Initializer of the planner process: a lower priority than the control loop, and an
-    exit as soon as the agent is gone. An agent killed outright (SIGKILL, the OOM killer)
-    cannot shut its pool down, and the planner would otherwise wait for work for ever."""
-    if hasattr(os, "nice"):
-        with contextlib.suppress(OSError):
-            os.nice(PLANNER_NICENESS)
-    threading.Thread(
-        target=_exit_when_orphaned, args=(parent_pid,), name="orphan-watch", daemon=True
-    ).start()
-
-
-def _exit_when_orphaned(parent_pid: int, period_s: float = 0.5) -> None:
-    while os.getppid() == parent_pid:
-        time.sleep(period_s)
-    os._exit(0)
-
-
-class Planner:
-    """The GA in its own process: one plan at a time, the newest request wins."""
-
-    def __init__(self, params: PlannerParams) -> None:
-        self.params = params
-        # spawn, not fork: the parent holds MAVSDK's and Zenoh's native threads.
-        self._pool = ProcessPoolExecutor(
-            1,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_planner_process_init,
-            initargs=(os.getpid(),),
-        )
-        self._pending: Future | None = None
-        self._queued: PlanRequest | None = None
-        self.latency_ms: list[float] = []
-        self._submitted_s = 0.0
-
-    async def warm_up(self) -> None:
-        """Start the process and import the planner there before the first plan is needed."""
-        await asyncio.wrap_future(self._pool.submit(_warm_up))
-
-    @property
-    def busy(self) -> bool:
-        return self._pending is not None
-
-    def request(self, req: PlanRequest) -> None:
-        if self._pending is None:
-            self._submit(req)
-        else:
-            self._queued = req
-
-    def _submit(self, req: PlanRequest) -> None:
-        self._submitted_s = time.perf_counter()
-        self._pending = self._pool.submit(_plan_in_worker, req, self.params)
-
-    def ready(self) -> PlanMsg | None:
-        """The finished plan, once (then the queued request, if any, starts)."""
-        if self._pending is None or not self._pending.done():
-            return None
-        future, self._pending = self._pending, None
-        self.latency_ms.append(1000.0 * (time.perf_counter() - self._submitted_s))
-        if self._queued is not None:
-            queued, self._queued = self._queued, None
-            self._submit(queued)
-        try:
-            return future.result()
-        except Exception:
-            log.exception("planner failed; the swarm's other plans still apply")
-            return None
-
-    def close(self) -> None:
-        self._pool.shutdown(wait=False, cancel_futures=True)
-
-
 class AgentRuntime:
     """One agent's flight, from connection to landing."""
 
@@ -243,6 +157,7 @@ class AgentRuntime:
         autopilot: Autopilot,
         bus: PeerBus,
         flight_log: FlightLog,
+        planner: Planner | None = None,
     ) -> None:
         self.options = options
         self.autopilot = autopilot
@@ -250,7 +165,7 @@ class AgentRuntime:
         self.flight_log = flight_log
         self.mission = Mission.from_scenario(options.scenario)
         self.state: AgentState = initial_state(self.mission, options.vehicle_id)
-        self.stats = LoopStats()
+        self.stats = LoopStats(wall_start_s=options.monotonic())
         self._adsb_seq = 0
         swarm = self.options.scenario.swarm
         self._shaper = SetpointShaper(swarm.max_accel_m_s2, swarm.max_speed_m_s)
@@ -261,7 +176,7 @@ class AgentRuntime:
         self._last_out: StepOutputs | None = None
         self._exit_action: str | None = None
         self._detail = ""
-        self._planner = Planner(self.mission.planner)
+        self._planner = planner if planner is not None else PlannerProcess(self.mission.planner)
 
     # ----------------------------------------------------------------- life cycle
     async def run(self) -> int:
@@ -284,7 +199,10 @@ class AgentRuntime:
             exc = group.exceptions[0]
             self.stage, self._detail = "failed", str(exc)
             self.flight_log.event("error", str(exc))
-            self._publish_status()
+            # No command to an autopilot that failed: PX4 takes its offboard-loss action.
+            # The planner still stops and the log still gets the loop's figures.
+            self._exit_action = None
+            await self._finish()
             raise exc from None
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -312,8 +230,9 @@ class AgentRuntime:
         except Exception as exc:  # the log must close whatever the autopilot does
             log.error("could not %s on the way out: %s", action, exc)
         self._publish_status()
-        self.flight_log.event("stopped", self.stage, **self.stats.summary())
-        log.info("loop timing: %s", self.stats.summary())
+        summary = self.stats.summary(self.options.monotonic())
+        self.flight_log.event("stopped", self.stage, **summary)
+        log.info("loop timing: %s", summary)
 
     async def _land(self, how: str) -> None:
         self.stage = "landing" if how == "land" else "returning"
@@ -366,7 +285,7 @@ class AgentRuntime:
         perception node) and from the autopilot's ADS-B receiver, each checked as a peer's
         message is; what fails is dropped and counted."""
         reports = self.autopilot.traffic() if self.options.scenario.sensor.source == "adsb" else []
-        now = time.monotonic()
+        now = self.options.monotonic()
         own_ne = (float(telemetry.pos_ned_m[0]), float(telemetry.pos_ned_m[1]))
         own_vel = (float(telemetry.vel_ned_m_s[0]), float(telemetry.vel_ned_m_s[1]))
         from_adsb = []
@@ -415,7 +334,7 @@ class AgentRuntime:
                 elif action in ("land", "return"):
                     raise _Abort(action)
             await self.autopilot.send_setpoint(hold, np.zeros(3), self.mission.heading_rad)
-            await asyncio.sleep(period)
+            await self.options.sleep(period)
 
     # ----------------------------------------------------------------- the loop
     async def _control_loop(self) -> str:
@@ -430,7 +349,8 @@ class AgentRuntime:
         holding = False
         try:
             k = 0
-            next_tick = time.monotonic()
+            next_tick = opts.monotonic()
+            lost_planner = False
             while not self._stop.is_set():
                 t_s = opts.clock() - self.epoch_s
                 inbox = self.bus.drain()
@@ -451,7 +371,7 @@ class AgentRuntime:
                 telemetry = self.autopilot.telemetry()
                 if telemetry is None:
                     raise AutopilotError("telemetry stopped")
-                if time.monotonic() - telemetry.received_s > 0.5:
+                if opts.monotonic() - telemetry.received_s > 0.5:
                     self.stats.stale_telemetry_ticks += 1
                 own_detections = self._own_detections(inbox.own_detections, telemetry, t_s)
                 inputs = StepInputs(
@@ -484,17 +404,20 @@ class AgentRuntime:
                     self.bus.publish(plan)
                 if out.plan_request is not None:
                     planner.request(out.plan_request)
+                if planner.failure is not None and not lost_planner:
+                    lost_planner = True
+                    self.flight_log.event("planner_lost", planner.failure)
                 self.flight_log.tick(inputs, out)
                 if out.diagnostics.phase is Phase.ARRIVED:
                     log.info("arrived at t=%.1f s", t_s)
                     return opts.scenario.mission.on_arrival
                 k += 1
                 next_tick += period
-                delay = next_tick - time.monotonic()
+                delay = next_tick - opts.monotonic()
                 if delay < 0.0:
                     self.stats.late_ticks += 1
-                    next_tick = time.monotonic()  # do not try to catch up with a burst
-                await asyncio.sleep(max(0.0, delay))
+                    next_tick = opts.monotonic()  # do not try to catch up with a burst
+                await opts.sleep(max(0.0, delay))
         finally:
             self.flight_log.event("planner", "plans made", plan_latency_ms=planner.latency_ms)
         return self.options.on_stop
@@ -508,7 +431,7 @@ class AgentRuntime:
     async def _send(self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float) -> None:
         """Send the step's setpoint, shaped to the swarm's acceleration limit (PX4 does not
         limit it in offboard, :mod:`flightsw.setpoint_shaping`)."""
-        now = time.monotonic()
+        now = self.options.monotonic()
         dt = now - self._last_send_s if self._last_send_s is not None else 0.0
         self._last_send_s = now
         pos, vel, acc = self._shaper.shape(pos_ned_m, vel_ned_m_s, min(dt, 0.2))
@@ -519,7 +442,7 @@ class AgentRuntime:
     async def _report_status(self) -> None:
         while True:
             self._publish_status()
-            await asyncio.sleep(self.options.status_period_s)
+            await self.options.sleep(self.options.status_period_s)
 
     def _publish_status(self) -> None:
         d = self._last_out.diagnostics if self._last_out is not None else None

@@ -17,11 +17,11 @@ pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="ne
 
 AGENT_LIKE = """
 import asyncio
-from flightsw.agent_runtime import Planner
+from flightsw.planner_process import PlannerProcess
 from flightsw.core.planner import PlannerParams
 
 async def main():
-    planner = Planner(PlannerParams())
+    planner = PlannerProcess(PlannerParams())
     await planner.warm_up()
     print("ready", flush=True)
     await asyncio.sleep(120)

@@ -1,0 +1,169 @@
+"""The agent runtime's life cycle on virtual time: each flight here is minutes of mission
+time and well under a second of wall time (fakes in ``runtime_fakes``)."""
+
+from __future__ import annotations
+
+import asyncio
+from concurrent.futures import Future
+from concurrent.futures.process import BrokenProcessPool
+
+import numpy as np
+import pytest
+
+from flightsw.autopilot import AutopilotError
+from flightsw.core.planner import PlannerParams
+from flightsw.planner_process import MAX_RESTARTS, PlannerProcess
+from tests.unit.runtime_fakes import FakeAutopilot, FakePlanner, Flight, now_s, run_virtual, wall_s
+
+
+def setpoint_gaps_s(autopilot: FakeAutopilot, after_s: float) -> list[tuple[float, float]]:
+    """(start, length) of every gap between setpoints sent after ``after_s``."""
+    times = np.array([t for t, _, _ in autopilot.setpoints if t >= after_s])
+    gaps = np.diff(times)
+    return [(float(times[i]), float(gaps[i])) for i in np.flatnonzero(gaps > 0.2)]
+
+
+def test_hold_stops_the_setpoints_and_resume_restarts_offboard_where_it_holds():
+    async def main():
+        flight = Flight.make()
+        task = asyncio.create_task(flight.runtime.run())
+        await flight.airborne()
+        flight.bus.command("start", epoch_unix_s=wall_s() + 1.0)
+        await flight.until(lambda: flight.runtime.stage == "mission")
+        await asyncio.sleep(5.0)
+        flight.bus.command("hold")
+        await asyncio.sleep(4.0)
+        held_at = flight.autopilot.pos_ned_m.copy()
+        flight.bus.command("resume")
+        await asyncio.sleep(4.0)
+        flight.bus.command("land")
+        return flight, await task, held_at
+
+    flight, code, held_at = run_virtual(main)
+    assert code == 0 and flight.runtime.stage == "landed"
+    modes = [m for m in flight.autopilot.modes() if m in ("start_offboard", "hold", "land")]
+    assert modes == ["start_offboard", "hold", "start_offboard", "land"]  # take-off, resume
+    gaps = setpoint_gaps_s(flight.autopilot, after_s=0.0)
+    assert len(gaps) == 1 and gaps[0][1] == pytest.approx(4.0, abs=0.1)  # no setpoint held
+    # The first setpoint after resume starts where the vehicle holds, not where the
+    # shaped reference would have been by then.
+    t_resume = gaps[0][0] + gaps[0][1]
+    first = next(p for t, p, _ in flight.autopilot.setpoints if t >= t_resume)
+    assert np.linalg.norm(first[:2] - held_at[:2]) < 0.5
+    assert flight.log.kinds().count("command") == 4
+
+
+def test_a_start_outside_the_clock_window_is_refused_and_the_vehicle_keeps_holding():
+    async def main():
+        flight = Flight.make()
+        task = asyncio.create_task(flight.runtime.run())
+        await flight.airborne()
+        flight.bus.command("start", epoch_unix_s=1e308)  # finite, absurd
+        flight.bus.command("start", epoch_unix_s=wall_s() - 100.0)  # stale
+        await asyncio.sleep(3.0)
+        stage_after_refusals = flight.runtime.stage
+        flight.bus.command("start", epoch_unix_s=wall_s() + 0.5)
+        await flight.until(lambda: flight.runtime.stage == "mission")
+        await asyncio.sleep(1.0)
+        flight.bus.command("land")
+        return flight, await task, stage_after_refusals
+
+    flight, code, stage = run_virtual(main)
+    assert stage == "airborne" and code == 0
+    refused = [text for kind, text, _ in flight.log.events if kind == "start_refused"]
+    assert len(refused) == 2 and all("are the clocks synchronised" in r for r in refused)
+    assert flight.log.kinds().count("start") == 1 and flight.log.ticks
+
+
+def test_land_before_the_start_aborts_without_flying_the_mission():
+    async def main():
+        flight = Flight.make()
+        task = asyncio.create_task(flight.runtime.run())
+        await flight.airborne()
+        flight.bus.command("land")
+        return flight, await task
+
+    flight, code = run_virtual(main)
+    assert code == 0 and flight.runtime.stage == "landed"
+    assert "land" in flight.autopilot.modes() and not flight.log.ticks
+    assert "start" not in flight.log.kinds() and "landed" in flight.log.kinds()
+
+
+def test_a_refused_take_off_fails_the_agent_with_the_reason_in_its_status_and_log():
+    async def main():
+        flight = Flight.make(autopilot=FakeAutopilot(refuse={"take_off"}))
+        with pytest.raises(AutopilotError, match="refused take_off"):
+            await flight.runtime.run()
+        return flight
+
+    flight = run_virtual(main)
+    assert flight.runtime.stage == "failed"
+    assert flight.bus.statuses[-1].stage == "failed"
+    assert "refused take_off" in flight.bus.statuses[-1].detail
+    assert ("error", "autopilot refused take_off", {}) in flight.log.events
+
+
+def test_telemetry_lost_in_flight_stops_the_agent_as_a_runtime_failure():
+    async def main():
+        flight = Flight.make()
+        task = asyncio.create_task(flight.runtime.run())
+        await flight.airborne()
+        flight.bus.command("start", epoch_unix_s=wall_s() + 0.5)
+        await flight.until(lambda: flight.runtime.stage == "mission")
+        await asyncio.sleep(2.0)
+        flight.autopilot.telemetry_lost = True
+        lost_at = now_s()
+        with pytest.raises(AutopilotError, match="telemetry stopped"):
+            await task
+        return flight, lost_at
+
+    flight, lost_at = run_virtual(main)
+    assert flight.runtime.stage == "failed" and flight.bus.statuses[-1].stage == "failed"
+    assert max(t for t, _, _ in flight.autopilot.setpoints) <= lost_at + 0.1
+    assert "stopped" in flight.log.kinds()  # the loop statistics are written on the way out
+
+
+def test_a_dead_planner_is_logged_once_and_the_vehicle_flies_on():
+    async def main():
+        flight = Flight.make(planner=FakePlanner(failure="planner process lost 4 times"))
+        task = asyncio.create_task(flight.runtime.run())
+        await flight.airborne()
+        flight.bus.command("start", epoch_unix_s=wall_s() + 0.5)
+        await flight.until(lambda: flight.runtime.stage == "mission")
+        await asyncio.sleep(3.0)
+        flight.bus.command("land")
+        return flight, await task
+
+    flight, code = run_virtual(main)
+    assert code == 0 and flight.log.kinds().count("planner_lost") == 1
+    assert len(flight.log.ticks) >= 50  # 3 s at 20 Hz after the loss was seen
+
+
+class BrokenPool:
+    """A planner process that dies before every plan."""
+
+    def submit(self, fn, *args):
+        if fn.__name__ == "_warm_up":
+            done: Future = Future()
+            done.set_result(None)
+            return done
+        raise BrokenProcessPool("the planner process died")
+
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        pass
+
+
+def test_a_planner_process_that_dies_is_restarted_then_given_up():
+    started = []
+
+    def factory():
+        started.append(1)
+        return BrokenPool()
+
+    planner = PlannerProcess(PlannerParams(), pool_factory=factory)
+    planner.request(object())  # type: ignore[arg-type]  # never reaches the GA
+    assert planner.failure is not None and "lost" in planner.failure
+    assert planner.restarts == MAX_RESTARTS and len(started) == 1 + MAX_RESTARTS
+    assert not planner.busy and planner.ready() is None
+    planner.request(object())  # type: ignore[arg-type]
+    assert len(started) == 1 + MAX_RESTARTS  # given up: no more processes
