@@ -2,16 +2,21 @@
 
 Stands in for Zenoh: a message a vehicle publishes reaches each other vehicle after the
 configured latency (plus uniform jitter), unless it is lost (independently per recipient).
-Seeded, so a run is deterministic.
+Seeded, so a run is deterministic. :meth:`InMemoryBus.endpoint` is one vehicle's end of it
+with the agent runtime's :class:`~flightsw.peer_bus.PeerBus` interface.
 """
 
 from __future__ import annotations
 
 import heapq
 import itertools
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+
+from flightsw.peer_bus import Inbox
+from flightsw.wire import AgentStatusMsg, PeerMsg
 
 
 class InMemoryBus:
@@ -69,6 +74,45 @@ class InMemoryBus:
         self._inbox[index] = []
         return tuple(box)
 
+    def is_down(self, index: int) -> bool:
+        return index in self._down
+
     def take_down(self, index: int) -> None:
         """Vehicle ``index`` leaves: it neither sends nor receives from now on."""
         self._down.add(index)
+
+    def endpoint(self, index: int, clock: Callable[[], float]) -> BusEndpoint:
+        """Vehicle ``index``'s end of the bus, publishing at ``clock()`` (mission time)."""
+        return BusEndpoint(self, index, clock)
+
+
+class BusEndpoint:
+    """One vehicle's end of an :class:`InMemoryBus`, as a :class:`flightsw.peer_bus.PeerBus`:
+    what it publishes is broadcast at the clock's time, :meth:`drain` hands over what has
+    been delivered to it. No ground station and no liveliness here: the fast simulator
+    starts every vehicle at once and takes them down itself."""
+
+    def __init__(self, medium: InMemoryBus, index: int, clock: Callable[[], float]) -> None:
+        self.medium = medium
+        self.index = index
+        self._clock = clock
+        self.statuses: list[AgentStatusMsg] = []
+
+    def publish(self, msg: PeerMsg) -> None:
+        self.medium.publish(self._clock(), self.index, msg)
+
+    def publish_status(self, status: AgentStatusMsg) -> None:
+        self.statuses.append(status)
+
+    def drain(self) -> Inbox:
+        return Inbox(messages=self.medium.receive(self.index))
+
+    def alive_peers(self) -> frozenset[int]:
+        return frozenset(i + 1 for i in range(self.medium.n) if not self.medium.is_down(i))
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        return {}
+
+    def close(self) -> None:
+        pass

@@ -96,6 +96,8 @@ def _run(
     bus = InMemoryBus(
         n, cfg.bus.latency_s, cfg.bus.loss, cfg.bus.jitter_s, rng=np.random.default_rng([seed, 2])
     )
+    now_s = [0.0]  # the bus's clock: mission time
+    ends = [bus.endpoint(i, lambda: now_s[0]) for i in range(n)]
     own_error = StateError(cfg, n, np.random.default_rng([seed, 1]))
     world = ObstacleWorld.from_config(scenario.obstacles)
     spawn = scenario_spawn_ne_m(scenario)
@@ -118,6 +120,7 @@ def _run(
 
     for k in range(max_ticks):
         t = k * dt
+        now_s[0] = t
         bus.deliver(t)
         measured, measured_vel = truth.pos_ned_m, truth.vel_ned_m_s
         if own_error.enabled:
@@ -135,7 +138,7 @@ def _run(
             for i in range(n):
                 scorer.saw(t, i, scan.labels[i])
                 for det in scan.detections[i]:
-                    bus.publish(t, i, det)
+                    ends[i].publish(det)
         phases, leaders, slots, diags = [], [], [], []
         for i in range(n):
             if not active[i]:
@@ -147,7 +150,7 @@ def _run(
             inputs = AgentInputs(
                 t_s=t,
                 own=VehicleState(measured[i], measured_vel[i]),
-                messages=bus.receive(i),
+                messages=ends[i].drain().messages,
                 detections=tuple(own_detections[i]),
                 own_plan=ready_plans.pop(i, None),
             )
@@ -158,9 +161,9 @@ def _run(
             pos_sp[i] = out.setpoint.pos_ned_m
             vel_sp[i] = out.setpoint.vel_ned_m_s
             if k % publish_every == 0:
-                bus.publish(t, i, out.state_msg)
+                ends[i].publish(out.state_msg)
             for plan in out.plans:
-                bus.publish(t, i, plan)
+                ends[i].publish(plan)
             if out.plan_request is not None:
                 # The planner runs off the control loop: its plan is an input of the next
                 # tick (deterministic), its wall time is recorded as the latency.

@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from enum import StrEnum
 from functools import cached_property
 from typing import TypedDict, cast
 
@@ -53,26 +52,29 @@ from flightsw.core.coordination import (
     to_broadcast,
 )
 from flightsw.core.formation import formation_slots_fr_m
-from flightsw.core.membership import slots_without_lost, stopping_point_ne_m
-from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
+from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg, state_ne_at
+from flightsw.core.methods import FormationMethod, method_from_config
+from flightsw.core.methods.base import Tick
+from flightsw.core.methods.cpsr import Cpsr
 from flightsw.core.metrics import d_rms_from_radii_m
-from flightsw.core.orca import OrcaParams, orca_target
 from flightsw.core.paper_estimate import Motion, filter_motion
+from flightsw.core.phase import Phase as Phase  # re-exported: every shell names phases
+from flightsw.core.phase import PhaseInputs, next_phase
 from flightsw.core.planner import (
     PlannerParams,
     PlanRequest,
     goal_steps,
     plan_clearance_m,
+    plan_request,
     plan_setpoint,
-    recoverable_m,
 )
-from flightsw.core.reform import ReformParams, Registration, advance, start_registration
+from flightsw.core.reform import ReformParams, Registration
 from flightsw.core.route import RouteProfile
 from flightsw.core.safety import (
-    Neighbour,
     SafetyParams,
     commanded_velocity,
     limit_speed,
+    neighbours_of,
     safe_velocity,
 )
 from flightsw.core.threat import Threat, ThreatParams, assess
@@ -89,19 +91,8 @@ from flightsw.core.tshape import TShape, fr_to_ne, heading_rad
 from flightsw.core.unique import (
     LEADER_ID,
     follower_target,
-    leader_lag_s,
-    off_slot_line_m,
-    route_time_at_s,
 )
 from flightsw.core.validate import check_message
-
-
-class Phase(StrEnum):
-    FORM_UP = "form_up"
-    CRUISE = "cruise"
-    AVOID = "avoid"
-    REFORM = "reform"
-    ARRIVED = "arrived"
 
 
 class _CommonTrackerArgs(TypedDict):
@@ -161,16 +152,12 @@ class Mission:
     safety: SafetyParams = field(default_factory=SafetyParams)
     peer_timeout_s: float = 1.0
     """A peer silent for longer is left out of the swarm's decisions."""
-    reassign: bool = True
-    """Re-solve who takes which slot while avoiding (cpsr); False keeps the slots held from
-    the start, and with them the leader."""
-    dedicated_leader: bool = False
-    """The unique-leader baseline: vehicle 1 leads throughout, followers keep their slot
-    relative to it, and its route clock waits for it after an avoidance."""
+    method: FormationMethod = field(default_factory=Cpsr)
+    """What the formation method decides (:mod:`flightsw.core.methods`): cpsr re-assigns
+    slots along a plan; the baselines keep them, follow a dedicated leader, fly ORCA
+    without plans, or stop while threatened."""
     cell_margin_m: float = 1.0
     """The avoidance grid's room for tracking error (cell = √2 (separation + it))."""
-    orca: OrcaParams | None = None
-    """Reactive ORCA toward fixed slots instead of plans (the orca baseline); None: off."""
     lambda_: float = 0.0
     """TPS regulariser of the registration: 0 is the optimal assignment."""
     reform: ReformParams = field(default_factory=ReformParams)
@@ -200,15 +187,8 @@ class Mission:
             min_separation_m=scenario.swarm.min_separation_m,
             max_speed_m_s=scenario.swarm.max_speed_m_s,
             seed=scenario.method.seed,
-            reassign=scenario.method.name == "cpsr",
-            dedicated_leader=scenario.method.name == "unique",
+            method=method_from_config(scenario.method),
             lambda_=scenario.method.lambda_,
-            orca=OrcaParams(
-                time_horizon_s=scenario.method.orca_time_horizon_s,
-                margin_m=scenario.method.orca_margin_m,
-            )
-            if scenario.method.name == "orca"
-            else None,
             threat=ThreatParams(k_sigma=scenario.method.danger_k_sigma),
             safety=SafetyParams(margin_m=max(SafetyParams.margin_m, 3.0 * relative_sigma_m)),
             cell_margin_m=scenario.method.cell_margin_m,
@@ -345,8 +325,9 @@ class AgentState:
     lag_s: float = 0.0
     """Route time the reference has given up: the dedicated leader's waits (unique baseline),
     or the ground the swarm could not make up after a plan (cpsr, :func:`_reference_gives_way`)."""
-    leader_waits: bool = False
-    """The dedicated leader's route clock stood still at the last step (unique baseline)."""
+    reference_stopped: bool = False
+    """The reference stood still at the last step (the dedicated leader waiting for itself,
+    or the brake baseline stopped by a threat)."""
     last_t_s: float | None = None
 
 
@@ -382,13 +363,6 @@ def _receive(
     return peers, detections, plans, dropped
 
 
-def _peer_ne_at(msg: StateMsg, t_s: float) -> tuple[float, float]:
-    """A peer's reported horizontal position carried forward at its reported velocity to
-    ``t_s``."""
-    dt = t_s - msg.t_s
-    return (msg.pos_ned_m[0] + msg.vel_ned_m_s[0] * dt, msg.pos_ned_m[1] + msg.vel_ned_m_s[1] * dt)
-
-
 def _observers_ne_m(
     state: AgentState, own_ne: tuple[float, ...], live: Mapping[int, StateMsg], t_s: float
 ) -> np.ndarray:
@@ -398,7 +372,7 @@ def _observers_ne_m(
     out = [own_ne[:2]] if carriers is None or state.vehicle_id in carriers else []
     for vid, m in live.items():
         if carriers is None or vid in carriers:
-            out.append(_peer_ne_at(m, t_s))
+            out.append(state_ne_at(m, t_s))
     return np.array(out, dtype=float).reshape(-1, 2)
 
 
@@ -471,39 +445,9 @@ def _reference(
 
 
 def _follows_leader(state: AgentState, phase: Phase, live: Mapping[int, StateMsg]) -> bool:
-    """A follower of the unique baseline, its leader heard, after departure."""
-    return (
-        state.mission.dedicated_leader
-        and state.vehicle_id != LEADER_ID
-        and phase is not Phase.FORM_UP
-        and LEADER_ID in live
-    )
-
-
-def _leader_waits(
-    state: AgentState,
-    phase: Phase,
-    own_ne: tuple[float, ...],
-    reference_ne: np.ndarray,
-    confirmed: list[Track],
-    t: float,
-) -> bool:
-    """Does the unique baseline's leader wait for itself: after a plan, while it is off its
-    slot's line, its route clock stands still (:func:`flightsw.core.unique.leader_lag_s`)
-    and the swarm with it, unless a tracked obstacle would reach the formation standing
-    at ``reference_ne`` (an obstacle that follows the swarm): then the clock runs on."""
-    mission = state.mission
-    if phase is not Phase.REFORM:
-        return False
-    off_line = off_slot_line_m(mission.route, np.asarray(own_ne), mission.slot_offsets_ne_m[0])
-    if off_line <= mission.reform.done_slot_error_m:
-        return False
-    offsets = mission.slot_offsets_ne_m[: mission.size]
-    return not any(
-        assess(track, t, reference_ne, np.zeros(2), offsets, mission.min_separation_m,
-               mission.tracker, mission.threat).raised
-        for track in confirmed
-    )  # fmt: skip
+    """Does this vehicle take its slot relative to a leader's actual position (a follower
+    of the unique baseline, its leader heard, after departure)?"""
+    return state.mission.method.follows_leader(state, phase, live)
 
 
 def _slot_target(
@@ -514,7 +458,7 @@ def _slot_target(
     t: float,
     lag_s: float,
     live: Mapping[int, StateMsg],
-    leader_waits: bool = False,
+    reference_stopped: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The reference (desired centroid), the vehicle's slot on it and the velocity
     feed-forward, ``(2,)`` each, north-east. A unique-baseline follower's reference is the
@@ -525,8 +469,8 @@ def _slot_target(
         slot_ne, vel = follower_target(live[LEADER_ID], t, offsets[slot], offsets[0])
         return slot_ne - offsets[slot], slot_ne, vel
     ref_ne, ref_vel_ne = _reference(mission, phase, go_time, t, lag_s)
-    if leader_waits:
-        ref_vel_ne = np.zeros(2)  # the dedicated leader's route clock is stopped: so is its slot
+    if reference_stopped:
+        ref_vel_ne = np.zeros(2)  # the route clock is stopped: so is the slot
     return ref_ne, ref_ne + offsets[slot], ref_vel_ne
 
 
@@ -546,7 +490,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
             go_time = msg.go_time_s
 
     ref_ne, slot_ne, ref_vel_ne = _slot_target(
-        state, phase, state.slot, go_time, t, lag, live, state.leader_waits
+        state, phase, state.slot, go_time, t, lag, live, state.reference_stopped
     )
     slot_error = math.hypot(own_ne[0] - slot_ne[0], own_ne[1] - slot_ne[1])
     speed = math.hypot(vel[0], vel[1])
@@ -574,54 +518,42 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     reformed = slot_error <= mission.reform.done_slot_error_m and not (
         d_rms > mission.reform.done_d_rms_m  # NaN (peers unknown): the slot error decides
     )
-    if phase is Phase.FORM_UP:
-        everyone_ready = (
-            ready and len(live) == mission.size - 1 and all(p.ready for p in live.values())
+    phase, go_time = next_phase(
+        PhaseInputs(
+            phase=phase,
+            go_time_s=go_time,
+            t_s=t,
+            everyone_ready=(
+                ready and len(live) == mission.size - 1 and all(p.ready for p in live.values())
+            ),
+            go_delay_s=mission.go_delay_s,
+            flying_plan=flown is not None,
+            reformed=reformed,
+            in_goal_slot=slot_error <= mission.arrival_tolerance_m,
+            route_done=lambda go: _route_done(state, live, go, lag, t),
         )
-        if go_time is None and everyone_ready:
-            go_time = t + mission.go_delay_s
-        if go_time is not None and t >= go_time:
-            phase = Phase.CRUISE
-    if phase in (Phase.CRUISE, Phase.REFORM) and flown is not None:
-        phase = Phase.AVOID
-    elif phase is Phase.AVOID and flown is None:
-        phase = Phase.REFORM
-    elif phase is Phase.REFORM and reformed:
-        phase = Phase.CRUISE
-    elif (
-        phase is Phase.CRUISE
-        and go_time is not None
-        and slot_error <= mission.arrival_tolerance_m
-        and _route_done(state, live, go_time, lag, t)
-    ):
-        phase = Phase.ARRIVED
-
-    slot, registration = state.slot, state.registration
-    if mission.reassign and Phase.AVOID in (phase, state.phase) and go_time is not None:
-        registration = _register(
-            state, flown or planning.adopted, registration, live, go_time + lag, t
-        )
-        own = registration.slot_of(state.vehicle_id) if registration is not None else None
-        slot = own if own is not None else slot
-    elif mission.reassign and phase in (Phase.CRUISE, Phase.REFORM) and go_time is not None:
-        slot = _slot_without_lost(state, slot, live)
-    giving_way = False
-    if (
-        mission.reassign
-        and go_time is not None
-        and state.last_t_s is not None
-        and (
-            phase is Phase.REFORM
-            or (phase is Phase.CRUISE and any(m.phase == Phase.REFORM.value for m in live.values()))
-        )
-    ):
-        lag, giving_way = _reference_gives_way(state, lag, own_ne, live, slot, go_time, t)
-    leader_waits = False
-    if mission.dedicated_leader and state.vehicle_id == LEADER_ID and go_time is not None:
-        leader_waits = _leader_waits(state, phase, own_ne, ref_ne, sighted, t)
-        lag = _leader_lag(state, phase, lag, own_ne, go_time, t, leader_waits)
+    )
+    method = mission.method
+    tick = Tick(
+        state=state,
+        phase=phase,
+        t_s=t,
+        go_time_s=go_time,
+        live=live,
+        own_ne=own_ne,
+        own_vel=vel,
+        reference_ne=ref_ne,
+        flown=flown,
+        adopted=planning.adopted,
+        sighted=sighted,
+        confirmed=confirmed,
+        threat=threat,
+    )
+    slot, registration = method.assign(tick)
+    choice = method.reference(tick, slot, lag)
+    lag, giving_way, reference_stopped = choice.lag_s, choice.giving_way, choice.stopped
     ref_ne, slot_ne, ref_vel_ne = _slot_target(
-        state, phase, slot, go_time, t, lag, live, leader_waits
+        state, phase, slot, go_time, t, lag, live, reference_stopped
     )
 
     request = None
@@ -630,12 +562,12 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         needs_plan
         and threat is not None
         and phase not in (Phase.FORM_UP, Phase.ARRIVED)
-        and mission.orca is None
+        and method.makes_plans
         and may_request(planning, t)
     ):
         candidate = _plan_request(
             state, planning, threat, tracker, live, pos, vel, go_time, t,
-            (ref_ne, ref_vel_ne) if mission.dedicated_leader else None, lag,
+            method.plan_reference(ref_ne, ref_vel_ne), lag,
         )  # fmt: skip
         # Within a grid cell of the goal there is no plan to make: the vehicles go to their
         # goal slots, the safety filter keeping them clear of the obstacle.
@@ -650,21 +582,8 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         plan_target = plan_setpoint(flown, state.vehicle_id, t)
         if plan_target is not None:
             target_ne, target_vel_ne = plan_target
-
-    outgoing: tuple[PlanMsg, ...] = ()
-    repeat = to_broadcast(planning, t, mission.planner.rebroadcast_s, state.vehicle_id)
-    if inputs.own_plan is not None:
-        outgoing = (inputs.own_plan,)
-        planning = broadcast(planning, t, inputs.own_plan, state.vehicle_id)
-    elif repeat is not None:
-        outgoing = (repeat,)
-        planning = broadcast(planning, t, repeat, state.vehicle_id)
-
-    if mission.orca is not None:
-        target_ne, target_vel_ne = orca_target(
-            own_ne, vel, target_ne, target_vel_ne, live.values(), confirmed, t,
-            mission.min_separation_m, mission.max_speed_m_s, mission.orca,
-        )  # fmt: skip
+    planning, outgoing = _outgoing_plans(planning, inputs.own_plan, t, state)
+    target_ne, target_vel_ne = method.steer(tick, target_ne, target_vel_ne)
     target_ne, target_vel_ne, safety_active = _safety_filter(
         state, own_ne, vel, target_ne, target_vel_ne, live, confirmed, t
     )  # fmt: skip
@@ -718,55 +637,23 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         safety_interventions=interventions,
         registration=registration,
         lag_s=lag,
-        leader_waits=leader_waits,
+        reference_stopped=reference_stopped,
         last_t_s=t,
     )
     return new_state, StepOutputs(setpoint, msg, diagnostics, request, outgoing)
 
 
-def _reference_gives_way(
-    state: AgentState,
-    lag_s: float,
-    own_ne: tuple[float, ...],
-    live: Mapping[int, StateMsg],
-    slot: int,
-    go_time: float,
-    t: float,
-) -> tuple[float, bool]:
-    """The reference's route-clock lag after this tick (cpsr, while the swarm re-forms), and
-    whether the reference is giving up ground (or within a metre of it).
-
-    The reference (the desired centroid) goes no further along the route than the rearmost
-    vehicle's slot allows: the position each vehicle implies for it (its distance along the
-    route less its slot's forward offset), the least of them, plus the ground that vehicle
-    can still make up before the goal at its spare speed (:func:`recoverable_m`). Ground it
-    cannot make up delays the mission anyway; given up, the formation is restored at once
-    instead of at the goal. With the vehicles cruising at their top speed none can be made
-    up; with a margin of 2 the cap binds only for a vehicle far behind near the goal. The
-    clock never runs backward nor faster than time, and each vehicle computes it from the
-    same states (its peers' predicted to now), so they agree to the states' age."""
-    mission = state.mission
-    route = mission.route
-    u = route.direction_ne
-    start = np.asarray(route.start_ne_m, dtype=float)
-    forward = mission.slots_fr_m[:, 0]
-    implied = float((np.asarray(own_ne[:2]) - start) @ u) - float(forward[slot])
-    for m in live.values():
-        if not 0 <= m.slot < len(forward):
-            continue
-        ne = np.array(_peer_ne_at(m, t))
-        implied = min(implied, float((ne - start) @ u) - float(forward[m.slot]))
-    tau_now = t - go_time - lag_s
-    along_now, _ = route.distance_m(tau_now)
-    allowance = recoverable_m(
-        mission.max_speed_m_s, route.cruise_speed_m_s, route.length_m - along_now
-    )
-    cap = implied + allowance
-    if along_now <= cap:
-        return lag_s, along_now > cap - 1.0
-    tau_before = (state.last_t_s if state.last_t_s is not None else t) - go_time - lag_s
-    tau = max(tau_before, route_time_at_s(route, cap))
-    return t - go_time - min(tau, tau_now), True
+def _outgoing_plans(
+    planning: PlanningState, own_plan: PlanMsg | None, t: float, state: AgentState
+) -> tuple[PlanningState, tuple[PlanMsg, ...]]:
+    """The plan to broadcast this tick: this vehicle's own, just made, or one it repeats
+    (:func:`flightsw.core.coordination.to_broadcast`); none most ticks."""
+    if own_plan is not None:
+        return broadcast(planning, t, own_plan, state.vehicle_id), (own_plan,)
+    repeat = to_broadcast(planning, t, state.mission.planner.rebroadcast_s, state.vehicle_id)
+    if repeat is not None:
+        return broadcast(planning, t, repeat, state.vehicle_id), (repeat,)
+    return planning, ()
 
 
 def _lane_return_target(
@@ -795,16 +682,6 @@ def _lane_return_target(
     return target
 
 
-def _slot_without_lost(state: AgentState, slot: int, live: Mapping[int, StateMsg]) -> int:
-    """After a vehicle is lost, the live ones fill the front slots, the apex first
-    (:mod:`flightsw.core.membership`); nothing changes while the live vehicles already hold
-    exactly those slots, so this settles after one exchange of states."""
-    held = {state.vehicle_id: slot, **{vid: m.slot for vid, m in live.items()}}
-    if sorted(held.values()) == list(range(len(held))):
-        return slot
-    return slots_without_lost(held, state.mission.slots_fr_m)[state.vehicle_id]
-
-
 def _route_done(
     state: AgentState, live: Mapping[int, StateMsg], go_time: float, lag_s: float, t: float
 ) -> bool:
@@ -813,63 +690,6 @@ def _route_done(
     if _follows_leader(state, Phase.CRUISE, live):
         return live[LEADER_ID].phase == Phase.ARRIVED.value
     return t - go_time - lag_s >= state.mission.route.duration_s
-
-
-def _register(
-    state: AgentState,
-    plan: PlanMsg | None,
-    registration: Registration | None,
-    live: Mapping[int, StateMsg],
-    go_time: float,
-    t: float,
-) -> Registration | None:
-    """Registration along the adopted plan, up to ``t`` (see :mod:`flightsw.core.reform`);
-    ``go_time``: the departure plus the route time the reference has given up.
-
-    A new plan starts from the slots held when it was adopted: those of the previous
-    registration if it had the same vehicles, else the slots the vehicles broadcast (an
-    unknown one is -1, which makes the held assignment invalid and replaced at once)."""
-    mission = state.mission
-    if plan is None or state.vehicle_id not in plan.vehicle_ids or t < plan.t0_s:
-        return registration
-    if registration is None or (registration.epoch, registration.proposer_id) != (
-        plan.epoch,
-        plan.proposer_id,
-    ):
-        if registration is not None and registration.vehicle_ids == tuple(plan.vehicle_ids):
-            held = registration.held.slot_of_drone.tolist()
-        else:
-            held = [
-                state.slot if vid == state.vehicle_id else live[vid].slot if vid in live else -1
-                for vid in plan.vehicle_ids
-            ]
-        registration = start_registration(plan, held)
-    if registration.final:
-        return registration
-    return advance(
-        registration, plan, t, go_time, mission.route, mission.slots_fr_m,
-        mission.heading_rad, mission.lambda_, mission.reform, mission.max_speed_m_s,
-    )  # fmt: skip
-
-
-def _leader_lag(
-    state: AgentState,
-    phase: Phase,
-    lag_s: float,
-    own_ne: tuple[float, ...],
-    go_time: float,
-    t: float,
-    waits: bool,
-) -> float:
-    """The dedicated leader's route-clock lag after this tick (unique baseline); ``waits``:
-    :func:`_leader_waits`."""
-    mission = state.mission
-    if phase is Phase.FORM_UP or state.last_t_s is None:
-        return lag_s
-    return leader_lag_s(
-        lag_s, t - state.last_t_s, t, go_time, mission.route, float(mission.slots_fr_m[0][0]),
-        np.asarray(own_ne), phase is Phase.AVOID, waits,
-    )  # fmt: skip
 
 
 def _safety_filter(
@@ -887,30 +707,18 @@ def _safety_filter(
     obstacle with some of its growing uncertainty (``SafetyParams.track_k_sigma``)."""
     mission = state.mission
     params = mission.safety
-    keep_peer = mission.min_separation_m + params.margin_m
-    # A peer farther than this cannot make its barrier active: even closing at twice the top
-    # speed it keeps more than T seconds of spare distance. Leave it out (large swarms have
-    # many).
-    reach = keep_peer + 2.0 * mission.max_speed_m_s * params.time_constant_s
-    on, oe = own_ne[0], own_ne[1]
-    neighbours = []
-    for m in live.values():
-        pn, pe = _peer_ne_at(m, t)
-        vn, ve = m.vel_ned_m_s[0], m.vel_ned_m_s[1]
-        if abs(pn - on) < reach and abs(pe - oe) < reach:
-            neighbours.append(Neighbour((pn, pe), (vn, ve), keep_peer, reciprocal=True))
-    for track in confirmed:
-        x = track.x.tolist()
-        spread = min(params.track_k_sigma * max_std_m(track.P[:2, :2]), params.track_margin_cap_m)
-        keep = track.radius_m + keep_peer + spread
-        neighbours.append(Neighbour((x[0], x[1]), (x[2], x[3]), keep))
-    for vid, m in state.peers.items():
-        # A peer gone silent holds where its autopilot stopped it (offboard-loss failsafe).
-        if vid not in live:
-            (pn, pe, _), (vn, ve, _) = m.pos_ned_m, m.vel_ned_m_s
-            stop = stopping_point_ne_m((pn, pe), (vn, ve), mission.route.accel_m_s2)
-            if abs(stop[0] - on) < reach and abs(stop[1] - oe) < reach:
-                neighbours.append(Neighbour(stop, (0.0, 0.0), keep_peer))
+    silent = [m for vid, m in state.peers.items() if vid not in live]
+    neighbours = neighbours_of(
+        own_ne=(own_ne[0], own_ne[1]),
+        t_s=t,
+        live=live.values(),
+        silent=silent,
+        tracks=confirmed,
+        min_separation_m=mission.min_separation_m,
+        max_speed_m_s=mission.max_speed_m_s,
+        accel_m_s2=mission.route.accel_m_s2,
+        params=params,
+    )
     if not neighbours:
         return target_ne, target_vel_ne, False
     own = (own_ne[0], own_ne[1])
@@ -954,35 +762,24 @@ def _plan_request(
         ref0, _ = mission.route.reference(t0 - go_time - lag_s)
     else:
         ref0 = np.asarray(mission.route.start_ne_m, float)
-    ids = sorted([state.vehicle_id, *live])
     predicted = {state.vehicle_id: (pos[0] + vel[0] * (t0 - t), pos[1] + vel[1] * (t0 - t))}
     for pid, m in live.items():
-        predicted[pid] = _peer_ne_at(m, t0)
+        predicted[pid] = state_ne_at(m, t0)
     track = next(tr for tr in tracker.tracks if tr.track_id == threat.track_id)
-    at_t0 = predict_track(track, t0, mission.tracker)
-    margin = threat.danger_radius_m - threat.obstacle_radius_m - mission.min_separation_m
-    epoch = planning.latest_epoch + 1
-    return PlanRequest(
+    return plan_request(
         proposer_id=state.vehicle_id,
-        epoch=epoch,
+        epoch=planning.latest_epoch + 1,
         t0_s=t0,
+        reference_ne_m=ref0,
+        vehicles_ne_m=predicted,
+        obstacle=predict_track(track, t0, mission.tracker),
+        threat=threat,
+        route=mission.route,
         heading_rad=mission.heading_rad,
-        reference_ne_m=(float(ref0[0]), float(ref0[1])),
-        vehicle_ids=tuple(ids),
-        vehicles_ne_m=tuple(predicted[i] for i in ids),
-        obstacle_ne_m=(float(at_t0.x[0]), float(at_t0.x[1])),
-        obstacle_vel_ne_m_s=(float(at_t0.x[2]), float(at_t0.x[3])),
-        obstacle_radius_m=threat.obstacle_radius_m,
-        uncertainty_margin_m=max(0.0, margin),
         min_separation_m=mission.min_separation_m,
-        cruise_speed_m_s=mission.route.cruise_speed_m_s,
         max_speed_m_s=mission.max_speed_m_s,
-        seed=(mission.seed * 1_000_003 + epoch * 1009 + state.vehicle_id) % (2**32),
-        max_accel_m_s2=mission.route.accel_m_s2,
         cell_margin_m=mission.cell_margin_m,
-        route_remaining_m=float(
-            (np.asarray(mission.route.goal_ne_m, float) - ref0) @ mission.route.direction_ne
-        ),
+        mission_seed=mission.seed,
     )
 
 

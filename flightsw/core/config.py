@@ -20,7 +20,7 @@ Probability = Annotated[float, Meta(ge=0.0, le=1.0)]
 Pair = Annotated[list[float], Meta(min_length=2, max_length=2)]
 
 FormationName = Literal["v", "v2", "line", "column", "grid"]
-MethodName = Literal["cpsr", "unique", "orca"]
+MethodName = Literal["cpsr", "unique", "orca", "brake"]
 ArrivalAction = Literal["land", "hold", "return"]
 OffboardLossAction = Literal["hold", "land", "return", "unchanged"]
 SensorSource = Literal["emulated", "adsb"]

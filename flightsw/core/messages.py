@@ -68,3 +68,10 @@ class PlanMsg(msgspec.Struct, frozen=True, kw_only=True, tag="plan"):
     obstacle_vel_ne_m_s: tuple[float, float]
     obstacle_radius_m: float
     generations: int = 0
+
+
+def state_ne_at(msg: StateMsg, t_s: float) -> tuple[float, float]:
+    """A peer's reported horizontal position carried forward at its reported velocity to
+    ``t_s``."""
+    dt = t_s - msg.t_s
+    return (msg.pos_ned_m[0] + msg.vel_ned_m_s[0] * dt, msg.pos_ned_m[1] + msg.vel_ned_m_s[1] * dt)

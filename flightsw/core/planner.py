@@ -10,7 +10,7 @@ feeds the logged plan back in reproduces every decision.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,7 +25,9 @@ from flightsw.core.avoidance import (
 )
 from flightsw.core.ga import GAParams, evolve
 from flightsw.core.messages import PlanMsg
-from flightsw.core.tracking import predicted_position_std_m
+from flightsw.core.route import RouteProfile
+from flightsw.core.threat import Threat
+from flightsw.core.tracking import Track, predicted_position_std_m
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,53 @@ class PlanRequest:
     plan ends there at the latest (see :func:`goal_steps`)."""
     cell_margin_m: float = 1.0
     """The grid's cell is √2 (``min_separation_m`` + this): room for tracking error."""
+
+
+def plan_request(
+    *,
+    proposer_id: int,
+    epoch: int,
+    t0_s: float,
+    reference_ne_m: np.ndarray,
+    vehicles_ne_m: Mapping[int, tuple[float, float]],
+    obstacle: Track,
+    threat: Threat,
+    route: RouteProfile,
+    heading_rad: float,
+    min_separation_m: float,
+    max_speed_m_s: float,
+    cell_margin_m: float,
+    mission_seed: int,
+) -> PlanRequest:
+    """The request for a plan starting at ``t0_s``: the reference and the vehicles (by id)
+    expected there then, the obstacle's track predicted to then, and the threat's margin of
+    uncertainty (its danger radius less the obstacle and the separation). The seed is a
+    function of the mission's seed, the epoch and the proposer, so that proposers differ and
+    a replay plans the same."""
+    ids = sorted(vehicles_ne_m)
+    margin = threat.danger_radius_m - threat.obstacle_radius_m - min_separation_m
+    return PlanRequest(
+        proposer_id=proposer_id,
+        epoch=epoch,
+        t0_s=t0_s,
+        heading_rad=heading_rad,
+        reference_ne_m=(float(reference_ne_m[0]), float(reference_ne_m[1])),
+        vehicle_ids=tuple(ids),
+        vehicles_ne_m=tuple(vehicles_ne_m[i] for i in ids),
+        obstacle_ne_m=(float(obstacle.x[0]), float(obstacle.x[1])),
+        obstacle_vel_ne_m_s=(float(obstacle.x[2]), float(obstacle.x[3])),
+        obstacle_radius_m=threat.obstacle_radius_m,
+        uncertainty_margin_m=max(0.0, margin),
+        min_separation_m=min_separation_m,
+        cruise_speed_m_s=route.cruise_speed_m_s,
+        max_speed_m_s=max_speed_m_s,
+        seed=(mission_seed * 1_000_003 + epoch * 1009 + proposer_id) % (2**32),
+        max_accel_m_s2=route.accel_m_s2,
+        cell_margin_m=cell_margin_m,
+        route_remaining_m=float(
+            (np.asarray(route.goal_ne_m, float) - reference_ne_m) @ route.direction_ne
+        ),
+    )
 
 
 def goal_steps(request: PlanRequest) -> int:

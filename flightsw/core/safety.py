@@ -29,7 +29,12 @@ controller flies exactly.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
+
+from flightsw.core.membership import stopping_point_ne_m
+from flightsw.core.messages import StateMsg, state_ne_at
+from flightsw.core.tracking import Track, max_std_m
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,46 @@ class Neighbour:
     """Centre-to-centre distance to keep."""
     reciprocal: bool = False
     """A peer, which keeps the same barrier towards this vehicle (an obstacle does not)."""
+
+
+def neighbours_of(
+    *,
+    own_ne: tuple[float, float],
+    t_s: float,
+    live: Iterable[StateMsg],
+    silent: Iterable[StateMsg],
+    tracks: Iterable[Track],
+    min_separation_m: float,
+    max_speed_m_s: float,
+    accel_m_s2: float,
+    params: SafetyParams,
+) -> list[Neighbour]:
+    """What one vehicle's barrier keeps clear of at ``t_s``: the live peers (predicted to
+    then; reciprocal), the confirmed tracks (a remembered one with some of its growing
+    uncertainty, ``track_k_sigma``) and the peers gone silent, where their autopilots stop
+    them (the offboard-loss failsafe). A peer farther than it could close within the
+    barrier's time constant at twice the top speed cannot make its barrier active and is
+    left out (large swarms have many)."""
+    keep_peer = min_separation_m + params.margin_m
+    reach = keep_peer + 2.0 * max_speed_m_s * params.time_constant_s
+    on, oe = own_ne
+    out = []
+    for m in live:
+        pn, pe = state_ne_at(m, t_s)
+        vn, ve = m.vel_ned_m_s[0], m.vel_ned_m_s[1]
+        if abs(pn - on) < reach and abs(pe - oe) < reach:
+            out.append(Neighbour((pn, pe), (vn, ve), keep_peer, reciprocal=True))
+    for track in tracks:
+        x = track.x.tolist()
+        spread = min(params.track_k_sigma * max_std_m(track.P[:2, :2]), params.track_margin_cap_m)
+        keep = track.radius_m + keep_peer + spread
+        out.append(Neighbour((x[0], x[1]), (x[2], x[3]), keep))
+    for m in silent:
+        (pn, pe, _), (vn, ve, _) = m.pos_ned_m, m.vel_ned_m_s
+        stop = stopping_point_ne_m((pn, pe), (vn, ve), accel_m_s2)
+        if abs(stop[0] - on) < reach and abs(stop[1] - oe) < reach:
+            out.append(Neighbour(stop, (0.0, 0.0), keep_peer))
+    return out
 
 
 def commanded_velocity(

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import msgspec
 
+from flightsw.core.methods import METHODS
 from flightsw.errors import UsageError
 from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
@@ -23,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-obstacle", action="store_true", help="remove the obstacles (the lower bound)"
     )
-    parser.add_argument("--method", choices=["cpsr", "unique", "orca"], help="override method.name")
+    parser.add_argument("--method", choices=sorted(METHODS), help="override method.name")
     parser.add_argument("--seed", type=int, help="override method.seed")
     add_set_argument(parser)
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the metrics as JSON")

@@ -39,3 +39,18 @@ def test_a_vehicle_taken_down_is_silent_and_deaf():
     bus.deliver(1.0)
     assert bus.receive(1) == ("from 0",)
     assert bus.receive(2) == ()
+
+
+def test_an_endpoint_is_one_vehicles_peer_bus_on_the_simulators_clock():
+    now = [0.0]
+    bus = InMemoryBus(3, latency_s=0.1)
+    ends = [bus.endpoint(i, lambda: now[0]) for i in range(3)]
+    ends[0].publish("hello")  # type: ignore[arg-type]  # any payload travels
+    bus.deliver(0.05)
+    assert ends[1].drain().messages == ()
+    now[0] = 0.2
+    bus.deliver(0.2)
+    assert ends[1].drain().messages == ("hello",) and ends[2].drain().messages == ("hello",)
+    assert ends[0].drain().messages == () and ends[1].drain().messages == ()
+    bus.take_down(2)
+    assert ends[0].alive_peers() == {1, 2}

@@ -159,7 +159,7 @@ def test_cli_prints_one_line_and_exits_2(tmp_path, capsys):
     [
         ("swarm.max_speed_m_s=1", "--set: swarm.max_speed_m_s: must be >= swarm.cruise_speed_m_s"),
         ("swarm.max_sped_m_s=3", "--set: swarm.max_sped_m_s: unknown key (allowed here: size,"),
-        ("method.name=fast", "--set: method.name: Invalid enum value 'fast' (allowed: 'cpsr'"),
+        ("method.name=fast", "--set: method.name: Invalid enum value 'fast' (allowed: 'brake',"),
         ("swarm.size", "--set 'swarm.size': expected KEY=VALUE"),
     ],
 )
