@@ -33,6 +33,7 @@ from flightsw.flightlog import (
     FlightLogWriter,
     ManualClock,
     UnknownMessage,
+    codec,
     decoder,
     encoder,
     read_flight_log,
@@ -183,7 +184,7 @@ def test_serialisation_follows_the_dataclass_fields():
     assert first_difference(value, back) is None
     schema = flightlog.json_schema(Extended)
     assert list(schema["properties"]) == ["arrays", "by_id", "phase", "maybe"]
-    tick = flightlog._tick_schema(Diagnostics, "d")
+    tick = codec._tick_schema(Diagnostics, "d")
     want = {"tick", "t_s"} | {f.name for f in dataclasses.fields(Diagnostics)}
     assert set(tick["properties"]) == want
 
