@@ -104,10 +104,16 @@ def _problem(req: PlanRequest):
     cell = cell_size_m(MIN_SEP)
     frame = GridFrame(np.zeros(2), req.heading_rad, cell, cell / 2.0, 0.0)
     return build_problem(
-        np.asarray(req.vehicles_ne_m), np.asarray(req.obstacle_ne_m),
-        np.asarray(req.obstacle_vel_ne_m_s), req.obstacle_radius_m, 0.5, frame, MIN_SEP, 4.0,
+        drones_ne_m=np.asarray(req.vehicles_ne_m),
+        obstacle_ne_m=np.asarray(req.obstacle_ne_m),
+        obstacle_vel_ne_m_s=np.asarray(req.obstacle_vel_ne_m_s),
+        obstacle_radius_m=req.obstacle_radius_m,
+        uncertainty_margin_m=0.5,
+        frame=frame,
+        min_separation_m=MIN_SEP,
+        max_speed_m_s=4.0,
         max_accel_m_s2=MAX_ACCEL,
-    )  # fmt: skip
+    )
 
 
 def convergence(cases: int) -> dict:
@@ -134,8 +140,18 @@ def optimality_gap(cases: int) -> dict:
         drones = np.array([[0.0, 0.0], [-5.0, 5.0], [-5.0, -5.0]])[:n] + rng.normal(0, 0.3, (n, 2))
         obs = np.array([rng.uniform(16, 24), rng.uniform(-4, 4)])
         vel = np.array([rng.uniform(-2, 0), rng.uniform(-0.5, 0.5)])
-        problem = build_problem(drones, obs, vel, rng.uniform(1, 3), 0.3, frame, MIN_SEP, 4.0,
-                                max_horizon=9, max_accel_m_s2=MAX_ACCEL)  # fmt: skip
+        problem = build_problem(
+            drones_ne_m=drones,
+            obstacle_ne_m=obs,
+            obstacle_vel_ne_m_s=vel,
+            obstacle_radius_m=rng.uniform(1, 3),
+            uncertainty_margin_m=0.3,
+            frame=frame,
+            min_separation_m=MIN_SEP,
+            max_speed_m_s=4.0,
+            max_horizon=9,
+            max_accel_m_s2=MAX_ACCEL,
+        )
         ga = float(evolve(problem, GAParams(), i).evaluation.cost[0])
         exact = solve_exact(problem, upper_bound=ga + 1e-6)
         best = exact.fitness if exact.rule is not None else ga

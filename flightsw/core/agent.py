@@ -405,9 +405,17 @@ def _perceive(
         confirmed.append(now)
         if recently_seen(track, t_s, params):
             threats.append(
-                assess(now, t_s, reference_ne, planned_vel, offsets,
-                       mission.min_separation_m, params, mission.threat)
-            )  # fmt: skip
+                assess(
+                    now,
+                    t_s=t_s,
+                    reference_ne_m=reference_ne,
+                    planned_vel_ne_m_s=planned_vel,
+                    slot_offsets_ne_m=offsets,
+                    min_separation_m=mission.min_separation_m,
+                    tracker=params,
+                    params=mission.threat,
+                )
+            )
         pos, vel = now.pos_ne_m.tolist(), now.vel_ne_m_s.tolist()
         paper = track.paper.get(state.vehicle_id)
         own = paper if paper is not None and t_s - paper.t_s <= 1.0 else None  # fresh
@@ -726,9 +734,14 @@ def _safety_filter(
     target_vel = (float(target_vel_ne[0]), float(target_vel_ne[1]))
     desired = commanded_velocity(own, target, target_vel, params.position_gain)
     safe, active = safe_velocity(
-        own, desired, neighbours, mission.max_speed_m_s, params, mission.route.accel_m_s2,
-        (own_vel[0], own_vel[1]),
-    )  # fmt: skip
+        own,
+        desired,
+        neighbours=neighbours,
+        max_speed_m_s=mission.max_speed_m_s,
+        params=params,
+        max_accel_m_s2=mission.route.accel_m_s2,
+        own_vel_ne_m_s=(own_vel[0], own_vel[1]),
+    )
     if not active:
         return target_ne, target_vel_ne, False
     limited = limit_speed(*desired, mission.max_speed_m_s)
@@ -811,23 +824,39 @@ def _plan_still_safe(
         plan.obstacle_vel_ne_m_s
     )
     planned = plan_clearance_m(
-        plan, state.vehicle_id, t, own_obstacle, np.asarray(plan.obstacle_vel_ne_m_s),
-        plan.obstacle_radius_m,
-    )  # fmt: skip
+        plan,
+        state.vehicle_id,
+        t_s=t,
+        obstacle_ne_m=own_obstacle,
+        obstacle_vel_ne_m_s=np.asarray(plan.obstacle_vel_ne_m_s),
+        obstacle_radius_m=plan.obstacle_radius_m,
+    )
     short = planned < state.mission.min_separation_m
     for track in confirmed:
         if short and np.linalg.norm(track.x[:2] - own_obstacle) <= plan.obstacle_radius_m:
             # Like with like: the plan's clearance is of the mean estimate it was made for.
             clearance = plan_clearance_m(
-                plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m
+                plan,
+                state.vehicle_id,
+                t_s=t,
+                obstacle_ne_m=track.x[:2],
+                obstacle_vel_ne_m_s=track.x[2:],
+                obstacle_radius_m=track.radius_m,
             )
             if clearance < planned - PLAN_WORSE_TOLERANCE_M:
                 return False
             continue
         clearance = plan_clearance_m(
-            plan, state.vehicle_id, t, track.x[:2], track.x[2:], track.radius_m,
-            track.P, 0.5 * threat.k_sigma, threat.uncertainty_horizon_s,
-        )  # fmt: skip
+            plan,
+            state.vehicle_id,
+            t_s=t,
+            obstacle_ne_m=track.x[:2],
+            obstacle_vel_ne_m_s=track.x[2:],
+            obstacle_radius_m=track.radius_m,
+            obstacle_cov=track.P,
+            k_sigma=0.5 * threat.k_sigma,
+            uncertainty_horizon_s=threat.uncertainty_horizon_s,
+        )
         if clearance < state.mission.min_separation_m:
             return False
     return True

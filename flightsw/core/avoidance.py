@@ -295,6 +295,7 @@ def cell_size_m(min_separation_m: float, tracking_margin_m: float = 1.0) -> floa
 
 
 def build_problem(
+    *,
     drones_ne_m: np.ndarray,
     obstacle_ne_m: np.ndarray,
     obstacle_vel_ne_m_s: np.ndarray,

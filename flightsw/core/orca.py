@@ -144,6 +144,7 @@ def orca_neighbours(
 
 
 def orca_target(
+    *,
     own_ne_m: tuple[float, ...],
     own_vel_ne_m_s: tuple[float, ...],
     target_ne_m: np.ndarray,

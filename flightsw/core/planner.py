@@ -175,21 +175,22 @@ def make_plan(
     )
     horizon = max(1, min(params.max_horizon, goal_steps(request)))
     problem = build_problem(
-        np.asarray(request.vehicles_ne_m, dtype=float),
-        np.asarray(request.obstacle_ne_m, dtype=float),
-        np.asarray(request.obstacle_vel_ne_m_s, dtype=float),
-        request.obstacle_radius_m,
-        request.uncertainty_margin_m,
-        frame,
-        request.min_separation_m,
-        request.max_speed_m_s,
+        drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),
+        obstacle_ne_m=np.asarray(request.obstacle_ne_m, dtype=float),
+        obstacle_vel_ne_m_s=np.asarray(request.obstacle_vel_ne_m_s, dtype=float),
+        obstacle_radius_m=request.obstacle_radius_m,
+        uncertainty_margin_m=request.uncertainty_margin_m,
+        frame=frame,
+        min_separation_m=request.min_separation_m,
+        max_speed_m_s=request.max_speed_m_s,
         max_horizon=horizon,
         max_accel_m_s2=request.max_accel_m_s2,
         recoverable_m=recoverable_m(
-            request.max_speed_m_s, request.cruise_speed_m_s,
+            request.max_speed_m_s,
+            request.cruise_speed_m_s,
             request.route_remaining_m - horizon * cell,
         ),
-    )  # fmt: skip
+    )
     result = evolve(problem, params.ga, request.seed, keep_going)
     steps = int(result.evaluation.steps[0])
     cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))
@@ -269,6 +270,7 @@ def plan_rank(plan: PlanMsg) -> tuple[int, float, int]:
 def plan_clearance_m(
     plan: PlanMsg,
     vehicle_id: int,
+    *,
     t_s: float,
     obstacle_ne_m: np.ndarray,
     obstacle_vel_ne_m_s: np.ndarray,

@@ -126,6 +126,7 @@ def sample_times_s(plan: PlanMsg, period_s: float, upto_s: float) -> list[float]
 def advance(
     reg: Registration,
     plan: PlanMsg,
+    *,
     t_s: float,
     go_time_s: float,
     route: RouteProfile,

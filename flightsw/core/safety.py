@@ -143,6 +143,7 @@ def limit_speed(vn: float, ve: float, max_speed_m_s: float) -> tuple[float, floa
 def safe_velocity(
     pos_ne_m: tuple[float, float],
     desired_ne_m_s: tuple[float, float],
+    *,
     neighbours: list[Neighbour],
     max_speed_m_s: float,
     params: SafetyParams,

@@ -90,6 +90,7 @@ def closest_approach(
 
 def assess(
     track: Track,
+    *,
     t_s: float,
     reference_ne_m: np.ndarray,
     planned_vel_ne_m_s: np.ndarray,

@@ -64,6 +64,7 @@ def off_slot_line_m(
 
 
 def leader_lag_s(
+    *,
     lag_s: float,
     dt_s: float,
     t_s: float,

@@ -104,11 +104,16 @@ def yielding_planner(request, params, clock=None):
     frame = GridFrame(np.asarray(request.reference_ne_m, dtype=float), request.heading_rad,
                       cell, cell / request.cruise_speed_m_s, request.t0_s)  # fmt: skip
     problem = build_problem(
-        np.asarray(request.vehicles_ne_m, dtype=float), np.asarray(request.obstacle_ne_m),
-        np.asarray(request.obstacle_vel_ne_m_s), request.obstacle_radius_m,
-        request.uncertainty_margin_m, frame, request.min_separation_m,
-        request.max_speed_m_s, max_horizon=params.max_horizon,
-    )  # fmt: skip
+        drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),
+        obstacle_ne_m=np.asarray(request.obstacle_ne_m),
+        obstacle_vel_ne_m_s=np.asarray(request.obstacle_vel_ne_m_s),
+        obstacle_radius_m=request.obstacle_radius_m,
+        uncertainty_margin_m=request.uncertainty_margin_m,
+        frame=frame,
+        min_separation_m=request.min_separation_m,
+        max_speed_m_s=request.max_speed_m_s,
+        max_horizon=params.max_horizon,
+    )
     cells = np.rint(frame.to_cells(np.asarray(plan.waypoints_ne_m))).astype(int)
     steps = cells.shape[1] - 1
     ids = list(request.vehicle_ids)

@@ -57,6 +57,21 @@ def request(slots_fr, heading, obstacle_fr, obstacle_vel_fr, radius, seed=1, ref
     )  # fmt: skip
 
 
+def problem_for(drones_ne_m, obstacle_ne_m, frame, **given):
+    """``build_problem`` for drones and a 1 m obstacle standing at ``obstacle_ne_m``, no
+    uncertainty margin, the test separation, 4 m/s top speed (``given`` changes any of it)."""
+    usual = {
+        "obstacle_vel_ne_m_s": np.zeros(2),
+        "obstacle_radius_m": 1.0,
+        "uncertainty_margin_m": 0.0,
+        "min_separation_m": MIN_SEP,
+        "max_speed_m_s": 4.0,
+    }
+    return build_problem(
+        drones_ne_m=drones_ne_m, obstacle_ne_m=obstacle_ne_m, frame=frame, **(usual | given)
+    )
+
+
 def continuous_check(plan, req, samples_per_step=10):
     """Independent of the grid: sample the plan in time and measure real distances."""
     n_wp = len(plan.waypoints_ne_m[0])
@@ -136,8 +151,15 @@ def small_problem(seed):
     drones = np.array([[0.0, 0.0], [-5.0, 5.0]])[:n] + rng.normal(0, 0.3, (n, 2))
     obs = np.array([rng.uniform(16, 22), rng.uniform(-3, 3)])
     vel = np.array([rng.uniform(-2, 0), 0.0])
-    return build_problem(drones, obs, vel, rng.uniform(1, 2.5), 0.3, frame, MIN_SEP, 4.0,
-                         max_horizon=9)  # fmt: skip
+    return problem_for(
+        drones_ne_m=drones,
+        obstacle_ne_m=obs,
+        obstacle_vel_ne_m_s=vel,
+        obstacle_radius_m=rng.uniform(1, 2.5),
+        uncertainty_margin_m=0.3,
+        frame=frame,
+        max_horizon=9,
+    )
 
 
 def exact_rule_checked(problem):
@@ -167,8 +189,12 @@ def test_ga_is_close_to_the_exact_optimum_on_small_problems(seed):
 
 def test_exact_solver_straight_on_without_obstacle_in_the_way():
     frame = GridFrame(np.zeros(2), 0.0, cell_size_m(MIN_SEP), 1.0, 0.0)
-    problem = build_problem(np.array([[0.0, 0.0]]), np.array([12.0, 40.0]), np.zeros(2), 1.0,
-                            0.0, frame, MIN_SEP, 4.0, max_horizon=12)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=np.array([[0.0, 0.0]]),
+        obstacle_ne_m=np.array([12.0, 40.0]),
+        frame=frame,
+        max_horizon=12,
+    )
     exact = solve_exact(problem)
     w = FitnessWeights()
     # One drone, 40 m to the side: it passes the line after K straight steps, which cost no
@@ -278,7 +304,15 @@ def test_ga_is_close_to_the_exact_optimum_against_a_crossing_obstacle(seed):
     drones = np.array([[0.0, 0.0], [-5.0, 5.0]]) + rng.normal(0, 0.3, (2, 2))
     obs = np.array([rng.uniform(10, 14), rng.uniform(-14, -10)])
     vel = np.array([rng.uniform(0.5, 1.5), rng.uniform(1.0, 2.0)])
-    problem = build_problem(drones, obs, vel, 1.5, 0.3, frame, MIN_SEP, 4.0, max_horizon=9)
+    problem = problem_for(
+        drones_ne_m=drones,
+        obstacle_ne_m=obs,
+        obstacle_vel_ne_m_s=vel,
+        obstacle_radius_m=1.5,
+        uncertainty_margin_m=0.3,
+        frame=frame,
+        max_horizon=9,
+    )
     assert problem.pass_direction != (1.0, 0.0)
     ga = evolve(problem, GAParams(), seed)
     exact = solve_exact(problem)
@@ -293,8 +327,12 @@ def test_of_two_equally_good_sides_the_one_with_more_room_wins():
     # deviation; the clearance tie-breaker prefers the side away from the obstacle.
     cell = cell_size_m(MIN_SEP)
     frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)  # 2 m/s
-    problem = build_problem(np.zeros((1, 2)), np.array([20.0, 0.6]), np.zeros(2), 1.0, 0.0,
-                            frame, MIN_SEP, 4.0, max_horizon=10)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=np.zeros((1, 2)),
+        obstacle_ne_m=np.array([20.0, 0.6]),
+        frame=frame,
+        max_horizon=10,
+    )
     straight = np.full((1, problem.horizon), FORWARD, dtype=np.int64)
     left, right = straight.copy(), straight.copy()
     left[:, :1], right[:, :1] = FORWARD_LEFT, FORWARD_RIGHT
@@ -317,8 +355,13 @@ def test_a_drone_out_of_the_obstacles_way_does_not_have_to_pass_it():
     # Heading north: (north, east) = (forward, right); drone 2 is 6 cells to the right.
     drones = np.array([[0.0, 0.0], [-3.0 * cell, 6.0 * cell]])
     obstacle = np.array([4.0 * cell, 0.0])
-    problem = build_problem(drones, obstacle, np.zeros(2), 1.0, 0.3, frame, MIN_SEP, 4.0,
-                            max_horizon=12)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=drones,
+        obstacle_ne_m=obstacle,
+        uncertainty_margin_m=0.3,
+        frame=frame,
+        max_horizon=12,
+    )
     assert problem.must_pass.tolist() == [True, False]
     exact = solve_exact(problem)
     # The far drone flies straight on throughout, and the plan ends before it would have
@@ -335,8 +378,12 @@ def test_when_the_grid_puts_nobody_in_the_obstacles_way_everyone_passes_it():
     frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
     drones = np.array([[0.0, 0.0], [0.0, 2.0 * cell]])
     obstacle = np.array([5.0 * cell, 9.0 * cell])  # well to the right of both
-    problem = build_problem(drones, obstacle, np.zeros(2), 1.0, 0.0, frame, MIN_SEP, 4.0,
-                            max_horizon=12)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=drones,
+        obstacle_ne_m=obstacle,
+        frame=frame,
+        max_horizon=12,
+    )
     assert problem.must_pass.tolist() == [True, True]
 
 
@@ -350,8 +397,12 @@ def test_a_drone_whose_timing_does_not_matter_keeps_its_place_instead_of_hoverin
     frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
     drones = np.array([[2.0 * cell, 0.0], [0.0, 2.0 * cell]])
     obstacle = np.array([4.0 * cell, 12.0 * cell])  # well to the right of both
-    problem = build_problem(drones, obstacle, np.zeros(2), 1.0, 0.0, frame, MIN_SEP, 4.0,
-                            max_horizon=12)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=drones,
+        obstacle_ne_m=obstacle,
+        frame=frame,
+        max_horizon=12,
+    )
     exact = solve_exact(problem)
     assert (exact.rule == FORWARD).all()
     assert exact.energy == 0
@@ -373,9 +424,30 @@ def test_plan_clearance_is_short_of_the_tracks_uncertainty_carried_forward():
     )  # fmt: skip
     obstacle, still = np.array([10.0, 8.0]), np.zeros(2)
     cov = np.diag([0.0, 0.0, 0.25, 0.25])
-    assert plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0) == pytest.approx(9.0)
-    assert plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0, cov, 2.0) == pytest.approx(5.0)
-    capped = plan_clearance_m(plan, 1, 0.0, obstacle, still, 1.0, cov, 2.0, 2.0)
+    assert plan_clearance_m(
+        plan, 1, t_s=0.0, obstacle_ne_m=obstacle, obstacle_vel_ne_m_s=still, obstacle_radius_m=1.0
+    ) == pytest.approx(9.0)
+    assert plan_clearance_m(
+        plan,
+        1,
+        t_s=0.0,
+        obstacle_ne_m=obstacle,
+        obstacle_vel_ne_m_s=still,
+        obstacle_radius_m=1.0,
+        obstacle_cov=cov,
+        k_sigma=2.0,
+    ) == pytest.approx(5.0)
+    capped = plan_clearance_m(
+        plan,
+        1,
+        t_s=0.0,
+        obstacle_ne_m=obstacle,
+        obstacle_vel_ne_m_s=still,
+        obstacle_radius_m=1.0,
+        obstacle_cov=cov,
+        k_sigma=2.0,
+        uncertainty_horizon_s=2.0,
+    )
     assert capped == pytest.approx(7.0)
 
 
@@ -385,8 +457,13 @@ def test_vehicles_too_slow_for_a_diagonal_at_cruise_fly_it_in_a_slow_step():
     (2.26 m/s), and neither is a conflict."""
     cell = cell_size_m(MIN_SEP)
     frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)  # 2 m/s
-    problem = build_problem(np.zeros((1, 2)), np.array([40.0, 30.0]), np.zeros(2), 1.0, 0.0,
-                            frame, MIN_SEP, 2.5, max_horizon=10)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=np.zeros((1, 2)),
+        obstacle_ne_m=np.array([40.0, 30.0]),
+        frame=frame,
+        max_speed_m_s=2.5,
+        max_horizon=10,
+    )
     assert problem.diagonal_allowed and problem.slow_factor == 1.25
     straight = np.full((1, problem.horizon), FORWARD, dtype=np.int64)
     sideways, diagonal = straight.copy(), straight.copy()
@@ -404,8 +481,13 @@ def test_cruising_at_top_speed_a_lane_change_costs_the_formation_half_a_cell_not
     cell behind it, ground it never makes up at top speed."""
     cell = cell_size_m(MIN_SEP)
     frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)  # 2 m/s
-    problem = build_problem(np.zeros((1, 2)), np.array([40.0, 30.0]), np.zeros(2), 1.0, 0.0,
-                            frame, MIN_SEP, 2.0, max_horizon=10)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=np.zeros((1, 2)),
+        obstacle_ne_m=np.array([40.0, 30.0]),
+        frame=frame,
+        max_speed_m_s=2.0,
+        max_horizon=10,
+    )
     assert problem.diagonal_allowed and problem.slow_factor == 1.5
     assert problem.recoverable_cells == math.inf  # (build_problem's default: an endless route)
     straight = np.full((1, problem.horizon), FORWARD, dtype=np.int64)
@@ -459,8 +541,18 @@ def test_ga_is_close_to_the_exact_optimum_cruising_at_top_speed(seed):
     drones = np.array([[0.0, 0.0], [-5.0, 5.0]]) + rng.normal(0, 0.3, (2, 2))
     obs = np.array([rng.uniform(16, 22), rng.uniform(-3, 3)])
     vel = np.array([rng.uniform(-2, 0), 0.0])
-    problem = build_problem(drones, obs, vel, rng.uniform(1, 2.5), 0.3, frame, MIN_SEP, 2.0,
-                            max_horizon=8, max_accel_m_s2=2.0, recoverable_m=0.0)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=drones,
+        obstacle_ne_m=obs,
+        obstacle_vel_ne_m_s=vel,
+        obstacle_radius_m=rng.uniform(1, 2.5),
+        uncertainty_margin_m=0.3,
+        frame=frame,
+        max_speed_m_s=2.0,
+        max_horizon=8,
+        max_accel_m_s2=2.0,
+        recoverable_m=0.0,
+    )
     assert problem.slow_factor == 1.5 and problem.recoverable_cells == 0.0
     ga = evolve(problem, GAParams(), seed)
     exact, _ = exact_rule_checked(problem)
@@ -478,8 +570,14 @@ def test_no_plan_turns_sharper_than_the_vehicles_can():
     cell = cell_size_m(MIN_SEP)
     frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
     drones = np.array([[0.0, 0.0], [-5.0, -12.0]])
-    problem = build_problem(drones, np.array([40.0, 0.0]), np.zeros(2), 1.0, 0.3, frame,
-                            MIN_SEP, 4.0, max_horizon=4, max_accel_m_s2=2.0)  # fmt: skip
+    problem = problem_for(
+        drones_ne_m=drones,
+        obstacle_ne_m=np.array([40.0, 0.0]),
+        uncertainty_margin_m=0.3,
+        frame=frame,
+        max_horizon=4,
+        max_accel_m_s2=2.0,
+    )
     assert problem.max_turn_cells == pytest.approx(2.0 * frame.step_s**2 / cell)
     back_left = int(np.flatnonzero((-MOVES[FORWARD_RIGHT] == MOVES).all(axis=1))[0])
     genes = np.array([[[FORWARD_RIGHT, FORWARD_LEFT, FORWARD, FORWARD], [FORWARD] * 4]])

@@ -142,9 +142,17 @@ def test_neighbours_predict_peers_and_leave_far_ones_out():
 def test_setpoint_leads_the_vehicle_by_one_period_of_the_orca_velocity():
     own = (10.0, 20.0, -10.0)
     pos, vel = orca_target(
-        own, (0.0, 2.0, 0.0), np.array([10.0, 22.0]), np.array([0.0, 2.0]), [], [], 0.0,
-        2.0, 4.0, PARAMS,
-    )  # fmt: skip
+        own_ne_m=own,
+        own_vel_ne_m_s=(0.0, 2.0, 0.0),
+        target_ne_m=np.array([10.0, 22.0]),
+        target_vel_ne_m_s=np.array([0.0, 2.0]),
+        peers=[],
+        tracks=[],
+        t_s=0.0,
+        min_separation_m=2.0,
+        max_speed_m_s=4.0,
+        params=PARAMS,
+    )
     # Preferred: feed-forward 2 m/s plus the gain times 2 m of error, capped at 4 m/s.
     assert vel == pytest.approx([0.0, 2.0 + PARAMS.position_gain * 2.0])
     assert pos == pytest.approx([10.0, 20.0 + vel[1] * PARAMS.time_step_s])

@@ -53,8 +53,17 @@ def register(mission, plan, ticks):
     reg = start_registration(plan, [0, 1, 2])
     history = []
     for t in ticks:
-        reg = advance(reg, plan, t, 0.0, mission.route, mission.slots_fr_m,
-                      mission.heading_rad, mission.lambda_, mission.reform)  # fmt: skip
+        reg = advance(
+            reg,
+            plan,
+            t_s=t,
+            go_time_s=0.0,
+            route=mission.route,
+            slots_fr_m=mission.slots_fr_m,
+            heading_rad=mission.heading_rad,
+            lam=mission.lambda_,
+            params=mission.reform,
+        )
         history.append(reg.held.slot_of_drone.tolist())
     return reg, history
 
@@ -122,25 +131,37 @@ def test_route_time_inverts_the_route_profile(mission):
 def test_the_leaders_route_clock_waits_abeam_of_it_while_it_is_displaced(mission):
     route, apex_f = mission.route, float(mission.slots_fr_m[0][0])
     on_route = route.reference(50.0)[0] + mission.slot_offsets_ne_m[0]
-    args = (50.0, 0.0, route, apex_f, on_route)
-    assert leader_lag_s(1.0, 0.05, *args, avoiding=False, displaced=False) == 1.0
+    args = dict(t_s=50.0, go_time_s=0.0, route=route, apex_forward_m=apex_f, leader_ne_m=on_route)
+    assert leader_lag_s(lag_s=1.0, dt_s=0.05, **args, avoiding=False, displaced=False) == 1.0
     # The leader is 2 m (1 s) ahead of its clock: the clock comes up abeam of it ...
-    assert leader_lag_s(1.0, 0.05, *args, avoiding=False, displaced=True) == pytest.approx(
-        0.0, abs=1e-6
-    )
+    assert leader_lag_s(
+        lag_s=1.0, dt_s=0.05, **args, avoiding=False, displaced=True
+    ) == pytest.approx(0.0, abs=1e-6)
     # ... and then stands still while the leader stays there (the swarm waits) ...
-    assert leader_lag_s(0.0, 0.05, 50.05, 0.0, route, apex_f, on_route, False, True) == (
+    later = args | {"t_s": 50.05}
+    assert leader_lag_s(lag_s=0.0, dt_s=0.05, **later, avoiding=False, displaced=True) == (
         pytest.approx(0.05, abs=1e-6)
     )
     # ... nor does it go back when the leader drifts back.
     behind = on_route - 4.0 * route.direction_ne
-    assert leader_lag_s(0.0, 0.05, 50.05, 0.0, route, apex_f, behind, False, True) == (
+    later_behind = later | {"leader_ne_m": behind}
+    assert leader_lag_s(lag_s=0.0, dt_s=0.05, **later_behind, avoiding=False, displaced=True) == (
         pytest.approx(0.05, abs=1e-6)
     )
     # While avoiding, the clock does not run ahead of the leader's own progress: 4 m behind
     # its slot costs 2 s at 2 m/s.
     behind = on_route - 4.0 * route.direction_ne
-    lag = leader_lag_s(0.0, 0.05, 50.0, 0.0, route, apex_f, behind, avoiding=True, displaced=False)
+    lag = leader_lag_s(
+        lag_s=0.0,
+        dt_s=0.05,
+        t_s=50.0,
+        go_time_s=0.0,
+        route=route,
+        apex_forward_m=apex_f,
+        leader_ne_m=behind,
+        avoiding=True,
+        displaced=False,
+    )
     assert lag == pytest.approx(2.0, abs=1e-6)
 
 

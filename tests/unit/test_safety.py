@@ -14,8 +14,14 @@ MAX_ACCEL_M_S2 = 2.0
 
 
 def test_far_neighbours_leave_the_velocity_alone():
-    v, active = safe_velocity((0.0, 0.0), (0.0, 2.0), [Neighbour((0.0, 60.0), (0.0, 0.0), 5.0)],
-                              MAX_SPEED_M_S, PARAMS, MAX_ACCEL_M_S2)  # fmt: skip
+    v, active = safe_velocity(
+        (0.0, 0.0),
+        (0.0, 2.0),
+        neighbours=[Neighbour((0.0, 60.0), (0.0, 0.0), 5.0)],
+        max_speed_m_s=MAX_SPEED_M_S,
+        params=PARAMS,
+        max_accel_m_s2=MAX_ACCEL_M_S2,
+    )
     assert active == 0 and v == (0.0, 2.0)
 
 
@@ -23,7 +29,14 @@ def test_far_neighbours_leave_the_velocity_alone():
 def test_the_closing_speed_is_held_to_the_tighter_of_both_bounds(spare_m):
     required = 5.0
     nb = Neighbour((0.0, required + spare_m), (0.0, 0.0), required)
-    v, active = safe_velocity((0.0, 0.0), (0.0, 4.0), [nb], MAX_SPEED_M_S, PARAMS, MAX_ACCEL_M_S2)
+    v, active = safe_velocity(
+        (0.0, 0.0),
+        (0.0, 4.0),
+        neighbours=[nb],
+        max_speed_m_s=MAX_SPEED_M_S,
+        params=PARAMS,
+        max_accel_m_s2=MAX_ACCEL_M_S2,
+    )
     a_b = PARAMS.braking_fraction * MAX_ACCEL_M_S2
     bound = min(spare_m / PARAMS.time_constant_s, math.sqrt(2.0 * a_b * spare_m))
     assert active == 1
@@ -42,8 +55,14 @@ def fly(obstacle_vel_ne_m_s, desired_ne_m_s, max_accel_m_s2, seconds=20.0, dt=0.
     closest = math.inf
     for _ in range(int(seconds / dt)):
         nb = Neighbour(tuple(obs), tuple(obs_vel), required)
-        cmd, _ = safe_velocity(tuple(pos), desired_ne_m_s, [nb], max_speed_m_s, PARAMS,
-                               max_accel_m_s2)  # fmt: skip
+        cmd, _ = safe_velocity(
+            tuple(pos),
+            desired_ne_m_s,
+            neighbours=[nb],
+            max_speed_m_s=max_speed_m_s,
+            params=PARAMS,
+            max_accel_m_s2=max_accel_m_s2,
+        )
         dv = np.array(cmd) - vel
         step = np.linalg.norm(dv)
         if step > MAX_ACCEL_M_S2 * dt:
@@ -74,7 +93,14 @@ def test_an_obstacle_faster_than_the_vehicle_is_escaped_across_its_course():
     retreat outruns it, so once its barrier binds the filter goes across its course, to the
     side the vehicle is on, at top speed."""
     nb = Neighbour((0.5, 12.0), (0.0, -3.0), 5.5)
-    (vn, ve), active = safe_velocity((0.0, 0.0), (0.0, 2.0), [nb], 2.0, PARAMS, MAX_ACCEL_M_S2)
+    (vn, ve), active = safe_velocity(
+        (0.0, 0.0),
+        (0.0, 2.0),
+        neighbours=[nb],
+        max_speed_m_s=2.0,
+        params=PARAMS,
+        max_accel_m_s2=MAX_ACCEL_M_S2,
+    )
     assert active == 1
     assert vn == pytest.approx(-2.0) and ve == pytest.approx(0.0, abs=1e-9)
     # In closed loop, seen from 20 m, dead ahead or 0.5 m off: the vehicle keeps the whole
@@ -90,7 +116,14 @@ def test_a_peer_faster_than_the_vehicle_is_not_escaped_across():
     the projection holds the closing speed, with no dash across the peer's course (which
     flew vehicles of a swarm into their other neighbours)."""
     peer = Neighbour((0.5, 12.0), (0.0, -3.0), 5.5, reciprocal=True)
-    (vn, ve), active = safe_velocity((0.0, 0.0), (0.0, 2.0), [peer], 2.0, PARAMS, MAX_ACCEL_M_S2)
+    (vn, ve), active = safe_velocity(
+        (0.0, 0.0),
+        (0.0, 2.0),
+        neighbours=[peer],
+        max_speed_m_s=2.0,
+        params=PARAMS,
+        max_accel_m_s2=MAX_ACCEL_M_S2,
+    )
     assert active == 1
     assert abs(vn) < 0.5 and ve < 2.0
 
@@ -106,7 +139,15 @@ def _follow(own_velocity_known: bool, gust_m_s2: float, seconds: float = 15.0) -
     for _ in range(int(seconds / dt)):
         nb = Neighbour(tuple(peer), tuple(peer_vel), required, reciprocal=True)
         own = (float(vel[0]), float(vel[1])) if own_velocity_known else None
-        cmd, _ = safe_velocity(tuple(pos), (0.0, 2.0), [nb], 2.0, PARAMS, 2.0, own)
+        cmd, _ = safe_velocity(
+            tuple(pos),
+            (0.0, 2.0),
+            neighbours=[nb],
+            max_speed_m_s=2.0,
+            params=PARAMS,
+            max_accel_m_s2=2.0,
+            own_vel_ne_m_s=own,
+        )
         acc = 1.8 * (np.array(cmd) - vel)
         acc *= min(1.0, 2.0 / max(1e-9, float(np.linalg.norm(acc))))
         vel = vel + (acc + np.array([0.0, gust_m_s2])) * dt

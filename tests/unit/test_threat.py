@@ -16,10 +16,26 @@ def track(pos, vel, radius=3.0, sigma_m=0.0, vel_sigma_m_s=0.0):
     return Track(1, np.array([*pos, *vel], float), P, 0.0, 0.0, 0.0, 10, True, radius, 1)
 
 
+def assess_here(tr, **given):
+    """``assess`` of track ``tr`` for one vehicle at the origin flying east at 2 m/s, at time
+    0, 2 m separation (``given`` changes any of that)."""
+    here = {
+        "t_s": 0.0,
+        "reference_ne_m": np.zeros(2),
+        "planned_vel_ne_m_s": np.array([0, 2.0]),
+        "slot_offsets_ne_m": np.zeros((1, 2)),
+        "min_separation_m": 2.0,
+        "tracker": TRACKER,
+        "params": PARAMS,
+    }
+    return assess(tr, **(here | given))
+
+
 def test_head_on():
     # Swarm (one slot) at the origin going east at 2 m/s; obstacle 50 m east coming at 1 m/s.
-    th = assess(track((0, 50), (0, -1)), 0.0, np.zeros(2), np.array([0, 2.0]),
-                np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    th = assess_here(
+        track((0, 50), (0, -1)),
+    )
     assert th.time_to_impact_s == pytest.approx(50 / 3)
     assert th.miss_distance_m == pytest.approx(0.0, abs=1e-9)
     assert th.point_of_impact_ne_m == pytest.approx((0.0, 50 - 50 / 3))
@@ -31,8 +47,11 @@ def test_head_on():
 def test_offset_pass_uses_the_closest_slot():
     slots = np.array([[0.0, 0.0], [-6.0, -6.0], [6.0, -6.0]])  # apex and two wings (n, e)
     # Obstacle 7 m north of the route, coming west: it passes 1 m from the north wing.
-    th = assess(track((7.0, 40.0), (0.0, -1.0)), 0.0, np.zeros(2), np.array([0.0, 2.0]),
-                slots, 2.0, TRACKER, PARAMS)  # fmt: skip
+    th = assess_here(
+        track((7.0, 40.0), (0.0, -1.0)),
+        planned_vel_ne_m_s=np.array([0.0, 2.0]),
+        slot_offsets_ne_m=slots,
+    )
     assert th.closest_slot == 2
     assert th.miss_distance_m == pytest.approx(1.0)
     assert th.time_to_impact_s == pytest.approx(46.0 / 3.0)
@@ -41,16 +60,20 @@ def test_offset_pass_uses_the_closest_slot():
 
 def test_parallel_motion_keeps_todays_distance():
     # Same velocity as the swarm, 10 m abeam: CPA is now and stays 10 m.
-    th = assess(track((10.0, 0.0), (0.0, 2.0)), 0.0, np.zeros(2), np.array([0.0, 2.0]),
-                np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    th = assess_here(
+        track((10.0, 0.0), (0.0, 2.0)),
+        planned_vel_ne_m_s=np.array([0.0, 2.0]),
+    )
     assert th.time_to_impact_s == 0.0
     assert th.miss_distance_m == pytest.approx(10.0)
     assert not th.raised
 
 
 def test_obstacle_moving_away():
-    th = assess(track((0.0, 20.0), (0.0, 5.0)), 0.0, np.zeros(2), np.array([0.0, 2.0]),
-                np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    th = assess_here(
+        track((0.0, 20.0), (0.0, 5.0)),
+        planned_vel_ne_m_s=np.array([0.0, 2.0]),
+    )
     assert th.time_to_impact_s == 0.0
     assert th.miss_distance_m == pytest.approx(20.0)
     assert th.d_impact_m == pytest.approx(20.0)
@@ -59,16 +82,20 @@ def test_obstacle_moving_away():
 
 def test_beyond_the_horizon_is_no_threat():
     far = ThreatParams(horizon_s=10.0)
-    th = assess(track((0, 500), (0, -1)), 0.0, np.zeros(2), np.array([0, 2.0]),
-                np.zeros((1, 2)), 2.0, TRACKER, far)  # fmt: skip
+    th = assess_here(
+        track((0, 500), (0, -1)),
+        params=far,
+    )
     assert th.time_to_impact_s == 10.0 and not th.raised
 
 
 def test_uncertainty_widens_the_danger_zone():
-    sure = assess(track((6.5, 40.0), (0, -1)), 0.0, np.zeros(2), np.array([0, 2.0]),
-                  np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
-    unsure = assess(track((6.5, 40.0), (0, -1), sigma_m=1.0), 0.0, np.zeros(2),
-                    np.array([0, 2.0]), np.zeros((1, 2)), 2.0, TRACKER, PARAMS)  # fmt: skip
+    sure = assess_here(
+        track((6.5, 40.0), (0, -1)),
+    )
+    unsure = assess_here(
+        track((6.5, 40.0), (0, -1), sigma_m=1.0),
+    )
     assert not sure.raised and unsure.raised
     assert unsure.danger_radius_m == pytest.approx(sure.danger_radius_m + 2.0, abs=1e-3)
 
@@ -83,8 +110,11 @@ def test_velocity_uncertainty_is_carried_forward_at_most_the_uncertainty_horizon
     # at 1 m/s relative, 40 m ahead: impact in 40 s; its error is carried forward 8 s only.
     def danger(ahead_m: float, params: ThreatParams) -> Threat:
         slow = track((0.0, ahead_m), (0.0, 1.0), vel_sigma_m_s=0.3)
-        return assess(slow, 0.0, np.zeros(2), np.array([0.0, 2.0]), np.zeros((1, 2)), 2.0,
-                      TRACKER, params)  # fmt: skip
+        return assess_here(
+            slow,
+            planned_vel_ne_m_s=np.array([0.0, 2.0]),
+            params=params,
+        )
 
     capped = danger(40.0, PARAMS)
     assert capped.time_to_impact_s == pytest.approx(40.0)

@@ -87,9 +87,17 @@ def register(
     if registration.final:
         return registration
     return advance(
-        registration, plan, t, go_time, mission.route, mission.slots_fr_m,
-        mission.heading_rad, mission.lambda_, mission.reform, mission.max_speed_m_s,
-    )  # fmt: skip
+        registration,
+        plan,
+        t_s=t,
+        go_time_s=go_time,
+        route=mission.route,
+        slots_fr_m=mission.slots_fr_m,
+        heading_rad=mission.heading_rad,
+        lam=mission.lambda_,
+        params=mission.reform,
+        max_speed_m_s=mission.max_speed_m_s,
+    )
 
 
 def slot_without_lost(state: AgentState, slot: int, live: Mapping[int, StateMsg]) -> int:

@@ -22,7 +22,14 @@ class Orca(FormationMethod):
     ) -> tuple[np.ndarray, np.ndarray]:
         mission = tick.state.mission
         return orca_target(
-            tick.own_ne, tick.own_vel, target_ne, target_vel_ne, tick.live.values(),
-            tick.confirmed, tick.t_s, mission.min_separation_m, mission.max_speed_m_s,
-            self.params,
-        )  # fmt: skip
+            own_ne_m=tick.own_ne,
+            own_vel_ne_m_s=tick.own_vel,
+            target_ne_m=target_ne,
+            target_vel_ne_m_s=target_vel_ne,
+            peers=tick.live.values(),
+            tracks=tick.confirmed,
+            t_s=tick.t_s,
+            min_separation_m=mission.min_separation_m,
+            max_speed_m_s=mission.max_speed_m_s,
+            params=self.params,
+        )

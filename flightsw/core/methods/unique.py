@@ -66,10 +66,18 @@ def leader_waits(
         return False
     offsets = mission.slot_offsets_ne_m[: mission.size]
     return not any(
-        assess(track, t, reference_ne, np.zeros(2), offsets, mission.min_separation_m,
-               mission.tracker, mission.threat).raised
+        assess(
+            track,
+            t_s=t,
+            reference_ne_m=reference_ne,
+            planned_vel_ne_m_s=np.zeros(2),
+            slot_offsets_ne_m=offsets,
+            min_separation_m=mission.min_separation_m,
+            tracker=mission.tracker,
+            params=mission.threat,
+        ).raised
         for track in confirmed
-    )  # fmt: skip
+    )
 
 
 def leader_lag(
@@ -87,6 +95,13 @@ def leader_lag(
     if phase is Phase.FORM_UP or state.last_t_s is None:
         return lag_s
     return leader_lag_s(
-        lag_s, t - state.last_t_s, t, go_time, mission.route, float(mission.slots_fr_m[0][0]),
-        np.asarray(own_ne), phase is Phase.AVOID, waits,
-    )  # fmt: skip
+        lag_s=lag_s,
+        dt_s=t - state.last_t_s,
+        t_s=t,
+        go_time_s=go_time,
+        route=mission.route,
+        apex_forward_m=float(mission.slots_fr_m[0][0]),
+        leader_ne_m=np.asarray(own_ne),
+        avoiding=phase is Phase.AVOID,
+        displaced=waits,
+    )
