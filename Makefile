@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench fuzz clean
 
 run: $(STAMP)  ## the 3-drone paper scenario, full stack (mock autopilots, world, 3 agents)
 	$(BIN)/flightsw sim configs/scenarios/paper_v3.toml --out runs/paper_v3
@@ -18,6 +18,9 @@ test: $(STAMP)  ## lint, formatting, types and the whole test suite
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+fuzz: $(STAMP)  ## the wire and validation fuzzers, 20000 inputs per target (minutes)
+	FLIGHTSW_FUZZ_EXAMPLES=20000 $(BIN)/python -m pytest -q -p no:cacheprovider tests/unit/test_fuzz_wire.py
 
 bench: $(STAMP)
 	$(BIN)/python -m tools.bench_fastsim

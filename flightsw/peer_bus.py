@@ -48,6 +48,7 @@ from flightsw.wire import (
     CommandMsg,
     PeerMsg,
     Rejected,
+    command_problem,
     decode_command,
     decode_peer,
     decode_status,
@@ -58,8 +59,8 @@ log = logging.getLogger(__name__)
 
 MAX_QUEUED = 10_000
 """Messages kept between two drains; beyond, the oldest go (counted as ``overflow``)."""
-RECENT_COMMANDS = 64
-"""Command sequence numbers remembered to drop repeats of a command already taken."""
+REFUSALS_LOGGED = 5
+"""Refused commands logged one by one per reason; after that every 100th (all are counted)."""
 
 
 @dataclass(frozen=True)
@@ -119,7 +120,15 @@ class ZenohPeerBus:
     the session open.
     """
 
-    def __init__(self, session: zenoh.Session, swarm: str, vehicle_id: int, swarm_size: int):
+    def __init__(
+        self,
+        session: zenoh.Session,
+        swarm: str,
+        vehicle_id: int,
+        swarm_size: int,
+        clock: Callable[[], float] = time.time,
+    ):
+        """``clock``: the wall clock commands are judged by (Unix seconds)."""
         if not 1 <= vehicle_id <= swarm_size:
             raise ValueError(f"vehicle id {vehicle_id} outside 1..{swarm_size}")
         self.swarm = swarm
@@ -130,7 +139,9 @@ class ZenohPeerBus:
         self._messages: deque[PeerMsg] = deque()
         self._own_detections: deque[DetectionMsg] = deque()
         self._commands: list[CommandMsg] = []
-        self._recent_seqs: deque[int] = deque(maxlen=RECENT_COMMANDS)
+        self._clock = clock
+        self._last_seq = 0
+        """The sequence number of the last command taken (0: none yet)."""
         self._joined: list[int] = []
         self._left: list[int] = []
         self._alive: set[int] = set()
@@ -295,10 +306,16 @@ class ZenohPeerBus:
         if cmd.target_id not in (0, self.vehicle_id):
             return None
         with self._lock:
-            if cmd.seq in self._recent_seqs:
-                self._dropped["duplicate"] += 1
+            problem = command_problem(cmd, self._clock(), self._last_seq)
+            if problem is not None:
+                key, reason = problem
+                self._dropped[f"command_{key}"] += 1
+                count = self._dropped[f"command_{key}"]
+                if count <= REFUSALS_LOGGED or count % 100 == 0:
+                    log.warning("command %s (seq %d) refused: %s [%d so far]",
+                                cmd.command, cmd.seq, reason, count)  # fmt: skip
                 return None
-            self._recent_seqs.append(cmd.seq)
+            self._last_seq = cmd.seq
             self._commands.append(cmd)
         return None
 
@@ -359,7 +376,13 @@ class GroundStation:
         with self._lock:
             self._last_seq = max(self._last_seq + 1, int(self._clock() * 1000.0))
             seq = self._last_seq
-        msg = CommandMsg(seq=seq, command=command, target_id=target_id, epoch_unix_s=epoch_unix_s)
+        msg = CommandMsg(
+            seq=seq,
+            command=command,
+            target_id=target_id,
+            epoch_unix_s=epoch_unix_s,
+            sent_unix_s=self._clock(),
+        )
         self._pub.put(encode(msg))
         return msg
 

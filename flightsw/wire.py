@@ -26,6 +26,12 @@ class CommandMsg(msgspec.Struct, frozen=True, kw_only=True, tag="command"):
 
     ``start`` carries the mission epoch: the wall-clock time (Unix seconds) that is mission
     time 0 for every agent and for the simulated world, so that their clocks agree.
+
+    A command is good once and for a short time: ``seq`` grows with every command the ground
+    station sends, and it was sent at ``sent_unix_s``, valid for ``valid_for_s``. An agent
+    refuses one that is not newer than the last it took (a replay, or out of order), one
+    outside its window (stale, or from a clock ahead of its own) and one without a send time
+    (:func:`command_problem`).
     """
 
     v: int = WIRE_VERSION
@@ -33,6 +39,38 @@ class CommandMsg(msgspec.Struct, frozen=True, kw_only=True, tag="command"):
     command: Command
     target_id: int = 0
     epoch_unix_s: float | None = None
+    sent_unix_s: float | None = None
+    valid_for_s: float = 10.0
+
+
+COMMAND_MAX_VALID_S = 60.0
+"""The longest validity window an agent accepts."""
+COMMAND_CLOCK_TOLERANCE_S = 2.0
+"""How far the ground station's clock may be from a vehicle's before its commands are
+refused as stale or as sent in the future: synchronise the clocks (NTP, GNSS time)."""
+
+
+def command_problem(cmd: CommandMsg, now_unix_s: float, last_seq: int) -> tuple[str, str] | None:
+    """Why an agent must not take ``cmd`` now, as (counter key, reason), or None if it may.
+    ``last_seq``: the sequence number of the last command it took (0: none yet)."""
+    sent = cmd.sent_unix_s
+    if sent is None:
+        return "unstamped", "no send time"
+    if not 0.0 < cmd.valid_for_s <= COMMAND_MAX_VALID_S:
+        return "bad_window", (
+            f"validity window {cmd.valid_for_s:g} s outside (0, {COMMAND_MAX_VALID_S:g}] s"
+        )
+    age = now_unix_s - sent
+    if age < -COMMAND_CLOCK_TOLERANCE_S:
+        return "from_the_future", (
+            f"sent {-age:.3g} s ahead of this computer's clock (tolerance "
+            f"{COMMAND_CLOCK_TOLERANCE_S:g} s; are the clocks synchronised?)"
+        )
+    if age > cmd.valid_for_s + COMMAND_CLOCK_TOLERANCE_S:
+        return "stale", f"sent {age:.3g} s ago, valid for {cmd.valid_for_s:g} s"
+    if cmd.seq <= last_seq:
+        return "replayed", f"sequence {cmd.seq} is not after {last_seq}, the last one taken"
+    return None
 
 
 START_EPOCH_MAX_PAST_S = 10.0

@@ -18,6 +18,11 @@ MAX_ABS_POSITION_M = 1.0e6
 MAX_SPEED_M_S = 200.0
 MAX_PLAN_WAYPOINTS = 400
 MAX_PLAN_VEHICLES = 256
+MAX_ABS_TIME_S = 1.0e7
+"""Mission times (s from the epoch) beyond this either way (about four months) are
+nonsense: carried forward, a finite but absurd time turns positions into infinities."""
+MAX_ABS_ANGLE_RAD = 4.0 * math.pi
+MAX_PLAN_STEP_S = 60.0
 
 
 def _finite(*values: float) -> bool:
@@ -40,6 +45,8 @@ def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
         return _check_plan(msg, swarm_size)
     if not math.isfinite(msg.t_s):
         return "non_finite"
+    if abs(msg.t_s) > MAX_ABS_TIME_S:
+        return "out_of_range"
     if isinstance(msg, StateMsg):
         (pn, pe, pd), (vn, ve, vd) = msg.pos_ned_m, msg.vel_ned_m_s
         if not _finite(pn, pe, pd, vn, ve, vd) or (
@@ -50,6 +57,8 @@ def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
             return "out_of_range"
         if math.hypot(vn, ve, vd) > MAX_SPEED_M_S:
             return "out_of_range"
+        if msg.go_time_s is not None and abs(msg.go_time_s) > MAX_ABS_TIME_S:
+            return "out_of_range"
         return None
     (on, oe), (vn, ve) = msg.observer_ne_m, msg.observer_vel_ne_m_s
     if not _finite(on, oe, vn, ve, msg.range_m, msg.bearing_rad, msg.left_edge_rad,
@@ -58,6 +67,9 @@ def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
     if not 0.0 < msg.range_m <= MAX_RANGE_M:
         return "bad_range"
     if max(abs(on), abs(oe)) > MAX_ABS_POSITION_M or math.hypot(vn, ve) > MAX_SPEED_M_S:
+        return "out_of_range"
+    angles = (msg.bearing_rad, msg.left_edge_rad, msg.right_edge_rad)
+    if max(abs(a) for a in angles) > MAX_ABS_ANGLE_RAD:
         return "out_of_range"
     return None
 
@@ -74,7 +86,11 @@ def _check_plan(msg: PlanMsg, swarm_size: int) -> str | None:
     if not _finite(msg.score, msg.t0_s, msg.step_s, *msg.obstacle_ne_m,
                    *msg.obstacle_vel_ne_m_s, msg.obstacle_radius_m):  # fmt: skip
         return "non_finite"
-    if msg.step_s <= 0.0 or msg.epoch < 0 or msg.obstacle_radius_m < 0.0:
+    if not 0.0 < msg.step_s <= MAX_PLAN_STEP_S or msg.epoch < 0 or msg.obstacle_radius_m < 0.0:
+        return "out_of_range"
+    if abs(msg.t0_s) > MAX_ABS_TIME_S or max(map(abs, msg.obstacle_ne_m)) > MAX_ABS_POSITION_M:
+        return "out_of_range"
+    if math.hypot(*msg.obstacle_vel_ne_m_s) > MAX_SPEED_M_S or msg.obstacle_radius_m > MAX_RANGE_M:
         return "out_of_range"
     if not 1 <= msg.proposer_id <= swarm_size:
         return "unknown_sender"

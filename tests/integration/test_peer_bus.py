@@ -157,11 +157,12 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
     ]
     own = encode(_detection(1, seq=9))
     perceived = encode(_detection(1, seq=10))  # from an onboard perception node
+    now = time.time()
     commands = [
-        encode(CommandMsg(seq=10, command="hold", target_id=2)),  # not for vehicle 1: ignored
-        encode(CommandMsg(seq=11, command="land", target_id=1)),
-        encode(CommandMsg(seq=11, command="land", target_id=1)),  # a repeat
-        encode(CommandMsg(seq=12, command="return")),
+        encode(CommandMsg(seq=10, command="hold", target_id=2, sent_unix_s=now)),  # not ours
+        encode(CommandMsg(seq=11, command="land", target_id=1, sent_unix_s=now)),
+        encode(CommandMsg(seq=11, command="land", target_id=1, sent_unix_s=now)),  # a repeat
+        encode(CommandMsg(seq=12, command="return", sent_unix_s=now)),
     ]
     # Blocking puts: under load Zenoh's default (drop when its queue is full) could lose
     # some of this burst in the transport, which is not what the test is about.
@@ -185,7 +186,7 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
     expected: dict[str, int] = {}
     for _, _, reason in hostile:
         expected[reason] = expected.get(reason, 0) + 1
-    expected["duplicate"] = 1
+    expected["command_replayed"] = 1
     assert b1.dropped == expected
     # Each key keeps its order; across keys arrival order is the transport's.
     messages = _flat(got, "messages")
@@ -261,7 +262,10 @@ def test_ground_station_commands_status_and_presence(open_session):  # noqa: F81
     clock = [1_000.0]
     session = open_session(Participants(3).ground_station, base, everyone)
     ground = GroundStation(session, SWARM, clock=lambda: clock[0])
-    buses = [ZenohPeerBus(open_session(i, base, everyone), SWARM, i, 3) for i in (1, 2, 3)]
+    buses = [
+        ZenohPeerBus(open_session(i, base, everyone), SWARM, i, 3, clock=lambda: clock[0])
+        for i in (1, 2, 3)
+    ]
     try:
         assert ground.wait_for_agents([1, 2, 3], timeout_s=5.0)
         start = ground.send("start")
@@ -291,6 +295,37 @@ def test_ground_station_commands_status_and_presence(open_session):  # noqa: F81
         ground.close()
         for bus in buses:
             bus.close()
+
+
+def test_replayed_out_of_order_stale_and_absurd_commands_are_refused_and_counted(two_agents):
+    """A command is good once and for its window. Of the ground station's 1000 commands all
+    arrive; of 1000 replays of a recorded one, none; one out of order, one stale, one from a
+    clock far ahead (1e308), one without a send time: none, each refusal counted."""
+    b1, _, raw = two_agents
+    block = zenoh.CongestionControl.BLOCK
+    now = time.time()
+
+    def put(**fields):
+        raw.put(command_key(SWARM), encode(CommandMsg(**fields)), congestion_control=block)
+
+    for seq in range(1, 1001):
+        put(seq=seq, command="hold", sent_unix_s=now)
+    for _ in range(1000):
+        put(seq=500, command="land", sent_unix_s=now)  # recorded and replayed
+    put(seq=999, command="land", sent_unix_s=now)  # out of order
+    put(seq=2000, command="land", sent_unix_s=now - 60.0)  # stale
+    put(seq=2001, command="land", sent_unix_s=1e308)  # absurd
+    put(seq=2002, command="land")  # unstamped
+    put(seq=2003, command="land", sent_unix_s=now, valid_for_s=3600.0)  # a window too long
+    put(seq=2004, command="return", sent_unix_s=now)  # still taken after all that
+
+    want = {"command_replayed": 1001, "command_stale": 1, "command_from_the_future": 1,
+            "command_unstamped": 1, "command_bad_window": 1}  # fmt: skip
+    got = _drain_until(b1, lambda boxes: len(_flat(boxes, "commands")) >= 1001, timeout_s=20.0)
+    poll(lambda: b1.dropped == want, 10.0, f"refusals counted ({b1.dropped})")
+    taken = [c for c in _flat([*got, b1.drain()], "commands")]
+    assert [c.seq for c in taken] == [*range(1, 1001), 2004]
+    assert all(c.command == "hold" for c in taken[:1000]) and taken[-1].command == "return"
 
 
 def test_the_loopback_file_is_what_the_default_builds():
