@@ -61,6 +61,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--gps-fix-delay", type=float, default=2.0, help="seconds from boot to a GPS fix"
     )
     parser.add_argument(
+        "--signing-dir", type=Path, metavar="DIR",
+        help="keep each vehicle's MAVLink signing key in DIR/vehicleN.key (PX4 keeps it on its "
+        "SD card); without it a key set by SETUP_SIGNING lasts until the mock exits",
+    )  # fmt: skip
+    parser.add_argument(
         "--param",
         action="append",
         default=[],
@@ -162,6 +167,7 @@ def build_config(args: argparse.Namespace):
         truth_rate_hz=args.truth_rate,
         gps_fix_delay_s=max(args.gps_fix_delay, 0.0),
         param_overrides=_parse_params(args.param),
+        signing_dir=args.signing_dir,
     )
 
 

@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from sitl.mock_autopilot.params import ParamError, decode_bytewise
 from sitl.mock_autopilot.px4_modes import MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, Px4Mode
+from sitl.mock_autopilot.signing import VehicleSigning
 from sitl.mock_autopilot.telemetry import (
     MAV_COMP_ID_AUTOPILOT1,
     REQUESTABLE,
@@ -62,6 +63,7 @@ class VehicleEndpoint:
         self.streams = StreamSchedule(now_wall_s)
         self.unhandled = 0
         self.rejected_setpoints = 0
+        self.signing: VehicleSigning | None = None
         self.log = logging.getLogger(f"{__name__}.{vehicle.sysid}")
 
     @property
@@ -124,6 +126,8 @@ class VehicleEndpoint:
         elif kind == "HEARTBEAT":
             if msg.type == mav.MAV_TYPE_GCS:
                 self.vehicle.gcs_heartbeat(now_s)
+        elif kind == "SETUP_SIGNING" and self.signing is not None:
+            self.signing.setup(msg)
         else:
             self.unhandled += 1
         return out

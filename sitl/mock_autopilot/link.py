@@ -39,6 +39,8 @@ class LinkCounters:
     malformed: int = 0
     bad_crc: int = 0
     unknown_msg: int = 0
+    rejected_unsigned: int = 0
+    """Unsigned, badly signed or replayed frames refused while signing is on."""
     unhandled_msg: int = 0
     rejected_setpoints: int = 0
     other_system: int = 0
@@ -47,7 +49,10 @@ class LinkCounters:
 
     @property
     def dropped(self) -> int:
-        return self.malformed + self.bad_crc + self.unknown_msg + self.other_system
+        return (
+            self.malformed + self.bad_crc + self.unknown_msg + self.rejected_unsigned
+            + self.other_system
+        )  # fmt: skip
 
     def summary(self) -> str:
         return " ".join(f"{k}={v}" for k, v in asdict(self).items())
@@ -89,14 +94,16 @@ class FrameDecoder:
     """Decodes frames with pymavlink's checks (length, CRC with CRC_EXTRA)."""
 
     def __init__(self) -> None:
-        self._mav = mav.MAVLink(None)
-        self._mav.robust_parsing = True
+        self.mav = mav.MAVLink(None)
+        self.mav.robust_parsing = True
 
     def decode(self, frame: bytes, counters: LinkCounters) -> mav.MAVLink_message | None:
         try:
-            msg = self._mav.decode(bytearray(frame))
+            msg = self.mav.decode(bytearray(frame))
         except mav.MAVError as exc:
-            if "CRC" in str(exc):
+            if "signature" in str(exc):
+                counters.rejected_unsigned += 1
+            elif "CRC" in str(exc):
                 counters.bad_crc += 1
             else:
                 counters.malformed += 1

@@ -15,6 +15,7 @@ import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -25,6 +26,7 @@ from sitl.mock_autopilot.fleet import Fleet
 from sitl.mock_autopilot.geodesy import FleetGeodesy
 from sitl.mock_autopilot.link import FrameDecoder, UdpLink, split_frames
 from sitl.mock_autopilot.params import ParamStore
+from sitl.mock_autopilot.signing import VehicleSigning
 from sitl.mock_autopilot.telemetry import Position
 from sitl.mock_autopilot.traffic import AdsbTraffic
 from sitl.mock_autopilot.truth import (
@@ -55,6 +57,8 @@ class ServerConfig:
     truth_rate_hz: float = 25.0
     gps_fix_delay_s: float = 2.0
     param_overrides: dict[str, float] = field(default_factory=dict)
+    signing_dir: Path | None = None
+    """Where each vehicle keeps its MAVLink signing key (``vehicleN.key``); None: in memory."""
 
     @property
     def count(self) -> int:
@@ -96,6 +100,12 @@ class MockAutopilotServer:
             for i in range(config.count)
         ]
         self._decoders = [FrameDecoder() for _ in range(config.count)]
+        for i, (ep, decoder) in enumerate(zip(self.endpoints, self._decoders, strict=True)):
+            key_file = (
+                None if config.signing_dir is None else config.signing_dir / f"vehicle{i + 1}.key"
+            )
+            ep.signing = VehicleSigning(i + 1, key_file)
+            ep.signing.attach(decoder.mav, ep.enc.mav)
         self._dt = 1.0 / config.physics_rate_hz
         self.sim_time_s = 0.0
         self.steps = 0
