@@ -27,6 +27,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("agent", "flightsw.agent_command", "fly one vehicle of a swarm (MAVSDK + Zenoh)"),
     ("world", "sitl.commands.world", "the simulated world of a full-stack run"),
     ("command", "flightsw.command_command", "send a ground-station command to a swarm"),
+    ("certs", "flightsw.certs_command", "a CA and certificates for an authenticated bus"),
 ]
 
 
