@@ -108,7 +108,9 @@ class BusEndpoint:
         return Inbox(messages=self.medium.receive(self.index))
 
     def alive_peers(self) -> frozenset[int]:
-        return frozenset(i + 1 for i in range(self.medium.n) if not self.medium.is_down(i))
+        """The other vehicles not taken down."""
+        n = self.medium.n
+        return frozenset(i + 1 for i in range(n) if i != self.index and not self.medium.is_down(i))
 
     @property
     def dropped(self) -> dict[str, int]:

@@ -53,4 +53,4 @@ def test_an_endpoint_is_one_vehicles_peer_bus_on_the_simulators_clock():
     assert ends[1].drain().messages == ("hello",) and ends[2].drain().messages == ("hello",)
     assert ends[0].drain().messages == () and ends[1].drain().messages == ()
     bus.take_down(2)
-    assert ends[0].alive_peers() == {1, 2}
+    assert ends[0].alive_peers() == {2}
