@@ -21,10 +21,10 @@ _AGENT = re.compile(r"agent(\d+)-(\d{8}T\d{6})$")
 _VEHICLE = re.compile(r"vehicle(\d+)$")
 
 
-def agent_log_stem(log_dir: Path, vehicle_id: int, started: time.struct_time | None = None) -> Path:
+def agent_log_stem(log_dir: Path, vehicle_id: int) -> Path:
     """``log_dir/agentN-STAMP`` (add :data:`LOG_SUFFIX` or ``.log``), stamped with the local
-    time ``started`` (default now) to the second."""
-    stamp = time.strftime(_STAMP_FORMAT, started or time.localtime())
+    time now, to the second."""
+    stamp = time.strftime(_STAMP_FORMAT)
     return log_dir / f"agent{vehicle_id}-{stamp}"
 
 

@@ -31,7 +31,7 @@ EPOCH0_UNIX_S = 1_800_000_000.0
 """The wall clock at virtual time 0."""
 
 
-class _JumpingSelector(selectors.DefaultSelector):  # type: ignore[misc,valid-type]
+class _JumpingSelector(selectors.DefaultSelector):
     def __init__(self, loop: VirtualTimeLoop) -> None:
         super().__init__()
         self._loop = loop
