@@ -307,16 +307,16 @@ class ZenohPeerBus:
             return None
         with self._lock:
             problem = command_problem(cmd, self._clock(), self._last_seq)
-            if problem is not None:
-                key, reason = problem
-                self._dropped[f"command_{key}"] += 1
-                count = self._dropped[f"command_{key}"]
-                if count <= REFUSALS_LOGGED or count % 100 == 0:
-                    log.warning("command %s (seq %d) refused: %s [%d so far]",
-                                cmd.command, cmd.seq, reason, count)  # fmt: skip
+            if problem is None:
+                self._last_seq = cmd.seq
+                self._commands.append(cmd)
                 return None
-            self._last_seq = cmd.seq
-            self._commands.append(cmd)
+            key, reason = problem
+            self._dropped[f"command_{key}"] += 1
+            count = self._dropped[f"command_{key}"]
+        if count <= REFUSALS_LOGGED or count % 100 == 0:  # logged outside the bus's lock
+            log.warning("command %s (seq %d) refused: %s [%d so far]",
+                        cmd.command, cmd.seq, reason, count)  # fmt: skip
         return None
 
     def _on_alive(self, sample: zenoh.Sample) -> None:

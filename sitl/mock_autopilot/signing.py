@@ -46,7 +46,8 @@ class VehicleSigning:
         self.key_file = key_file
         self.key = bytes(KEY_LENGTH)
         self.timestamp = 0
-        self._mavs: list[mav.MAVLink] = []
+        self._decoder: mav.MAVLink | None = None
+        self._encoder: mav.MAVLink | None = None
         if key_file is not None and key_file.exists():
             record = key_file.read_bytes()
             if len(record) == KEY_LENGTH + 8:
@@ -60,37 +61,31 @@ class VehicleSigning:
         return self.timestamp != 0 or any(self.key)
 
     def attach(self, decoder: mav.MAVLink, encoder: mav.MAVLink) -> None:
-        self._mavs = [decoder, encoder]
+        self._decoder, self._encoder = decoder, encoder
         self._apply()
 
     def setup(self, msg: mav.MAVLink_setup_signing_message) -> str:
         """Handle a ``SETUP_SIGNING`` that reached the vehicle (so it passed the signing
         checks: unsigned only if no key was active). Returns what happened."""
-        key = bytes(msg.secret_key)[:KEY_LENGTH].ljust(KEY_LENGTH, b"\0")
-        if not any(key) and msg.initial_timestamp == 0:
-            self.key, self.timestamp = key, 0
-            self._store()
-            self._apply()
-            log.info("vehicle %d: MAVLink signing off", self.sysid)
-            return "disabled"
-        self.key, self.timestamp = key, int(msg.initial_timestamp)
+        self.key = bytes(msg.secret_key)[:KEY_LENGTH].ljust(KEY_LENGTH, b"\0")
+        self.timestamp = int(msg.initial_timestamp)
         self._store()
         self._apply()
-        log.info("vehicle %d: MAVLink signing key set", self.sysid)
-        return "key accepted"
+        result = "key accepted" if self.active else "disabled"  # a blank key turns it off
+        log.info("vehicle %d: MAVLink signing %s", self.sysid, result)
+        return result
 
     def _apply(self) -> None:
-        for m in self._mavs:
+        """Checks on what arrives (the decoder), signatures on what is sent (the encoder)."""
+        for m in (self._decoder, self._encoder):
+            if m is None:
+                continue
             signing = m.signing
-            if self.active:
-                signing.secret_key = self.key
-                signing.timestamp = max(signing.timestamp, self.timestamp)
-                signing.link_id = 0
-                signing.allow_unsigned_callback = _accept_unsigned
-            else:
-                signing.secret_key = None
-                signing.allow_unsigned_callback = None
-            signing.sign_outgoing = m is self._mavs[-1] and self.active
+            signing.secret_key = self.key if self.active else None
+            signing.allow_unsigned_callback = _accept_unsigned if self.active else None
+            signing.timestamp = max(signing.timestamp, self.timestamp)
+            signing.link_id = 0
+            signing.sign_outgoing = self.active and m is self._encoder
 
     def _store(self) -> None:
         if self.key_file is None:
