@@ -267,3 +267,12 @@ class Flight:
 
     async def airborne(self) -> None:
         await self.until(lambda: self.runtime.stage == "airborne")
+
+    async def fly_mission(self, lead_s: float = 0.5) -> asyncio.Task:
+        """Start the agent, and once it is airborne the mission ``lead_s`` from now; returns
+        the agent's task when the mission has begun."""
+        task = asyncio.create_task(self.runtime.run())
+        await self.airborne()
+        self.bus.command("start", epoch_unix_s=wall_s() + lead_s)
+        await self.until(lambda: self.runtime.stage == "mission")
+        return task

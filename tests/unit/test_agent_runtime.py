@@ -26,10 +26,7 @@ def setpoint_gaps_s(autopilot: FakeAutopilot, after_s: float) -> list[tuple[floa
 def test_hold_stops_the_setpoints_and_resume_restarts_offboard_where_it_holds():
     async def main():
         flight = Flight.make()
-        task = asyncio.create_task(flight.runtime.run())
-        await flight.airborne()
-        flight.bus.command("start", epoch_unix_s=wall_s() + 1.0)
-        await flight.until(lambda: flight.runtime.stage == "mission")
+        task = await flight.fly_mission(lead_s=1.0)
         await asyncio.sleep(5.0)
         flight.bus.command("hold")
         await asyncio.sleep(4.0)
@@ -106,10 +103,7 @@ def test_a_refused_take_off_fails_the_agent_with_the_reason_in_its_status_and_lo
 def test_telemetry_lost_in_flight_stops_the_agent_as_a_runtime_failure():
     async def main():
         flight = Flight.make()
-        task = asyncio.create_task(flight.runtime.run())
-        await flight.airborne()
-        flight.bus.command("start", epoch_unix_s=wall_s() + 0.5)
-        await flight.until(lambda: flight.runtime.stage == "mission")
+        task = await flight.fly_mission()
         await asyncio.sleep(2.0)
         flight.autopilot.telemetry_lost = True
         lost_at = now_s()
@@ -126,10 +120,7 @@ def test_telemetry_lost_in_flight_stops_the_agent_as_a_runtime_failure():
 def test_a_dead_planner_is_logged_once_and_the_vehicle_flies_on():
     async def main():
         flight = Flight.make(planner=FakePlanner(failure="planner process lost 4 times"))
-        task = asyncio.create_task(flight.runtime.run())
-        await flight.airborne()
-        flight.bus.command("start", epoch_unix_s=wall_s() + 0.5)
-        await flight.until(lambda: flight.runtime.stage == "mission")
+        task = await flight.fly_mission()
         await asyncio.sleep(3.0)
         flight.bus.command("land")
         return flight, await task
