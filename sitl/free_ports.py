@@ -6,7 +6,9 @@ processes that bind them start.
 
 from __future__ import annotations
 
+import random
 import socket
+from pathlib import Path
 
 
 def _free(port: int, kind: socket.SocketKind, host: str) -> bool:
@@ -18,11 +20,31 @@ def _free(port: int, kind: socket.SocketKind, host: str) -> bool:
     return True
 
 
+def _ephemeral_range() -> tuple[int, int]:
+    """The ports the kernel hands out to outgoing connections (Linux; its default elsewhere)."""
+    try:
+        text = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text()
+        low, high = (int(x) for x in text.split())
+    except (OSError, ValueError):
+        return 32768, 60999
+    return low, high
+
+
 def _free_block(n: int, kind: socket.SocketKind, host: str, attempts: int = 200) -> int:
+    """A block outside the ephemeral range where it fits: a port inside it can be taken by
+    an outgoing connection (one participant dialling another) in the moment before its own
+    listener binds it."""
+    low, high = _ephemeral_range()
+    spans = [(lo, hi) for lo, hi in ((10000, low - 1), (high + 1, 65535)) if hi - lo > 4 * n]
+    pick = random.SystemRandom()
     for _ in range(attempts):
-        with socket.socket(socket.AF_INET, kind) as s:
-            s.bind((host, 0))
-            base = s.getsockname()[1]
+        if spans:
+            lo, hi = pick.choice(spans)
+            base = pick.randint(lo, hi - n)
+        else:
+            with socket.socket(socket.AF_INET, kind) as s:
+                s.bind((host, 0))
+                base = s.getsockname()[1]
         if base + n < 65535 and all(_free(base + k, kind, host) for k in range(n)):
             return base
     raise RuntimeError(f"no block of {n} free {kind.name} ports")

@@ -61,9 +61,17 @@ def bench_v8() -> Scenario:
     return msgspec.structs.replace(base, mission=mission, obstacles=[obstacle], name="bench_v8")
 
 
+def bench_v12() -> Scenario:
+    """``bench_v8``'s route and obstacle with twelve drones in the two-layer V."""
+    base = bench_v8()
+    swarm = msgspec.structs.replace(base.swarm, size=12)
+    return msgspec.structs.replace(base, swarm=swarm, name="bench_v12")
+
+
 SCENARIOS = {
     "demo_v3": lambda: load_scenario(ROOT / "configs" / "scenarios" / "demo_v3.toml"),
     "bench_v8": bench_v8,
+    "bench_v12": bench_v12,
     "paper_v8": lambda: load_scenario(ROOT / "configs" / "scenarios" / "paper_v8.toml"),
 }
 
