@@ -87,6 +87,14 @@ class AgentOptions:
     """How the loop waits for its next tick (a test passes virtual time)."""
 
 
+STALL_S = 0.5
+"""A loop that did not run for this long (the process was stopped, or starved) has let the
+setpoints lapse for half of PX4's default offboard-loss timeout (``COM_OF_LOSS_T``, 1 s,
+``src/modules/commander/commander_params.c``): by the time it runs again the autopilot may
+have taken its offboard-loss action, and the shaper's last setpoint is stale."""
+FRESH_TELEMETRY_S = 0.2
+"""After a stall the vehicle is re-synchronised only from telemetry at most this old."""
+
 ADSB_MAX_AGE_S = 2.0 * ADSB_REPORT_PERIOD_S
 """An ADS-B report older than this when the loop takes it is dropped (heard before the
 mission, or held up)."""
@@ -100,6 +108,8 @@ class LoopStats:
     step_ms: list[float] = field(default_factory=list)
     late_ticks: int = 0
     stale_telemetry_ticks: int = 0
+    stalls: int = 0
+    """Times the loop did not run for :data:`STALL_S` or longer, and re-synchronised."""
     state_age_ms: list[float] = field(default_factory=list)
     """Age of each peer state when the loop used it: transport plus waiting for the tick."""
     planning_ticks: list[bool] = field(default_factory=list)
@@ -118,6 +128,7 @@ class LoopStats:
             "setpoints": len(self.setpoint_times_s),
             "late_ticks": self.late_ticks,
             "stale_telemetry_ticks": self.stale_telemetry_ticks,
+            "stalls": self.stalls,
             "own_detections_dropped": sum(self.own_detections_dropped.values()),
             "cpu_percent": 100.0 * (time.process_time() - self.cpu_start_s) / max(wall, 1e-9),
         }
@@ -349,9 +360,17 @@ class AgentRuntime:
         holding = False
         try:
             k = 0
-            next_tick = opts.monotonic()
+            next_tick = last_tick = opts.monotonic()
             lost_planner = False
+            stalled_s = 0.0  # how long the loop stood still, until it re-synchronises
             while not self._stop.is_set():
+                now = opts.monotonic()
+                if now - last_tick >= STALL_S and not holding:
+                    stalled_s = now - last_tick
+                    self.stats.stalls += 1
+                    log.warning("control loop stood still for %.1f s: re-synchronising",
+                                stalled_s)  # fmt: skip
+                last_tick = now
                 t_s = opts.clock() - self.epoch_s
                 inbox = self.bus.drain()
                 for cmd in inbox.commands:
@@ -368,6 +387,9 @@ class AgentRuntime:
                 for pid in inbox.left:
                     self.flight_log.event("peer_lost", f"vehicle {pid} left", peer=pid)
                     log.warning("peer %d lost", pid)
+                for pid in inbox.joined:
+                    self.flight_log.event("peer_joined", f"vehicle {pid} is back", peer=pid)
+                    log.info("peer %d joined", pid)
                 telemetry = self.autopilot.telemetry()
                 if telemetry is None:
                     raise AutopilotError("telemetry stopped")
@@ -388,7 +410,10 @@ class AgentRuntime:
                 self.state, out = step(self.state, inputs)
                 self.stats.step_ms.append(1000.0 * (time.perf_counter() - t0))
                 self._last_out = out
-                if not holding:
+                if stalled_s and opts.monotonic() - telemetry.received_s <= FRESH_TELEMETRY_S:
+                    await self._resynchronise(stalled_s)
+                    stalled_s = 0.0
+                if not holding and not stalled_s:
                     sp = out.setpoint
                     await self._send(sp.pos_ned_m, sp.vel_ned_m_s, sp.yaw_rad)
                     self.stats.planning_ticks.append(
@@ -427,6 +452,22 @@ class AgentRuntime:
         self.flight_log.event("command", cmd.command, seq=cmd.seq)
         log.info("ground station: %s", cmd.command)
         return cmd.command
+
+    async def _resynchronise(self, stalled_s: float) -> None:
+        """After the loop stood still for ``stalled_s``: no setpoint from before it is sent.
+        The shaper starts again from where the vehicle is now, and offboard is entered again
+        (the autopilot took its offboard-loss action if the stall outlasted
+        ``COM_OF_LOSS_T``; entering offboard again when it did not is harmless). The vehicle
+        then flies to where its slot is now."""
+        self._shaper.pos_ne_m = None
+        await self.autopilot.start_offboard(5.0)
+        self.flight_log.event(
+            "resynchronised",
+            f"control loop stood still for {stalled_s:.1f} s: offboard entered again "
+            "from where the vehicle is",
+            stalled_s=round(stalled_s, 3),
+        )
+        log.info("re-synchronised after standing still for %.1f s", stalled_s)
 
     async def _send(self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float) -> None:
         """Send the step's setpoint, shaped to the swarm's acceleration limit (PX4 does not

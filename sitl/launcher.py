@@ -56,6 +56,9 @@ class StackOptions:
     airborne_timeout_s: float = 120.0
     kill_agent_at_s: tuple[int, float] | None = None
     """Fault injection: SIGKILL agent ``id`` at mission time ``t`` (tests and demos)."""
+    freeze_agent_at_s: tuple[int, float, float] | None = None
+    """Fault injection: SIGSTOP agent ``id`` at mission time ``t`` and SIGCONT it ``s``
+    seconds later (a hang, not a death)."""
     extra_agent_args: tuple[str, ...] = ()
 
     @classmethod
@@ -103,6 +106,8 @@ class StackResult:
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     metrics: dict | None = None
     failure: str = ""
+    faults: list[tuple[str, float]] = field(default_factory=list)
+    """Faults injected, with the wall clock (Unix seconds) of each."""
 
     @property
     def ok(self) -> bool:
@@ -203,7 +208,7 @@ class Stack:
         earlier = agent_logs(self.out / "agents")
         try:
             self.start()
-            result.failure = self._fly(gcs, world, progress)
+            result.failure = self._fly(gcs, world, progress, result.faults)
         except KeyboardInterrupt:
             progress.say("interrupted: landing every vehicle")
             result.failure = "interrupted"
@@ -228,7 +233,13 @@ class Stack:
         except Exception as exc:  # plots are a convenience; the result is already written
             progress.say(f"figures not written: {exc}")
 
-    def _fly(self, gcs: GroundStation, world: WorldWatcher, progress: Progress) -> str:
+    def _fly(
+        self,
+        gcs: GroundStation,
+        world: WorldWatcher,
+        progress: Progress,
+        faults: list[tuple[str, float]],
+    ) -> str:
         opts = self.options
         deadline = time.monotonic() + opts.airborne_timeout_s
         while True:
@@ -252,6 +263,7 @@ class Stack:
         progress.say(f"every vehicle airborne: start at {time.strftime('%H:%M:%S')}")
         limit = self.scenario.mission.time_limit_s + 120.0
         killed = False
+        frozen: Proc | None = None
         world_proc = self.procs["world"]
         while world_proc.alive() or any(a.alive() for a in self.agents()):
             t_s = time.time() - epoch
@@ -260,7 +272,19 @@ class Stack:
                 victim.expected_exit = True
                 victim.popen.kill()
                 killed = True
+                faults.append((f"{victim.name} killed", time.time()))
                 progress.say(f"t={t_s:.1f} s: killed {victim.name} (SIGKILL)")
+            if opts.freeze_agent_at_s and not faults_done(faults, "resumed"):
+                vid, at_s, for_s = opts.freeze_agent_at_s
+                if frozen is None and t_s >= at_s:
+                    frozen = self.procs[f"agent{vid}"]
+                    frozen.popen.send_signal(signal.SIGSTOP)
+                    faults.append((f"{frozen.name} stopped", time.time()))
+                    progress.say(f"t={t_s:.1f} s: stopped {frozen.name} (SIGSTOP)")
+                elif frozen is not None and t_s >= at_s + for_s:
+                    frozen.popen.send_signal(signal.SIGCONT)
+                    faults.append((f"{frozen.name} resumed", time.time()))
+                    progress.say(f"t={t_s:.1f} s: resumed {frozen.name} (SIGCONT)")
             progress.update(world.latest(), gcs.statuses())
             if crashed := self.crashed():
                 self._land_all(gcs, world, progress)
@@ -292,7 +316,14 @@ class Stack:
             *(self.procs[n] for n in ("world", "mock") if n in self.procs),
         ]
         for proc in order:
+            if proc.alive():  # one stopped by a fault injection would not see the signal
+                with contextlib.suppress(ProcessLookupError):
+                    proc.popen.send_signal(signal.SIGCONT)
             proc.stop(signal.SIGTERM if proc.name.startswith("agent") else signal.SIGINT)
+
+
+def faults_done(faults: list[tuple[str, float]], what: str) -> bool:
+    return any(name.endswith(what) for name, _ in faults)
 
 
 def run_stack(options: StackOptions) -> StackResult:

@@ -158,3 +158,46 @@ def test_a_planner_process_that_dies_is_restarted_then_given_up():
     assert not planner.busy and planner.ready() is None
     planner.request(object())  # type: ignore[arg-type]
     assert len(started) == 1 + MAX_RESTARTS  # given up: no more processes
+
+
+class FreezingAutopilot(FakeAutopilot):
+    """Its agent's process is stopped for ``freeze_s`` at the first setpoint from ``at_s``
+    on (the clock jumps, nothing runs); the vehicle meanwhile takes PX4's offboard-loss
+    action (Hold) and stays where it was."""
+
+    def __init__(self, at_s: float, freeze_s: float) -> None:
+        super().__init__()
+        self.at_s, self.freeze_s = at_s, freeze_s
+        self.frozen_at: np.ndarray | None = None
+
+    async def send_setpoint(self, pos_ned_m, vel_ned_m_s, yaw_rad, acc_ned_m_s2=None) -> None:
+        await super().send_setpoint(pos_ned_m, vel_ned_m_s, yaw_rad, acc_ned_m_s2)
+        if self.frozen_at is None and self.mode == "offboard" and now_s() >= self.at_s:
+            self.frozen_at = self.pos_ned_m.copy()
+            self.mode, self.vel_ned_m_s = "hold", np.zeros(3)
+            asyncio.get_running_loop().virtual_s += self.freeze_s  # type: ignore[attr-defined]
+
+
+def test_a_stopped_agent_resynchronises_from_where_the_vehicle_holds_without_stale_setpoints():
+    async def main():
+        flight = Flight.make(autopilot=FreezingAutopilot(at_s=15.0, freeze_s=5.0))
+        task = await flight.fly_mission(lead_s=1.0)
+        await asyncio.sleep(20.0)
+        flight.bus.command("land")
+        return flight, await task
+
+    flight, code = run_virtual(main)
+    autopilot = flight.autopilot
+    assert code == 0 and autopilot.frozen_at is not None
+    assert flight.runtime.stats.stalls == 1
+    assert flight.log.kinds().count("resynchronised") == 1
+    gaps = setpoint_gaps_s(autopilot, after_s=0.0)
+    assert len(gaps) == 1 and gaps[0][1] == pytest.approx(5.0, abs=0.1)
+    # Offboard is entered again, then the first setpoint starts where the vehicle holds: the
+    # reference has moved on 10 m meanwhile, the shaper's last setpoint is 5 s old.
+    t_resume = gaps[0][0] + gaps[0][1]
+    restarts = [t for t, name in autopilot.calls if name == "start_offboard" and t >= t_resume]
+    assert len(restarts) == 1
+    first = next(p for t, p, _ in autopilot.setpoints if t >= t_resume)
+    assert np.linalg.norm(first[:2] - autopilot.frozen_at[:2]) < 0.5
+    assert autopilot.mode == "landed"

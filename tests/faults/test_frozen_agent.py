@@ -1,0 +1,74 @@
+"""An agent that hangs (SIGSTOP for 5 s, then SIGCONT) on the full stack: its vehicle takes
+PX4's offboard-loss action, its peers mark it gone and fly on, and when it runs again it
+re-synchronises instead of sending stale setpoints, and rejoins."""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from flightsw.flightlog import read_flight_log
+from flightsw.log_files import newest_log_per_vehicle
+from flightsw.scenario_file import load_scenario
+from sitl.launcher import StackOptions, run_stack
+from tests.conftest import SCENARIOS
+
+pytestmark = pytest.mark.slow
+
+COM_OF_LOSS_T_S = 1.0
+"""PX4's default offboard-loss timeout, the mock's too (``sitl/mock_autopilot/params.py``)."""
+FROZEN, AT_S, FOR_S = 2, 15.0, 5.0
+
+
+def _log_times(mock_log: Path, vehicle: int, text: str) -> list[float]:
+    """Wall-clock times (Unix s) of the mock log's lines from ``vehicle`` containing ``text``."""
+    times = []
+    for line in mock_log.read_text().splitlines():
+        m = re.match(r"(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d),(\d{3}) \w+ (\S+): (.*)", line)
+        if m and m.group(3).endswith(f"vehicle.{vehicle}") and text in m.group(4):
+            t = time.mktime(time.strptime(m.group(1), "%Y-%m-%d %H:%M:%S"))
+            times.append(t + int(m.group(2)) / 1000.0)
+    return times
+
+
+def _peer_event_times(events, kind: str) -> list[float]:
+    return [e.log_time_ns / 1e9 for e in events if e.kind == kind and e.fields["peer"] == FROZEN]
+
+
+def test_a_frozen_agent_is_held_by_px4_marked_gone_and_resynchronises(tmp_path):
+    scenario = load_scenario(SCENARIOS / "demo_v3.toml").without_obstacles()
+    options = StackOptions.on_free_ports(
+        scenario, tmp_path / "run", freeze_agent_at_s=(FROZEN, AT_S, FOR_S)
+    )
+    result = run_stack(options)
+    m = result.metrics
+    assert m is not None, result.failure
+    assert result.ok, result.failure
+    assert m["collisions"] == 0
+    assert m["min_separation_m"] >= scenario.swarm.min_separation_m
+    faults = dict(result.faults)
+    stopped, resumed = faults[f"agent{FROZEN} stopped"], faults[f"agent{FROZEN} resumed"]
+
+    # PX4's failsafe: the vehicle holds within COM_OF_LOSS_T (+ 0.5 s) of its last setpoint.
+    holds = _log_times(options.out_dir / "logs" / "mock.log", FROZEN, "no offboard signal")
+    assert holds, "the frozen agent's vehicle never left offboard"
+    assert 0.0 <= holds[0] - stopped <= COM_OF_LOSS_T_S + 0.5
+
+    logs = newest_log_per_vehicle(options.out_dir / "agents")
+    assert len(logs) == 3  # every flight log is there and readable
+    flights = {vid: read_flight_log(path) for vid, path in enumerate(logs, start=1)}
+    # When it runs again it re-synchronises, once, from about the time it stood still.
+    resync = [e for e in flights[FROZEN].events if e.kind == "resynchronised"]
+    assert len(resync) == 1
+    assert FOR_S - 0.5 <= resync[0].fields["stalled_s"] <= FOR_S + 1.5
+    assert resync[0].log_time_ns / 1e9 >= resumed - 0.5
+    # Its peers mark it gone within the lease (1 s) and a second of slack, and it rejoins.
+    for vid in (1, 3):
+        events = flights[vid].events
+        lost = _peer_event_times(events, "peer_lost")
+        back = _peer_event_times(events, "peer_joined")
+        assert lost and 0.0 <= lost[0] - stopped <= 2.5, (vid, lost, stopped)
+        assert back and back[-1] >= resumed and back[-1] - resumed <= 5.0, (vid, back, resumed)
