@@ -14,6 +14,7 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -24,6 +25,32 @@ from flightsw.errors import RuntimeFailure
 from flightsw.frames import VehicleFrame
 
 log = logging.getLogger(__name__)
+
+SETUP_ATTEMPTS = 3
+"""Tries of each set-up request (a parameter, the take-off altitude, arm, take-off) before
+the agent gives up: MAVSDK resends a command a few times itself, but over a lossy radio a
+parameter set can still time out. A refusal (``COMMAND_DENIED``) is not tried again."""
+
+
+OFFBOARD_PRIMING_SETPOINTS = 5
+"""Setpoints streamed (20 Hz) before asking for offboard."""
+
+
+async def _attempts(what: str, call: Callable[..., Awaitable[Any]], *args: Any) -> Any:
+    """``await call(*args)`` (at most 5 s each), tried up to :data:`SETUP_ATTEMPTS` times
+    while it times out or fails on the link; the last failure is raised as it came."""
+    from mavsdk.exceptions import MavsdkError
+
+    for attempt in range(1, SETUP_ATTEMPTS + 1):
+        try:
+            return await asyncio.wait_for(call(*args), 5.0)
+        except (MavsdkError, TimeoutError) as exc:
+            result = getattr(getattr(exc, "result", None), "name", "")
+            if attempt == SETUP_ATTEMPTS or "DENIED" in str(result):
+                raise
+            log.warning("%s failed (%s), attempt %d of %d: trying again",
+                        what, result or type(exc).__name__, attempt, SETUP_ATTEMPTS)  # fmt: skip
+    raise AssertionError("unreachable")
 
 
 OFFBOARD_LOSS_PARAM = "COM_OBL_RC_ACT"
@@ -283,7 +310,7 @@ class MavsdkAutopilot:
 
         for name, value in (("MPC_XY_VEL_MAX", max_speed_m_s), ("MPC_ACC_HOR", max_accel_m_s2)):
             try:
-                await asyncio.wait_for(self._param.set_param_float(name, float(value)), 5.0)
+                await _attempts(name, self._param.set_param_float, name, float(value))
             except (ParamError, TimeoutError) as exc:
                 raise AutopilotError(
                     f"autopilot refused {name} = {value:g} ({exc}): the swarm's speed "
@@ -307,8 +334,9 @@ class MavsdkAutopilot:
             return
         want = OFFBOARD_LOSS_VALUES[action]
         try:
-            await asyncio.wait_for(self._param.set_param_int(OFFBOARD_LOSS_PARAM, want), 5.0)
-            got = await asyncio.wait_for(self._param.get_param_int(OFFBOARD_LOSS_PARAM), 5.0)
+            name = OFFBOARD_LOSS_PARAM
+            await _attempts(name, self._param.set_param_int, name, want)
+            got = await _attempts(name, self._param.get_param_int, name)
         except (ParamError, TimeoutError) as exc:
             raise AutopilotError(
                 f"autopilot refused {OFFBOARD_LOSS_PARAM} = {want} ({action}): {exc}; a "
@@ -328,11 +356,12 @@ class MavsdkAutopilot:
         assert self.frame is not None
         above_home_m = altitude_m + float(self.frame.home_in_swarm_ned_m[2])
         try:
-            await self._action.set_takeoff_altitude(above_home_m)
-            await self._action.arm()
-            await self._action.takeoff()
-        except ActionError as exc:
-            raise AutopilotError(f"autopilot refused to take off: {exc}") from None
+            await _attempts("take-off altitude", self._action.set_takeoff_altitude, above_home_m)
+            await _attempts("arm", self._action.arm)
+            await _attempts("take-off", self._action.takeoff)
+        except (ActionError, TimeoutError) as exc:
+            why = exc or f"no answer within 5 s, {SETUP_ATTEMPTS} times"
+            raise AutopilotError(f"autopilot refused to take off: {why}") from None
         await self._await_telemetry(
             f"take-off to {altitude_m:g} m",
             timeout_s,
@@ -340,17 +369,27 @@ class MavsdkAutopilot:
         )
 
     async def start_offboard(self, timeout_s: float) -> None:
-        """Stream a setpoint where the vehicle is, then switch to offboard (PX4's entry rule)."""
+        """Stream setpoints where the vehicle is, then switch to offboard: PX4 accepts the
+        switch only while it has an offboard signal (a setpoint within ``COM_OF_LOSS_T``),
+        so over a lossy link one setpoint may not do; a denial is met with another stream,
+        up to :data:`SETUP_ATTEMPTS` times."""
         from mavsdk.asyncio.plugins.offboard import OffboardError
 
         t = self._latest
         assert t is not None
-        await self.send_setpoint(t.pos_ned_m, np.zeros(3), 0.0)
-        try:
-            async with asyncio.timeout(timeout_s):
-                await self._offboard.start()
-        except (OffboardError, TimeoutError) as exc:
-            raise AutopilotError(f"autopilot refused offboard: {exc}") from None
+        for attempt in range(1, SETUP_ATTEMPTS + 1):
+            for _ in range(OFFBOARD_PRIMING_SETPOINTS):
+                await self.send_setpoint(t.pos_ned_m, np.zeros(3), 0.0)
+                await asyncio.sleep(0.05)
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await self._offboard.start()
+                return
+            except (OffboardError, TimeoutError) as exc:
+                if attempt == SETUP_ATTEMPTS:
+                    raise AutopilotError(f"autopilot refused offboard: {exc}") from None
+                log.warning("offboard refused (%s), attempt %d of %d: streaming again",
+                            exc, attempt, SETUP_ATTEMPTS)  # fmt: skip
 
     async def send_setpoint(
         self,

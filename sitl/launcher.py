@@ -17,7 +17,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -25,9 +25,10 @@ from flightsw.core.config import Scenario
 from flightsw.errors import UsageError
 from flightsw.log_files import agent_logs
 from flightsw.peer_bus import GroundStation
-from flightsw.px4_ports import agent_url
+from flightsw.px4_ports import SHARED_FROM, agent_url, api_port
 from flightsw.scenario_file import write_scenario_json
 from flightsw.zenoh_config import open_session
+from sitl.faults import LinkFaults, UdpRelay
 from sitl.figures import Run, render_all
 from sitl.free_ports import free_tcp_block, free_udp_block
 from sitl.log_metrics import merge_into_result
@@ -56,6 +57,9 @@ class StackOptions:
     airborne_timeout_s: float = 120.0
     kill_agent_at_s: tuple[int, float] | None = None
     """Fault injection: SIGKILL agent ``id`` at mission time ``t`` (tests and demos)."""
+    mavlink_faults: LinkFaults | None = None
+    """Fault injection: every vehicle's API link through a :class:`sitl.faults.UdpRelay`
+    with these faults (mock backend, up to 10 vehicles)."""
     freeze_agent_at_s: tuple[int, float, float] | None = None
     """Fault injection: SIGSTOP agent ``id`` at mission time ``t`` and SIGCONT it ``s``
     seconds later (a hang, not a death)."""
@@ -108,6 +112,8 @@ class StackResult:
     failure: str = ""
     faults: list[tuple[str, float]] = field(default_factory=list)
     """Faults injected, with the wall clock (Unix seconds) of each."""
+    link_counters: dict[int, dict[str, dict[str, int]]] = field(default_factory=dict)
+    """Per vehicle, what the MAVLink fault relay did in each direction."""
 
     @property
     def ok(self) -> bool:
@@ -128,6 +134,7 @@ class Stack:
         self.out = options.out_dir
         self.procs: dict[str, Proc] = {}
         self.result_path = self.out / "result.json"
+        self.relays: dict[int, UdpRelay] = {}
         self.scenario_path = self.out / "scenario.json"
 
     # ------------------------------------------------------------ processes
@@ -159,11 +166,14 @@ class Stack:
         self.out.mkdir(parents=True, exist_ok=True)
         write_scenario_json(self.scenario, self.scenario_path)
         scenario = str(self.scenario_path)
+        autopilot_sends_to = opts.mavlink_base_port
+        if opts.mavlink_faults is not None:
+            autopilot_sends_to = self._start_relays(opts.mavlink_faults)
         if opts.backend == "mock":
             self._spawn(
                 "mock",
                 ["mock-autopilot", "--scenario", scenario,
-                 "--base-port", str(opts.mavlink_base_port),
+                 "--base-port", str(autopilot_sends_to),
                  "--local-base-port", str(opts.mavlink_local_base_port),
                  "--gcs-port", str(opts.gcs_port),
                  *self._zenoh_args()],
@@ -182,6 +192,23 @@ class Stack:
                  "--log-dir", str(self.out / "agents"), *self._zenoh_args(),
                  *opts.extra_agent_args],
             )  # fmt: skip
+
+    def _start_relays(self, faults: LinkFaults) -> int:
+        """One relay per vehicle between the autopilot and its agent; returns the base port
+        the autopilot sends to instead of the agents' own."""
+        opts = self.options
+        if opts.backend != "mock" or self.n > SHARED_FROM + 1:
+            raise UsageError(
+                f"MAVLink faults: the mock backend and up to {SHARED_FROM + 1} vehicles "
+                f"(got {opts.backend}, {self.n})"
+            )
+        base = free_udp_block(self.n)
+        for vid in range(1, self.n + 1):
+            seeded = replace(faults, seed=faults.seed * 1000 + vid)
+            relay = UdpRelay(base + vid - 1, api_port(vid - 1, opts.mavlink_base_port), seeded)
+            relay.start()
+            self.relays[vid] = relay
+        return base
 
     def agents(self) -> list[Proc]:
         return [self.procs[f"agent{vid}"] for vid in range(1, self.n + 1)]
@@ -219,6 +246,12 @@ class Stack:
             gcs.close()
             session.close()
         result.exit_codes = {name: p.popen.returncode for name, p in self.procs.items()}
+        for vid, relay in self.relays.items():
+            relay.close()
+            result.link_counters[vid] = {
+                "to_agent": asdict(relay.to_agent.counters),
+                "to_autopilot": asdict(relay.to_autopilot.counters),
+            }
         if self.result_path.exists():
             logs = sorted(agent_logs(self.out / "agents") - earlier)
             result.metrics = merge_into_result(self.result_path, logs)

@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="UDP port vehicle 1's autopilot listens on (PX4: 14580 + instance)",
     )  # fmt: skip
     stack.add_argument("--gcs-port", type=int, default=14550, help="the mock's GCS UDP port")
+    stack.add_argument(
+        "--mavlink-faults", metavar="SPEC",
+        help="every vehicle's MAVLink link through a lossy relay, e.g. "
+        "drop=0.2,duplicate=0.05,reorder=0.05,delay_s=0.01,jitter_s=0.02,seed=1",
+    )  # fmt: skip
     from flightsw.zenoh_config import add_zenoh_arguments
 
     add_zenoh_arguments(stack)
@@ -88,8 +93,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_stack(args: argparse.Namespace, scenario) -> int:
+    from sitl.faults import LinkFaults
     from sitl.launcher import StackOptions, run_stack
 
+    faults = LinkFaults.parse(args.mavlink_faults) if args.mavlink_faults else None
     out = args.out or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%dT%H%M%S')}"
     result = run_stack(
         StackOptions(
@@ -101,6 +108,7 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
             gcs_port=args.gcs_port,
             zenoh_port=args.zenoh_port,
             zenoh_config=args.zenoh_config,
+            mavlink_faults=faults,
         )
     )
     if result.metrics is not None:
@@ -115,5 +123,7 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
     crashed = {n: c for n, c in result.exit_codes.items() if c not in (0, None)}
     if crashed:
         print(f"flightsw sim: processes failed: {crashed} (logs in {out}/logs/)", file=sys.stderr)
+    for vid, counters in result.link_counters.items():
+        print(f"MAVLink relay of vehicle {vid}: {counters}")
     print(f"run directory: {out}/")
     return 0 if result.ok else 1

@@ -1,6 +1,9 @@
-"""An agent that hangs (SIGSTOP for 5 s, then SIGCONT) on the full stack: its vehicle takes
-PX4's offboard-loss action, its peers mark it gone and fly on, and when it runs again it
-re-synchronises instead of sending stale setpoints, and rejoins."""
+"""Faults on the full stack, in one flight to keep the suite short: every vehicle's MAVLink
+link through a relay that drops 20 % of the datagrams each way and duplicates, reorders and
+delays others; and one agent that hangs (SIGSTOP for 5 s, then SIGCONT). The hung agent's
+vehicle takes PX4's offboard-loss action, its peers mark it gone and fly on, and when it runs
+again it re-synchronises instead of sending stale setpoints, and rejoins; the swarm keeps its
+separation and every flight log is whole."""
 
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ import pytest
 from flightsw.flightlog import read_flight_log
 from flightsw.log_files import newest_log_per_vehicle
 from flightsw.scenario_file import load_scenario
+from sitl.faults import LinkFaults
 from sitl.launcher import StackOptions, run_stack
 from tests.conftest import SCENARIOS
 
@@ -21,6 +25,7 @@ pytestmark = pytest.mark.slow
 COM_OF_LOSS_T_S = 1.0
 """PX4's default offboard-loss timeout, the mock's too (``sitl/mock_autopilot/params.py``)."""
 FROZEN, AT_S, FOR_S = 2, 15.0, 5.0
+LOSSY = LinkFaults(drop=0.2, duplicate=0.05, reorder=0.05, jitter_s=0.02, seed=1)
 
 
 def _log_times(mock_log: Path, vehicle: int, text: str) -> list[float]:
@@ -38,10 +43,10 @@ def _peer_event_times(events, kind: str) -> list[float]:
     return [e.log_time_ns / 1e9 for e in events if e.kind == kind and e.fields["peer"] == FROZEN]
 
 
-def test_a_frozen_agent_is_held_by_px4_marked_gone_and_resynchronises(tmp_path):
+def test_over_lossy_links_a_frozen_agent_is_held_marked_gone_and_resynchronises(tmp_path):
     scenario = load_scenario(SCENARIOS / "demo_v3.toml").without_obstacles()
     options = StackOptions.on_free_ports(
-        scenario, tmp_path / "run", freeze_agent_at_s=(FROZEN, AT_S, FOR_S)
+        scenario, tmp_path / "run", freeze_agent_at_s=(FROZEN, AT_S, FOR_S), mavlink_faults=LOSSY
     )
     result = run_stack(options)
     m = result.metrics
@@ -49,6 +54,11 @@ def test_a_frozen_agent_is_held_by_px4_marked_gone_and_resynchronises(tmp_path):
     assert result.ok, result.failure
     assert m["collisions"] == 0
     assert m["min_separation_m"] >= scenario.swarm.min_separation_m
+    for vid, counters in result.link_counters.items():  # the faults were there, both ways
+        for direction in ("to_agent", "to_autopilot"):
+            c = counters[direction]
+            assert c["dropped"] > 0.1 * c["passed"] and c["duplicated"] > 0, (vid, counters)
+        assert counters["to_agent"]["reordered"] > 0, (vid, counters)
     faults = dict(result.faults)
     stopped, resumed = faults[f"agent{FROZEN} stopped"], faults[f"agent{FROZEN} resumed"]
 
