@@ -26,7 +26,7 @@ from flightsw.frames import VehicleFrame
 
 log = logging.getLogger(__name__)
 
-SETUP_ATTEMPTS = 3
+SETUP_ATTEMPTS = 5
 """Tries of each set-up request (a parameter, the take-off altitude, arm, take-off) before
 the agent gives up: MAVSDK resends a command a few times itself, but over a lossy radio a
 parameter set can still time out. A refusal (``COMMAND_DENIED``) is not tried again."""
