@@ -384,6 +384,7 @@ class AgentRuntime:
                         holding = False
                         await self.autopilot.start_offboard(5.0)
                         self._shaper.pos_ne_m = None  # start again where the vehicle holds
+                        last_tick = opts.monotonic()  # entering offboard is no stall
                 for pid in inbox.left:
                     self.flight_log.event("peer_lost", f"vehicle {pid} left", peer=pid)
                     log.warning("peer %d lost", pid)
@@ -413,6 +414,7 @@ class AgentRuntime:
                 if stalled_s and opts.monotonic() - telemetry.received_s <= FRESH_TELEMETRY_S:
                     await self._resynchronise(stalled_s)
                     stalled_s = 0.0
+                    last_tick = opts.monotonic()  # entering offboard is no stall
                 if not holding and not stalled_s:
                     sp = out.setpoint
                     await self._send(sp.pos_ned_m, sp.vel_ned_m_s, sp.yaw_rad)

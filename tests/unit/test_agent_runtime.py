@@ -163,12 +163,17 @@ def test_a_planner_process_that_dies_is_restarted_then_given_up():
 class FreezingAutopilot(FakeAutopilot):
     """Its agent's process is stopped for ``freeze_s`` at the first setpoint from ``at_s``
     on (the clock jumps, nothing runs); the vehicle meanwhile takes PX4's offboard-loss
-    action (Hold) and stays where it was."""
+    action (Hold) and stays where it was. Entering offboard again takes 0.8 s."""
 
     def __init__(self, at_s: float, freeze_s: float) -> None:
         super().__init__()
         self.at_s, self.freeze_s = at_s, freeze_s
         self.frozen_at: np.ndarray | None = None
+
+    async def start_offboard(self, timeout_s: float) -> None:
+        if self.frozen_at is not None:
+            await asyncio.sleep(0.8)  # a lossy link: streamed setpoints, a second request
+        await super().start_offboard(timeout_s)
 
     async def send_setpoint(self, pos_ned_m, vel_ned_m_s, yaw_rad, acc_ned_m_s2=None) -> None:
         await super().send_setpoint(pos_ned_m, vel_ned_m_s, yaw_rad, acc_ned_m_s2)
@@ -192,7 +197,7 @@ def test_a_stopped_agent_resynchronises_from_where_the_vehicle_holds_without_sta
     assert flight.runtime.stats.stalls == 1
     assert flight.log.kinds().count("resynchronised") == 1
     gaps = setpoint_gaps_s(autopilot, after_s=0.0)
-    assert len(gaps) == 1 and gaps[0][1] == pytest.approx(5.0, abs=0.1)
+    assert len(gaps) == 1 and gaps[0][1] == pytest.approx(5.8, abs=0.1)  # + entering offboard
     # Offboard is entered again, then the first setpoint starts where the vehicle holds: the
     # reference has moved on 10 m meanwhile, the shaper's last setpoint is 5 s old.
     t_resume = gaps[0][0] + gaps[0][1]
