@@ -110,3 +110,39 @@ def test_a_reset_link_is_noticed_at_once_and_redialled(relayed):
     back_s = events[-1][1]
     assert relay.connections >= 2  # vehicle 2 dialled again
     assert lost_s <= LEASE_S + 1.5 and back_s <= 5.0
+
+
+def test_a_partition_of_2_and_1_for_10_s_is_seen_by_both_sides_and_heals(open_session):  # noqa: F811
+    """Vehicles 1 and 2 linked directly; vehicle 3 reaches each through its own relay. The
+    partition holds both of vehicle 3's links for 10 s."""
+    base = free_tcp_block(6)
+    to_1 = TcpRelay(base + 4, base + 1, StreamFaults())
+    to_2 = TcpRelay(base + 5, base + 2, StreamFaults())
+    for relay in (to_1, to_2):
+        relay.start()
+    s1 = open_session(1, base, [1])
+    s2 = open_session(2, base, [1, 2])  # listens on base + 2, dials vehicle 1 directly
+    s3 = open_session(None, base + 3, [1, 2])  # dials base + 4 and base + 5: the relays
+    buses = {vid: ZenohPeerBus(s, SWARM, vid, 3) for vid, s in ((1, s1), (2, s2), (3, s3))}
+    try:
+        everyone = {1: {2, 3}, 2: {1, 3}, 3: {1, 2}}
+        poll(lambda: all(buses[v].alive_peers() == everyone[v] for v in buses), 10.0, "all")
+        t0 = time.monotonic()
+        for relay in (to_1, to_2):
+            relay.stall(10.0)
+        apart = {1: {2}, 2: {1}, 3: set()}
+        poll(lambda: all(buses[v].alive_peers() == apart[v] for v in buses), LEASE_S + 1.5,
+             "the partition seen from both sides")  # fmt: skip
+        split_s = time.monotonic() - t0
+        while time.monotonic() - t0 < 9.5:  # the two keep each other all along
+            assert buses[1].alive_peers() == {2} and buses[2].alive_peers() == {1}
+            time.sleep(0.1)
+        poll(lambda: all(buses[v].alive_peers() == everyone[v] for v in buses), 10.0, "healed")
+        healed_s = time.monotonic() - t0 - 10.0
+        assert split_s <= LEASE_S + 1.5
+        assert 0.0 <= healed_s <= 5.0
+    finally:
+        for bus in buses.values():
+            bus.close()
+        for relay in (to_1, to_2):
+            relay.close()
