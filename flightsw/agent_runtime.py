@@ -382,9 +382,7 @@ class AgentRuntime:
                         await self.autopilot.hold()
                     elif action == "resume" and holding:
                         holding = False
-                        await self.autopilot.start_offboard(5.0)
-                        self._shaper.pos_ne_m = None  # start again where the vehicle holds
-                        last_tick = opts.monotonic()  # entering offboard is no stall
+                        last_tick = await self._reenter_offboard()
                 for pid in inbox.left:
                     self.flight_log.event("peer_lost", f"vehicle {pid} left", peer=pid)
                     log.warning("peer %d lost", pid)
@@ -412,9 +410,8 @@ class AgentRuntime:
                 self.stats.step_ms.append(1000.0 * (time.perf_counter() - t0))
                 self._last_out = out
                 if stalled_s and opts.monotonic() - telemetry.received_s <= FRESH_TELEMETRY_S:
-                    await self._resynchronise(stalled_s)
+                    last_tick = await self._resynchronise(stalled_s)
                     stalled_s = 0.0
-                    last_tick = opts.monotonic()  # entering offboard is no stall
                 if not holding and not stalled_s:
                     sp = out.setpoint
                     await self._send(sp.pos_ned_m, sp.vel_ned_m_s, sp.yaw_rad)
@@ -455,14 +452,19 @@ class AgentRuntime:
         log.info("ground station: %s", cmd.command)
         return cmd.command
 
-    async def _resynchronise(self, stalled_s: float) -> None:
-        """After the loop stood still for ``stalled_s``: no setpoint from before it is sent.
-        The shaper starts again from where the vehicle is now, and offboard is entered again
-        (the autopilot took its offboard-loss action if the stall outlasted
-        ``COM_OF_LOSS_T``; entering offboard again when it did not is harmless). The vehicle
-        then flies to where its slot is now."""
+    async def _reenter_offboard(self) -> float:
+        """Offboard again, the shaper starting from where the vehicle is (not from its last
+        setpoint); returns the loop's clock after it, for the time it took is no stall."""
         self._shaper.pos_ne_m = None
         await self.autopilot.start_offboard(5.0)
+        return self.options.monotonic()
+
+    async def _resynchronise(self, stalled_s: float) -> float:
+        """After the loop stood still for ``stalled_s``: no setpoint from before it is sent;
+        offboard is entered again (the autopilot took its offboard-loss action if the stall
+        outlasted ``COM_OF_LOSS_T``; entering it again when it did not is harmless), and the
+        vehicle flies to where its slot is now. Returns :meth:`_reenter_offboard`'s clock."""
+        now = await self._reenter_offboard()
         self.flight_log.event(
             "resynchronised",
             f"control loop stood still for {stalled_s:.1f} s: offboard entered again "
@@ -470,6 +472,7 @@ class AgentRuntime:
             stalled_s=round(stalled_s, 3),
         )
         log.info("re-synchronised after standing still for %.1f s", stalled_s)
+        return now
 
     async def _send(self, pos_ned_m: np.ndarray, vel_ned_m_s: np.ndarray, yaw_rad: float) -> None:
         """Send the step's setpoint, shaped to the swarm's acceleration limit (PX4 does not

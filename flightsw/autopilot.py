@@ -360,7 +360,7 @@ class MavsdkAutopilot:
             await _attempts("arm", self._action.arm)
             await _attempts("take-off", self._action.takeoff)
         except (ActionError, TimeoutError) as exc:
-            why = exc or f"no answer within 5 s, {SETUP_ATTEMPTS} times"
+            why = str(exc) or f"no answer within 5 s, {SETUP_ATTEMPTS} times"
             raise AutopilotError(f"autopilot refused to take off: {why}") from None
         await self._await_telemetry(
             f"take-off to {altitude_m:g} m",

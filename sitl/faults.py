@@ -47,6 +47,13 @@ def _parse_spec(text: str, known: list[str], what: str) -> dict[str, Any]:
     return values
 
 
+def _check_seconds(faults: object, names: tuple[str, ...], what: str) -> None:
+    for name in names:
+        value = getattr(faults, name)
+        if not (math.isfinite(value) and 0.0 <= value <= 10.0):
+            raise UsageError(f"{what} {name}={value}: allowed 0..10 s")
+
+
 @dataclass(frozen=True)
 class LinkFaults:
     """What happens to each datagram, in each direction."""
@@ -68,10 +75,7 @@ class LinkFaults:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise UsageError(f"MAVLink fault {name}={value}: allowed 0..1")
-        for name in ("delay_s", "jitter_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 <= value <= 10.0):
-                raise UsageError(f"MAVLink fault {name}={value}: allowed 0..10 s")
+        _check_seconds(self, ("delay_s", "jitter_s"), "MAVLink fault")
 
     @classmethod
     def parse(cls, text: str) -> LinkFaults:
@@ -193,10 +197,7 @@ class StreamFaults:
         return cls(**_parse_spec(text, [f.name for f in fields(cls)], "link fault"))
 
     def __post_init__(self) -> None:
-        for name in ("latency_s", "jitter_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 <= value <= 10.0):
-                raise UsageError(f"link fault {name}={value}: allowed 0..10 s")
+        _check_seconds(self, ("latency_s", "jitter_s"), "link fault")
 
 
 class TcpRelay(threading.Thread):

@@ -297,6 +297,7 @@ class Stack:
         limit = self.scenario.mission.time_limit_s + 120.0
         killed = False
         frozen: Proc | None = None
+        resumed = False
         world_proc = self.procs["world"]
         while world_proc.alive() or any(a.alive() for a in self.agents()):
             t_s = time.time() - epoch
@@ -307,7 +308,7 @@ class Stack:
                 killed = True
                 faults.append((f"{victim.name} killed", time.time()))
                 progress.say(f"t={t_s:.1f} s: killed {victim.name} (SIGKILL)")
-            if opts.freeze_agent_at_s and not faults_done(faults, "resumed"):
+            if opts.freeze_agent_at_s and not resumed:
                 vid, at_s, for_s = opts.freeze_agent_at_s
                 if frozen is None and t_s >= at_s:
                     frozen = self.procs[f"agent{vid}"]
@@ -316,6 +317,7 @@ class Stack:
                     progress.say(f"t={t_s:.1f} s: stopped {frozen.name} (SIGSTOP)")
                 elif frozen is not None and t_s >= at_s + for_s:
                     frozen.popen.send_signal(signal.SIGCONT)
+                    resumed = True
                     faults.append((f"{frozen.name} resumed", time.time()))
                     progress.say(f"t={t_s:.1f} s: resumed {frozen.name} (SIGCONT)")
             progress.update(world.latest(), gcs.statuses())
@@ -353,10 +355,6 @@ class Stack:
                 with contextlib.suppress(ProcessLookupError):
                     proc.popen.send_signal(signal.SIGCONT)
             proc.stop(signal.SIGTERM if proc.name.startswith("agent") else signal.SIGINT)
-
-
-def faults_done(faults: list[tuple[str, float]], what: str) -> bool:
-    return any(name.endswith(what) for name, _ in faults)
 
 
 def run_stack(options: StackOptions) -> StackResult:

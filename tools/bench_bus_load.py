@@ -78,8 +78,7 @@ def child(
     time.sleep(max(0.0, start_unix_s + phase_s - time.time()))
     bus.drain()
     ages, late = [], []
-    heard: dict[int, list[int]] = {}
-    """Per sender, the ticks of its states heard (a state's north position carries it)."""
+    heard: dict[int, list[int]] = {}  # per sender, the ticks of its states heard (in pos[1])
     counts = {"state": 0, "detection": 0, "plan": 0}
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     t0, first_unix_s = time.monotonic(), time.time()
