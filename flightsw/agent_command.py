@@ -12,6 +12,7 @@ import asyncio
 import json
 import logging
 import sys
+import time
 from pathlib import Path
 
 from flightsw.errors import UsageError
@@ -53,6 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--connect-timeout", type=float, default=20.0, help="seconds to wait for the autopilot"
     )
+    parser.add_argument(
+        "--clock-skew-s", type=float, default=0.0, metavar="S",
+        help="fault injection: this agent's wall clock runs S seconds ahead (negative: behind)",
+    )  # fmt: skip
 
 
 class JsonFormatter(logging.Formatter):
@@ -106,11 +111,19 @@ async def _run(args: argparse.Namespace, scenario, url: str, mcap_path: Path) ->
     from flightsw.peer_bus import ZenohPeerBus
     from flightsw.zenoh_config import open_session
 
+    skew_s = args.clock_skew_s
+    if skew_s:
+        log.warning("vehicle %d: clock skewed by %+.3f s (fault injection)", args.id, skew_s)
+
+    def clock() -> float:
+        return time.time() + skew_s
+
     options = AgentOptions(
         vehicle_id=args.id,
         scenario=scenario,
         connect_timeout_s=args.connect_timeout,
         on_stop=args.on_stop,
+        clock=clock,
     )
     session = open_session(
         participant=args.id,
@@ -118,7 +131,7 @@ async def _run(args: argparse.Namespace, scenario, url: str, mcap_path: Path) ->
         base_port=args.zenoh_port,
         config_file=args.zenoh_config,
     )
-    bus = ZenohPeerBus(session, scenario.name, args.id, scenario.swarm.size)
+    bus = ZenohPeerBus(session, scenario.name, args.id, scenario.swarm.size, clock=clock)
     autopilot = MavsdkAutopilot(url, args.system_id or args.id)
     toml_text = args.config.read_text()
     log.info("vehicle %d: autopilot %s, flight log %s", args.id, url, mcap_path)

@@ -53,7 +53,13 @@ from flightsw.core.validate import check_own_detection
 from flightsw.peer_bus import PeerBus
 from flightsw.planner_process import Planner, PlannerProcess
 from flightsw.setpoint_shaping import SetpointShaper
-from flightsw.wire import AgentStatusMsg, CommandMsg, Stage, start_epoch_problem
+from flightsw.wire import (
+    AgentStatusMsg,
+    CommandMsg,
+    Stage,
+    clock_skew_problem,
+    start_epoch_problem,
+)
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +98,19 @@ STALL_S = 0.5
 setpoints lapse for half of PX4's default offboard-loss timeout (``COM_OF_LOSS_T``, 1 s,
 ``src/modules/commander/commander_params.c``): by the time it runs again the autopilot may
 have taken its offboard-loss action, and the shaper's last setpoint is stale."""
+AUTOPILOT_FAILSAFE_S = 2.0
+"""A flight mode other than offboard, reported for this long and since at least this long
+after the agent last entered offboard, is the autopilot's own doing: a failsafe (position
+lost: ``src/modules/commander/failsafe/framework.cpp`` falls from the offboard-loss action to
+Land and, without a position, to Descend, which MAVLink reports as Land) or a pilot. PX4
+reports its mode in its 1 Hz HEARTBEAT, so a report from before a mode change can arrive
+after it."""
+FAILSAFE_STAGES: dict[str, Stage] = {"LAND": "landing", "RETURN_TO_LAUNCH": "returning"}
+"""The stage an agent reports while its autopilot flies a failsafe (otherwise ``hold``)."""
+STALE_TELEMETRY_S = 0.5
+"""Own telemetry older than this is stale: the vehicle's state is not published (its peers
+time it out rather than take an old position for a new one; PX4 stops sending its position
+when its estimate is invalid)."""
 FRESH_TELEMETRY_S = 0.2
 """After a stall the vehicle is re-synchronised only from telemetry at most this old."""
 
@@ -186,6 +205,10 @@ class AgentRuntime:
         self._stop = asyncio.Event()
         self._last_out: StepOutputs | None = None
         self._exit_action: str | None = None
+        self._offboard_since_s = -math.inf
+        """When the agent last entered offboard (the loop's clock)."""
+        self._failsafe_mode = ""
+        """The flight mode the autopilot left offboard for on its own, once it did."""
         self._detail = ""
         self._planner = planner if planner is not None else PlannerProcess(self.mission.planner)
 
@@ -236,6 +259,8 @@ class AgentRuntime:
             if action == "hold":
                 await asyncio.wait_for(self.autopilot.hold(), 5.0)
                 self.stage = "hold"
+            elif action == "failsafe":
+                await self._follow_failsafe()
             elif action in ("land", "return"):
                 await self._land(action)
         except Exception as exc:  # the log must close whatever the autopilot does
@@ -269,6 +294,7 @@ class AgentRuntime:
         self._publish_status()
         await self.autopilot.take_off(mission.altitude_m, opts.takeoff_timeout_s)
         await self.autopilot.start_offboard(5.0)
+        self._offboard_since_s = opts.monotonic()
         self.flight_log.event("offboard", "offboard started")
         await self._planner.warm_up()
         self.stage = "airborne"
@@ -279,7 +305,11 @@ class AgentRuntime:
             self._exit_action = abort.action
             return
         self.stage = "mission"
-        self.flight_log.event("start", "mission started", epoch_unix_s=self.epoch_s)
+        offsets = self.bus.peer_clock_offsets()
+        self.flight_log.event(
+            "start", "mission started", epoch_unix_s=self.epoch_s,
+            clock_ahead_of_peers_s={str(v): round(o, 3) for v, o in sorted(offsets.items())},
+        )  # fmt: skip
         log.info("mission started")
         # Everything allocated so far (modules, MAVSDK, Zenoh, the scenario) lives for the
         # whole flight: keep it out of the collector's passes, which otherwise walk it
@@ -336,12 +366,16 @@ class AgentRuntime:
             for cmd in inbox.commands:
                 action = self._command(cmd)
                 if action == "start":
-                    problem = start_epoch_problem(cmd.epoch_unix_s, self.options.clock())
+                    problem = start_epoch_problem(
+                        cmd.epoch_unix_s, self.options.clock()
+                    ) or clock_skew_problem(self.bus.peer_clock_offsets())
                     if problem is None:
                         self.epoch_s = cmd.epoch_unix_s
+                        self._detail = ""
                     else:
                         self.flight_log.event("start_refused", problem, seq=cmd.seq)
                         log.warning("start refused: %s", problem)
+                        self._detail = f"start refused: {problem}"
                 elif action in ("land", "return"):
                     raise _Abort(action)
             await self.autopilot.send_setpoint(hold, np.zeros(3), self.mission.heading_rad)
@@ -389,10 +423,13 @@ class AgentRuntime:
                 for pid in inbox.joined:
                     self.flight_log.event("peer_joined", f"vehicle {pid} is back", peer=pid)
                     log.info("peer %d joined", pid)
+                if not holding and not stalled_s and self._autopilot_took_over():
+                    return "failsafe"
                 telemetry = self.autopilot.telemetry()
                 if telemetry is None:
                     raise AutopilotError("telemetry stopped")
-                if opts.monotonic() - telemetry.received_s > 0.5:
+                own_fresh = opts.monotonic() - telemetry.received_s <= STALE_TELEMETRY_S
+                if not own_fresh:
                     self.stats.stale_telemetry_ticks += 1
                 own_detections = self._own_detections(inbox.own_detections, telemetry, t_s)
                 inputs = StepInputs(
@@ -420,7 +457,7 @@ class AgentRuntime:
                         or inputs.own_plan is not None  # it finished since the last setpoint
                         or out.diagnostics.phase is Phase.AVOID
                     )
-                if k % publish_every == 0:
+                if k % publish_every == 0 and own_fresh:
                     self.bus.publish(out.state_msg)
                 for det in own_detections:
                     self.bus.publish(det)
@@ -457,7 +494,35 @@ class AgentRuntime:
         setpoint); returns the loop's clock after it, for the time it took is no stall."""
         self._shaper.pos_ne_m = None
         await self.autopilot.start_offboard(5.0)
-        return self.options.monotonic()
+        self._offboard_since_s = self.options.monotonic()
+        return self._offboard_since_s
+
+    def _autopilot_took_over(self) -> bool:
+        """Whether the autopilot left offboard on its own (:data:`AUTOPILOT_FAILSAFE_S`);
+        logs it once when it did."""
+        mode = self.autopilot.flight_mode()
+        if mode is None or mode[0] == "OFFBOARD":
+            return False
+        name, since_s = mode
+        if self.options.monotonic() - max(since_s, self._offboard_since_s) < AUTOPILOT_FAILSAFE_S:
+            return False
+        self._failsafe_mode = name
+        text = f"the autopilot left offboard for {name}: the vehicle is out of the mission"
+        self.flight_log.event("autopilot_failsafe", text, mode=name)
+        log.error("%s", text)
+        return True
+
+    async def _follow_failsafe(self) -> None:
+        """Leave the vehicle to the autopilot's failsafe (no command), report it, and wait
+        for a landing to finish."""
+        name = self._failsafe_mode
+        self.stage = FAILSAFE_STAGES.get(name, "hold")
+        self._detail = f"autopilot failsafe: {name}"
+        self._publish_status()
+        if self.stage in ("landing", "returning"):
+            landed = await self.autopilot.wait_landed(self.options.takeoff_timeout_s * 2)
+            self.stage = "landed" if landed else self.stage
+            self.flight_log.event("landed" if landed else "landing_timeout", name)
 
     async def _resynchronise(self, stalled_s: float) -> float:
         """After the loop stood still for ``stalled_s``: no setpoint from before it is sent;

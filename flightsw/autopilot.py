@@ -98,6 +98,12 @@ class Autopilot(Protocol):
 
     def telemetry(self) -> Telemetry | None: ...
 
+    def flight_mode(self) -> tuple[str, float] | None:
+        """The autopilot's flight mode as MAVSDK names it (``OFFBOARD``, ``HOLD``, ``LAND``,
+        ``RETURN_TO_LAUNCH``, ...) and the monotonic time it was first reported; None until
+        one is."""
+        ...
+
     async def follow_traffic(self) -> None: ...
 
     def traffic(self) -> list[AdsbReport]: ...
@@ -150,6 +156,7 @@ class MavsdkAutopilot:
         self._latest: Telemetry | None = None
         self._in_air = False
         self._armed = False
+        self._mode: tuple[str, float] | None = None
         self._traffic: list[AdsbReport] = []
 
     async def connect(self, timeout_s: float) -> None:
@@ -234,6 +241,7 @@ class MavsdkAutopilot:
         self._tasks = [
             asyncio.create_task(self._follow_position(), name="telemetry"),
             asyncio.create_task(self._follow_flags(), name="flags"),
+            asyncio.create_task(self._follow_mode(), name="mode"),
         ]
         with contextlib.suppress(Exception):
             await self._telemetry.set_rate_position_velocity_ned(50.0)
@@ -258,8 +266,19 @@ class MavsdkAutopilot:
         async for in_air in self._telemetry.subscribe_in_air():
             self._in_air = bool(in_air)
 
+    async def _follow_mode(self) -> None:
+        from mavsdk.plugins.telemetry import FlightMode
+
+        async for mode in self._telemetry.subscribe_flight_mode():
+            name = FlightMode(int(mode)).name
+            if self._mode is None or self._mode[0] != name:
+                self._mode = (name, time.monotonic())
+
     def telemetry(self) -> Telemetry | None:
         return self._latest
+
+    def flight_mode(self) -> tuple[str, float] | None:
+        return self._mode
 
     async def follow_traffic(self) -> None:
         """Collect what the autopilot's ADS-B receiver hears (ADSB_VEHICLE, MAVSDK's

@@ -27,7 +27,7 @@ from flightsw.secure_bus import (
     vehicle_name,
     world_name,
 )
-from flightsw.zenoh_config import DEFAULT_BASE_PORT, Participants
+from flightsw.zenoh_config import DEFAULT_BASE_PORT, Participants, dialled
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,7 +81,7 @@ def write_swarm(
         written.append(_write(out / f"{name}.pem", _pem_cert(cert)))
     for name, k in number.items():
         listen = [f"tls/{host}:{base_port + k}"]
-        connect = [f"tls/{host}:{base_port + j}" for j in sorted(number.values()) if j != k]
+        connect = [f"tls/{host}:{base_port + j}" for j in dialled(k, list(number.values()))]
         conf = participant_config(
             swarm=swarm, vehicles=vehicles, name=name, certs_dir=out, listen=listen, connect=connect
         )

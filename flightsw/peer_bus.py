@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
+import statistics
 import threading
 import time
 from collections import Counter, deque
@@ -59,6 +61,8 @@ log = logging.getLogger(__name__)
 
 MAX_QUEUED = 10_000
 """Messages kept between two drains; beyond, the oldest go (counted as ``overflow``)."""
+CLOCK_SAMPLES = 5
+"""Status reports per peer whose time stamps give its clock's offset (their median)."""
 REFUSALS_LOGGED = 5
 """Refused commands logged one by one per reason; after that every 100th (all are counted)."""
 
@@ -90,6 +94,8 @@ class PeerBus(Protocol):
     def drain(self) -> Inbox: ...
 
     def alive_peers(self) -> frozenset[int]: ...
+
+    def peer_clock_offsets(self) -> dict[int, float]: ...
 
     @property
     def dropped(self) -> dict[str, int]: ...
@@ -145,6 +151,7 @@ class ZenohPeerBus:
         self._joined: list[int] = []
         self._left: list[int] = []
         self._alive: set[int] = set()
+        self._clock_offsets: dict[int, deque[float]] = {}
         self._dropped: Counter[str] = Counter()
         self.received = 0
         """Peer messages accepted by the transport (all time)."""
@@ -169,6 +176,11 @@ class ZenohPeerBus:
         )
         self._subs.append(
             session.declare_subscriber(command_key(swarm), self._guard(self._on_command))
+        )
+        self._subs.append(
+            session.declare_subscriber(
+                status_key(swarm, "*"), self._guard(self._on_status), allowed_origin=remote
+            )
         )
         self._subs.append(
             session.liveliness().declare_subscriber(
@@ -219,6 +231,13 @@ class ZenohPeerBus:
         """Other vehicles whose liveliness token is present now."""
         with self._lock:
             return frozenset(self._alive)
+
+    def peer_clock_offsets(self) -> dict[int, float]:
+        """Per peer heard: how far this computer's clock is ahead of the peer's (s), the
+        median over its last :data:`CLOCK_SAMPLES` status reports (the bus's latency
+        included)."""
+        with self._lock:
+            return {vid: statistics.median(d) for vid, d in self._clock_offsets.items()}
 
     @property
     def dropped(self) -> dict[str, int]:
@@ -317,6 +336,27 @@ class ZenohPeerBus:
         if count <= REFUSALS_LOGGED or count % 100 == 0:  # logged outside the bus's lock
             log.warning("command %s (seq %d) refused: %s [%d so far]",
                         cmd.command, cmd.seq, reason, count)  # fmt: skip
+        return None
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        """A peer's status report: only its time stamp is used, against this clock."""
+        now_s = self._clock()
+        key_id = id_from_key(str(sample.key_expr))
+        if key_id is None or not 1 <= key_id <= self.swarm_size:
+            return self._drop("wrong_key")
+        payload = _payload(sample)
+        msg = decode_status(payload) if payload is not None else Rejected("oversized")
+        if isinstance(msg, Rejected):
+            return self._drop(msg.reason)
+        if msg.sender_id != key_id:
+            return self._drop("key_sender_mismatch")
+        if key_id == self.vehicle_id:
+            return self._drop("own_echo")
+        if not math.isfinite(msg.t_unix_s):
+            return self._drop("malformed")
+        with self._lock:
+            samples = self._clock_offsets.setdefault(key_id, deque(maxlen=CLOCK_SAMPLES))
+            samples.append(now_s - msg.t_unix_s)
         return None
 
     def _on_alive(self, sample: zenoh.Sample) -> None:

@@ -8,6 +8,9 @@ message comes back as a :class:`Rejected` with the reason, for the receiver to c
 
 from __future__ import annotations
 
+import math
+import statistics
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -92,6 +95,35 @@ def start_epoch_problem(epoch_unix_s: float | None, now_unix_s: float) -> str | 
             "synchronised?)"
         )
     return None
+
+
+CLOCK_SKEW_MAX_S = 0.75
+"""How far this computer's clock may be from its peers' before it refuses to start. A peer's
+state counts as live for ``peer_timeout_s`` (1 s) after its time stamp; with states every
+0.1 s and tens of milliseconds on the bus, a skew over about 0.8 s would make a live peer look
+gone to one side, and a gone one live to the other. Within it, a skew shifts only where this
+vehicle thinks the mission is by the skew times its speed."""
+
+
+def clock_skew_problem(offsets_s: Mapping[int, float]) -> str | None:
+    """Why this computer's clock is too far from the swarm's to fly with it, or None.
+
+    ``offsets_s``: per peer heard, how far this clock is ahead of the peer's (s, measured on
+    the peer's status reports, latency included). The clock is wrong when it is more than
+    :data:`CLOCK_SKEW_MAX_S` from more than half of the peers heard: with one skewed
+    vehicle among three, that one refuses and the other two, each off from one peer only,
+    fly. Two vehicles apart both refuse, for neither can tell whose clock is wrong."""
+    heard = {vid: off for vid, off in offsets_s.items() if math.isfinite(off)}
+    off = {vid: o for vid, o in heard.items() if abs(o) > CLOCK_SKEW_MAX_S}
+    if not heard or 2 * len(off) <= len(heard):
+        return None
+    typical = statistics.median(off.values())
+    side = "ahead of" if typical > 0 else "behind"
+    peers = ", ".join(str(v) for v in sorted(off))
+    return (
+        f"this computer's clock is {abs(typical):.1f} s {side} vehicle(s) {peers} (allowed "
+        f"{CLOCK_SKEW_MAX_S:g} s; synchronise the clocks: NTP, GNSS time)"
+    )
 
 
 Stage = Literal[

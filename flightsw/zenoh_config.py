@@ -2,7 +2,8 @@
 
 The default needs no router and no multicast: every process of a run is a *participant* with a
 fixed number, listens on ``tcp/127.0.0.1:<base_port + number>`` and connects to the endpoints
-of the others, retrying in the background while they are not up yet. Numbers, for a swarm of
+of those with lower numbers (:func:`dialled`), retrying in the background while they are not
+up yet. Numbers, for a swarm of
 ``n`` vehicles (see :class:`Participants`):
 
 ==========================  ===========
@@ -91,12 +92,25 @@ def endpoint(base_port: int, participant: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
+def dialled(participant: int | None, peers: Sequence[int]) -> list[int]:
+    """The peers ``participant`` connects to: those with a lower number (every one for a
+    participant that only connects, ``None``); the others connect to it. Two peers that both
+    dial each other share one transport over two links, and when one side's lease runs out
+    first (a peer stopped for longer than the lease) its reconnection is merged into the other
+    side's stale transport, which then never declares its subscribers and liveliness tokens
+    again: the pair stays split until a restart (zenoh issue 2806). Dialling one way, the
+    reconnection is refused while the stale link lives and opens a new session once it
+    expires."""
+    return [p for p in sorted(set(peers)) if participant is None or p < participant]
+
+
 def loopback_settings(
     participant: int | None, base_port: int, peers: Sequence[int]
 ) -> dict[str, Any]:
     """The config tree of a loopback participant (``None``: listens nowhere, only connects,
-    for a short-lived tool such as ``flightsw command``)."""
-    connect = [endpoint(base_port, p) for p in sorted(set(peers)) if p != participant]
+    for a short-lived tool such as ``flightsw command``), connecting to the peers it dials
+    (:func:`dialled`)."""
+    connect = [endpoint(base_port, p) for p in dialled(participant, peers)]
     listen = [] if participant is None else [endpoint(base_port, participant)]
     return {
         "mode": "peer",
@@ -115,8 +129,8 @@ def loopback_settings(
             # Nothing to scout for: do not make zenoh.open() wait the default 500 ms.
             "delay": 0,
             "multicast": {"enabled": False},
-            # Everyone connects to everyone already; gossip would only add duplicate
-            # connection attempts (and reach for endpoints nobody configured).
+            # Every pair is connected already (one side dials); gossip would only add
+            # connection attempts the other way (and reach for endpoints nobody configured).
             "gossip": {"enabled": False},
         },
         "transport": {

@@ -112,6 +112,10 @@ class BusEndpoint:
         n = self.medium.n
         return frozenset(i + 1 for i in range(n) if i != self.index and not self.medium.is_down(i))
 
+    def peer_clock_offsets(self) -> dict[int, float]:
+        """Every vehicle here shares one clock."""
+        return {}
+
     @property
     def dropped(self) -> dict[str, int]:
         return {}

@@ -13,6 +13,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from flightsw.core.agent import Mission, Phase, VehicleState, initial_state, step
@@ -52,6 +53,11 @@ class FastSimOptions:
     test of plan agreement); its vehicle holds where it is, as PX4 does on offboard loss."""
     remove_at_s: tuple[int, float] | None = None
     """``(vehicle id, t_s)``: the same, at a given time."""
+    clock_skew_s: tuple[int, float] | None = None
+    """``(vehicle id, s)``: that agent's clock is this far ahead of the others' (behind when
+    negative), for its ticks, the time stamps of what it sends and its own sensor's returns;
+    the swarm's mission clock and the world keep true time. Within
+    :data:`flightsw.wire.CLOCK_SKEW_MAX_S` the agent runtime flies with such a clock."""
     log_dir: Path | None = None
     """Write one flight log per vehicle here (``vehicle<id>.mcap``), log time = simulated."""
     scenario_toml: str | None = None
@@ -118,6 +124,10 @@ def _run(
     executed: dict[int, set[int]] = {}
     """Per plan epoch: the proposers whose plans vehicles flew (one, when they agree)."""
 
+    skew_s = [0.0] * n
+    if options.clock_skew_s is not None:
+        skew_s[options.clock_skew_s[0] - 1] = float(options.clock_skew_s[1])
+
     for k in range(max_ticks):
         t = k * dt
         now_s[0] = t
@@ -137,7 +147,11 @@ def _run(
             own_detections = scan.detections
             for i in range(n):
                 scorer.saw(t, i, scan.labels[i])
-                for det in scan.detections[i]:
+                if skew_s[i]:
+                    own_detections[i] = [
+                        msgspec.structs.replace(d, t_s=d.t_s + skew_s[i]) for d in own_detections[i]
+                    ]
+                for det in own_detections[i]:
                     ends[i].publish(det)
         phases, leaders, slots, diags = [], [], [], []
         for i in range(n):
@@ -148,7 +162,7 @@ def _run(
                 diags.append(None)
                 continue
             inputs = AgentInputs(
-                t_s=t,
+                t_s=t + skew_s[i],
                 own=VehicleState(measured[i], measured_vel[i]),
                 messages=ends[i].drain().messages,
                 detections=tuple(own_detections[i]),

@@ -63,6 +63,13 @@ class StackOptions:
     freeze_agent_at_s: tuple[int, float, float] | None = None
     """Fault injection: SIGSTOP agent ``id`` at mission time ``t`` and SIGCONT it ``s``
     seconds later (a hang, not a death)."""
+    gnss_loss_at_s: tuple[int, float] | None = None
+    """Fault injection: vehicle ``id``'s GNSS receiver fails at mission time ``t``
+    (``MAV_CMD_INJECT_FAILURE`` from a ground station on the GCS port, ``SYS_FAILURE_EN`` set
+    first, as on PX4 SITL); its autopilot dead-reckons, then takes its failsafe."""
+    clock_skew_s: tuple[int, float] | None = None
+    """Fault injection: agent ``id``'s wall clock runs ``s`` seconds ahead (behind when
+    negative) of the rest of the stack's."""
     extra_agent_args: tuple[str, ...] = ()
 
     @classmethod
@@ -190,8 +197,12 @@ class Stack:
                  "--connect",
                  agent_url(vid - 1, opts.mavlink_base_port, opts.mavlink_local_base_port),
                  "--log-dir", str(self.out / "agents"), *self._zenoh_args(),
-                 *opts.extra_agent_args],
+                 *self._skew_args(vid), *opts.extra_agent_args],
             )  # fmt: skip
+
+    def _skew_args(self, vid: int) -> list[str]:
+        skew = self.options.clock_skew_s
+        return ["--clock-skew-s", repr(skew[1])] if skew and skew[0] == vid else []
 
     def _start_relays(self, faults: LinkFaults) -> int:
         """One relay per vehicle between the autopilot and its agent; returns the base port
@@ -296,6 +307,7 @@ class Stack:
         progress.say(f"every vehicle airborne: start at {time.strftime('%H:%M:%S')}")
         limit = self.scenario.mission.time_limit_s + 120.0
         killed = False
+        gnss_lost = False
         frozen: Proc | None = None
         resumed = False
         world_proc = self.procs["world"]
@@ -308,6 +320,11 @@ class Stack:
                 killed = True
                 faults.append((f"{victim.name} killed", time.time()))
                 progress.say(f"t={t_s:.1f} s: killed {victim.name} (SIGKILL)")
+            if opts.gnss_loss_at_s and not gnss_lost and t_s >= opts.gnss_loss_at_s[1]:
+                vid = opts.gnss_loss_at_s[0]
+                gnss_lost = True
+                faults.append((f"vehicle{vid} GNSS lost", self._fail_gnss(vid)))
+                progress.say(f"t={t_s:.1f} s: vehicle {vid}'s GNSS failed")
             if opts.freeze_agent_at_s and not resumed:
                 vid, at_s, for_s = opts.freeze_agent_at_s
                 if frozen is None and t_s >= at_s:
@@ -320,10 +337,16 @@ class Stack:
                     resumed = True
                     faults.append((f"{frozen.name} resumed", time.time()))
                     progress.say(f"t={t_s:.1f} s: resumed {frozen.name} (SIGCONT)")
-            progress.update(world.latest(), gcs.statuses())
+            statuses = gcs.statuses()
+            progress.update(world.latest(), statuses)
             if crashed := self.crashed():
                 self._land_all(gcs, world, progress)
                 return f"process exited early: {', '.join(crashed)} (see {self.out}/logs/)"
+            refused = [s for s in statuses.values() if s.detail.startswith("start refused")]
+            if refused and t_s > START_LEAD_S:
+                # The swarm would hold in form-up for that vehicle forever.
+                self._land_all(gcs, world, progress)
+                return f"vehicle {refused[0].sender_id}: {refused[0].detail}"
             if not world_proc.alive():
                 # The mission is over (or the world gave up): whoever still flies lands.
                 if any(a.alive() for a in self.agents()):
@@ -334,6 +357,33 @@ class Stack:
                 return f"no result within {limit:g} s of mission time"
             time.sleep(0.25)  # display refresh
         return ""
+
+    def _fail_gnss(self, vid: int) -> float:
+        """Inject a GNSS failure into vehicle ``vid`` as a ground station would; returns when
+        (Unix s) the command was sent."""
+        from pymavlink.dialects.v20 import common as mav
+
+        from sitl.gcs_link import GcsLink
+
+        try:
+            link = GcsLink(self.options.gcs_port)
+        except OSError as exc:
+            raise UsageError(
+                f"GNSS failure injection needs the GCS port {self.options.gcs_port}: {exc} "
+                "(close the ground station that holds it)"
+            ) from None
+        try:
+            link.wait_vehicle(vid)
+            if link.set_param(vid, "SYS_FAILURE_EN", 1, mav.MAV_PARAM_TYPE_INT32) != 1:
+                raise UsageError(f"vehicle {vid} did not take SYS_FAILURE_EN = 1")
+            sent = time.time()
+            ack = link.command(vid, mav.MAV_CMD_INJECT_FAILURE, mav.FAILURE_UNIT_SENSOR_GPS,
+                               mav.FAILURE_TYPE_OFF, 0)  # fmt: skip
+            if ack.result != mav.MAV_RESULT_ACCEPTED:
+                raise UsageError(f"vehicle {vid} refused the GNSS failure (result {ack.result})")
+            return sent
+        finally:
+            link.close()
 
     def _land_all(self, gcs: GroundStation, world: WorldWatcher, progress: Progress) -> None:
         """Tell every agent to land and wait up to a minute for them to exit."""

@@ -54,9 +54,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="every vehicle's MAVLink link through a lossy relay, e.g. "
         "drop=0.2,duplicate=0.05,reorder=0.05,delay_s=0.01,jitter_s=0.02,seed=1",
     )  # fmt: skip
+    stack.add_argument(
+        "--clock-skew", metavar="ID:S", type=_id_and_seconds,
+        help="run agent ID's wall clock S seconds ahead (negative: behind), e.g. 2:5",
+    )  # fmt: skip
+    stack.add_argument(
+        "--gnss-loss", metavar="ID:T", type=_id_and_seconds,
+        help="fail vehicle ID's GNSS at mission time T s (mock backend), e.g. 3:30",
+    )  # fmt: skip
     from flightsw.zenoh_config import add_zenoh_arguments
 
     add_zenoh_arguments(stack)
+
+
+def _id_and_seconds(text: str) -> tuple[int, float]:
+    vid, sep, skew = text.partition(":")
+    try:
+        if sep and int(vid) >= 1:
+            return int(vid), float(skew)
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(f"{text!r}: expected ID:SECONDS, e.g. 2:5 or 3:-0.5")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,6 +127,8 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
             zenoh_port=args.zenoh_port,
             zenoh_config=args.zenoh_config,
             mavlink_faults=faults,
+            clock_skew_s=args.clock_skew,
+            gnss_loss_at_s=args.gnss_loss,
         )
     )
     if result.metrics is not None:

@@ -67,6 +67,7 @@ PX4_PARAMS: tuple[ParamSpec, ...] = (
     _f("MPC_YAWRAUTO_MAX", 45.0, 0.0, 360.0, "max yaw rate of position control [deg/s]"),
     _f("RTL_RETURN_ALT", 60.0, 0.0, 150.0, "return altitude above home [m]"),
     _i("SYS_FAILURE_EN", 0, 0, 1, "allow MAV_CMD_INJECT_FAILURE"),
+    _i("EKF2_NOAID_TOUT", 5_000_000, 500_000, 10_000_000, "dead reckoning without GNSS [us]"),
     _i("MAV_SYS_ID", 1, 1, 250, "MAVLink system id (read at boot)"),
     _f("BAT1_CAPACITY", 5000.0, -1.0, 100000.0, "battery capacity [mAh]"),
 )

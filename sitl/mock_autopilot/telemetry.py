@@ -212,7 +212,7 @@ class TelemetryEncoder:
     def sys_status(self, now_s: float) -> bytes:
         v = self.vehicle
         health = _SENSORS
-        if not v.position_valid(now_s):
+        if not v.gnss_fix(now_s):
             health &= ~mav.MAV_SYS_STATUS_SENSOR_GPS
         if v.failures.motor_off:
             health &= ~mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
@@ -266,7 +266,7 @@ class TelemetryEncoder:
     # ------------------------------------------------------------- position
     def gps_raw_int(self, now_s: float, p: Position) -> bytes:
         v = self.vehicle
-        fix = v.position_valid(now_s)
+        fix = v.gnss_fix(now_s)
         speed = math.hypot(v.vel[0], v.vel[1])
         cog = math.degrees(math.atan2(v.vel[1], v.vel[0])) % 360.0 if speed > 0.1 else 0.0
         return self.pack(

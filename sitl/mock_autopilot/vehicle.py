@@ -138,6 +138,8 @@ class Vehicle:
         self._landed_at_s: float | None = None
         self._falling = False
         self._last_position_valid = False
+        self._gnss_lost_s: float | None = None
+        """When the fix was lost with a valid position (the start of dead reckoning)."""
         self._gcs_seen_s = -math.inf
         self.peak_offboard_acc_m_s2 = 0.0
         """The largest horizontal acceleration flown in offboard (the model's, exact)."""
@@ -148,9 +150,19 @@ class Vehicle:
         self.log.info("%s", text)
         self.outbox.append(StatusText(severity, text))
 
-    def position_valid(self, now_s: float) -> bool:
-        """Whether the estimator has a global (and hence local) position."""
+    def gnss_fix(self, now_s: float) -> bool:
+        """Whether the GNSS receiver has a fix."""
         return not self.failures.gps_off and now_s - self.boot_s >= self.gps_fix_delay_s
+
+    def position_valid(self, now_s: float) -> bool:
+        """Whether the estimator has a global (and hence local) position: with a GNSS fix,
+        and in the air for ``EKF2_NOAID_TOUT`` after losing it, while EKF2 dead-reckons on the
+        IMU (``src/modules/ekf2/ekf2_params.c``; the mock's estimate stays the truth
+        meanwhile). On the ground it goes with the fix."""
+        if self.gnss_fix(now_s):
+            return True
+        lost = self._gnss_lost_s
+        return lost is not None and now_s - lost < self.params["EKF2_NOAID_TOUT"] / 1e6
 
     def preflight_failure(self, now_s: float) -> str | None:
         """Why arming would be refused now, or None when ready."""
@@ -391,8 +403,7 @@ class Vehicle:
             return self._offboard_control(dt_s)
         self._track_yaw(self._yaw_target, math.nan, dt_s)
         if not self.position_valid(now_s):
-            # No position estimate: only the vertical axis is controlled, and PX4 lands.
-            return _NAN3.copy(), np.array([0.0, 0.0, self._descent_speed()]), np.zeros(3)
+            return self._descend()
         if mode == modes.TAKEOFF:
             return self._climb_to(self._target, self.params["MPC_TKO_SPEED"])
         if mode == modes.LAND:
@@ -453,6 +464,14 @@ class Vehicle:
         if alt >= alt1:
             return fast
         return slow + (fast - slow) * (alt - alt2) / (alt1 - alt2)
+
+    def _descend(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """PX4's Descend (``flight_mode_manager/tasks/Descend/FlightTaskDescend.cpp``): down at
+        ``MPC_LAND_SPEED``, level, no horizontal control ("stay level to minimize horizontal
+        drift"): the vehicle coasts on at its speed (the model has no drag, so this is the
+        furthest it can drift)."""
+        vel = np.array([self.vel[0], self.vel[1], self.params["MPC_LAND_SPEED"]])
+        return _NAN3.copy(), vel, np.array([0.0, 0.0, np.nan])
 
     def _land_at(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return (
@@ -559,15 +578,18 @@ class Vehicle:
                 self.disarm(now_s, reason="auto preflight disarming")
 
     def _failsafes(self, now_s: float) -> None:
+        fix = self.gnss_fix(now_s)
+        if fix:
+            self._gnss_lost_s = None
+        elif self._gnss_lost_s is None and self._last_position_valid and not self.landed:
+            self._gnss_lost_s = now_s
+            self.say(mav.MAV_SEVERITY_WARNING, "GNSS lost: dead reckoning")
         valid = self.position_valid(now_s)
         if not self._last_position_valid and valid and not self.home_set:
             self.home_set = True
             self.say(mav.MAV_SEVERITY_INFO, "Home position set")
         if self._last_position_valid and not valid:
-            self.say(mav.MAV_SEVERITY_CRITICAL, "Global position lost")
-            if self.armed and not self.landed and self.mode != modes.LAND:
-                self.say(mav.MAV_SEVERITY_CRITICAL, "Failsafe: no position estimate, landing")
-                self._enter(modes.LAND, now_s)
+            self._position_lost(now_s)
         self._last_position_valid = valid
         if self.mode == modes.OFFBOARD and not self._offboard_signal(now_s):
             self._offboard_lost(now_s)
@@ -576,6 +598,20 @@ class Vehicle:
             target = self._target.copy()
             self._enter(modes.HOLD, now_s)
             self._target = target
+
+    def _position_lost(self, now_s: float) -> None:
+        """PX4 without a position estimate. Offboard position control needs one, so the
+        offboard signal counts as lost (``src/modules/commander/HealthAndArmingChecks/checks/
+        offboardCheck.cpp``); the offboard-loss action and every other mode that needs a
+        position cannot run, and the failsafe falls through Hold, Return and Land to Descend
+        (``src/modules/commander/failsafe/framework.cpp``; mode requirements in
+        ``ModeUtil/mode_requirements.cpp``), which MAVLink reports as Land (AUTO.LAND). The
+        descent is :meth:`_descend`."""
+        self.say(mav.MAV_SEVERITY_CRITICAL, "Global position lost")
+        if self.armed and not self.landed:
+            self.say(mav.MAV_SEVERITY_CRITICAL, "Failsafe: no position estimate, descending")
+            self.setpoint = None
+            self._enter(modes.LAND, now_s)
 
     def _offboard_lost(self, now_s: float) -> None:
         """PX4's offboard-loss failsafe (``failsafe.cpp``, ``fromOffboardLossActParam`` and

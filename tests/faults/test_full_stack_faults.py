@@ -1,9 +1,12 @@
 """Faults on the full stack, in one flight to keep the suite short: every vehicle's MAVLink
 link through a relay that drops 20 % of the datagrams each way and duplicates, reorders and
-delays others; and one agent that hangs (SIGSTOP for 5 s, then SIGCONT). The hung agent's
-vehicle takes PX4's offboard-loss action, its peers mark it gone and fly on, and when it runs
-again it re-synchronises instead of sending stale setpoints, and rejoins; the swarm keeps its
-separation and every flight log is whole."""
+delays others; one agent that hangs (SIGSTOP for 5 s, then SIGCONT); and later another
+vehicle's GNSS receiver failing. The hung agent's vehicle takes PX4's offboard-loss action,
+its peers mark it gone and fly on, and when it runs again it re-synchronises instead of
+sending stale setpoints, and rejoins. The vehicle without GNSS dead-reckons for
+``EKF2_NOAID_TOUT``, then descends (PX4's failsafe without a position); its agent sees the
+autopilot take over, stops flying it and sending its state, and waits for the landing. The
+swarm keeps its separation and every flight log is whole."""
 
 from __future__ import annotations
 
@@ -13,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from flightsw.agent_runtime import AUTOPILOT_FAILSAFE_S, STALE_TELEMETRY_S
+from flightsw.core.messages import StateMsg
 from flightsw.flightlog import read_flight_log
 from flightsw.log_files import newest_log_per_vehicle
 from flightsw.scenario_file import load_scenario
@@ -25,6 +30,9 @@ pytestmark = pytest.mark.slow
 COM_OF_LOSS_T_S = 1.0
 """PX4's default offboard-loss timeout, the mock's too (``sitl/mock_autopilot/params.py``)."""
 FROZEN, AT_S, FOR_S = 2, 15.0, 5.0
+NO_GNSS, GNSS_LOST_AT_S = 3, 28.0
+EKF2_NOAID_TOUT_S = 5.0
+"""PX4's default dead-reckoning time without GNSS, the mock's too."""
 LOSSY = LinkFaults(drop=0.2, duplicate=0.05, reorder=0.05, jitter_s=0.02, seed=1)
 
 
@@ -43,11 +51,14 @@ def _peer_event_times(events, kind: str) -> list[float]:
     return [e.log_time_ns / 1e9 for e in events if e.kind == kind and e.fields["peer"] == FROZEN]
 
 
-def test_over_lossy_links_a_frozen_agent_is_held_marked_gone_and_resynchronises(tmp_path):
+def test_over_lossy_links_a_frozen_agent_resynchronises_and_a_vehicle_without_gnss_descends(
+    tmp_path,
+):
     scenario = load_scenario(SCENARIOS / "demo_v3.toml").without_obstacles()
     options = StackOptions.on_free_ports(
-        scenario, tmp_path / "run", freeze_agent_at_s=(FROZEN, AT_S, FOR_S), mavlink_faults=LOSSY
-    )
+        scenario, tmp_path / "run", freeze_agent_at_s=(FROZEN, AT_S, FOR_S), mavlink_faults=LOSSY,
+        gnss_loss_at_s=(NO_GNSS, GNSS_LOST_AT_S),
+    )  # fmt: skip
     result = run_stack(options)
     m = result.metrics
     assert m is not None, result.failure
@@ -82,3 +93,28 @@ def test_over_lossy_links_a_frozen_agent_is_held_marked_gone_and_resynchronises(
         back = _peer_event_times(events, "peer_joined")
         assert lost and 0.0 <= lost[0] - stopped <= 2.5, (vid, lost, stopped)
         assert back and back[-1] >= resumed and back[-1] - resumed <= 5.0, (vid, back, resumed)
+
+    # The vehicle without GNSS: dead reckoning, then PX4's failsafe (Descend, seen as Land).
+    gnss_lost = faults[f"vehicle{NO_GNSS} GNSS lost"]
+    mock_log = options.out_dir / "logs" / "mock.log"
+    (reckoning,) = _log_times(mock_log, NO_GNSS, "GNSS lost: dead reckoning")
+    (descent,) = _log_times(mock_log, NO_GNSS, "no position estimate, descending")
+    assert 0.0 <= reckoning - gnss_lost <= 0.5
+    assert descent - reckoning == pytest.approx(EKF2_NOAID_TOUT_S, abs=0.2)
+    # Its agent sees the autopilot take over, flies it no more, and waits for the landing.
+    events = flights[NO_GNSS].events
+    (took_over,) = [e for e in events if e.kind == "autopilot_failsafe"]
+    assert took_over.fields["mode"] == "LAND"
+    assert 0.0 <= took_over.log_time_ns / 1e9 - descent <= AUTOPILOT_FAILSAFE_S + 1.5
+    kinds = [e.kind for e in events]
+    assert "landed" in kinds and kinds.index("landed") < kinds.index("stopped")
+    assert result.exit_codes[f"agent{NO_GNSS}"] == 0
+    # Its peers heard no state of it from soon after its position went.
+    start = next(e for e in flights[1].events if e.kind == "start").fields["epoch_unix_s"]
+    heard = [
+        m.t_s
+        for inputs, _ in flights[1].ticks
+        for m in inputs.messages
+        if isinstance(m, StateMsg) and m.sender_id == NO_GNSS
+    ]
+    assert heard and max(heard) <= descent - start + STALE_TELEMETRY_S + 0.3

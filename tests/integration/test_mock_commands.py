@@ -16,8 +16,9 @@ from mavsdk.asyncio.plugins.failure import (
 from mavsdk.asyncio.plugins.offboard import PositionNedYaw
 from pymavlink.dialects.v20 import common as mav
 
+from sitl.gcs_link import GcsLink
 from tests.integration.conftest import mock_args
-from tests.integration.mock_support import Drone, RawGcs, wait_for
+from tests.integration.mock_support import Drone, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -47,7 +48,7 @@ async def _max_speed_to(drone: Drone, target: tuple[float, float, float], timeou
 def test_arming_refused_unsupported_command_and_speed_limit_param(start_mock, ports):
     # A GPS fix only 8 s after boot: time to try arming while the vehicle is not ready.
     mock = start_mock(*mock_args(ports, 1, "--no-truth", "--gps-fix-delay", "8"))
-    gcs = RawGcs(ports["gcs"])
+    gcs = GcsLink(ports["gcs"])
 
     async def scenario() -> None:
         drone = await Drone.connect(ports["base"])
@@ -90,7 +91,7 @@ def test_arming_refused_unsupported_command_and_speed_limit_param(start_mock, po
 
 def test_gps_failure_injection_reported_in_health(start_mock, ports):
     mock = start_mock(*mock_args(ports, 1, "--no-truth", "--gps-fix-delay", "0.5"))
-    gcs = RawGcs(ports["gcs"])
+    gcs = GcsLink(ports["gcs"])
 
     async def scenario() -> None:
         drone = await Drone.connect(ports["base"])

@@ -13,9 +13,10 @@ from mavsdk.asyncio.plugins.offboard import OffboardError, OffboardResult, Posit
 from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState
 from pymavlink.dialects.v20 import common as mav
 
+from sitl.gcs_link import GcsLink
 from sitl.mock_autopilot.px4_modes import OFFBOARD
 from tests.integration.conftest import mock_args
-from tests.integration.mock_support import Drone, RawGcs, wait_for
+from tests.integration.mock_support import Drone, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -59,7 +60,7 @@ def test_takeoff_offboard_square_hold_land_disarm(start_mock, ports):
 
 def test_offboard_refused_without_setpoints_and_loss_failsafe(start_mock, ports):
     mock = start_mock(*mock_args(ports, 1, "--no-truth", "--gps-fix-delay", "0.5"))
-    gcs = RawGcs(ports["gcs"])
+    gcs = GcsLink(ports["gcs"])
 
     async def scenario() -> None:
         drone = await Drone.connect(ports["base"])

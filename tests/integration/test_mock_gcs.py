@@ -12,6 +12,7 @@ import pytest
 from mavsdk.asyncio.plugins.telemetry import FlightMode
 from pymavlink.dialects.v20 import common as mav
 
+from sitl.gcs_link import GcsLink
 from sitl.mock_autopilot.params import (
     MAV_PARAM_TYPE_INT32,
     MAV_PARAM_TYPE_REAL32,
@@ -28,7 +29,7 @@ from sitl.mock_autopilot.px4_modes import (
     Px4Mode,
 )
 from tests.integration.conftest import mock_args
-from tests.integration.mock_support import Drone, RawGcs
+from tests.integration.mock_support import Drone
 
 pytestmark = pytest.mark.slow
 
@@ -53,7 +54,7 @@ def _counters(log: str, sysid: int) -> dict[str, int]:
     return {k: int(v) for k, v in re.findall(r"(\w+)=(\d+)", m.group(1))}
 
 
-def _heartbeat(gcs: RawGcs, sysid: int, pred=lambda hb: True, timeout_s: float = 3.0):
+def _heartbeat(gcs: GcsLink, sysid: int, pred=lambda hb: True, timeout_s: float = 3.0):
     return gcs.wait(
         lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == sysid and pred(m),
         timeout_s,
@@ -63,7 +64,7 @@ def _heartbeat(gcs: RawGcs, sysid: int, pred=lambda hb: True, timeout_s: float =
 
 def test_gcs_parameter_list_modes_in_heartbeat_and_addressing(start_mock, ports):
     mock = start_mock(*mock_args(ports, 2, "--no-truth", "--gps-fix-delay", "0.3"))
-    gcs = RawGcs(ports["gcs"])
+    gcs = GcsLink(ports["gcs"])
     try:
         for sysid in (1, 2):
             gcs.wait_vehicle(sysid)
@@ -182,7 +183,7 @@ def test_gcs_parameter_list_modes_in_heartbeat_and_addressing(start_mock, ports)
     assert c1["bad_crc"] == c1["malformed"] == c1["unknown_msg"] == 0
 
 
-def _garbled_frames(gcs: RawGcs, rng: random.Random) -> dict[str, list[bytes]]:
+def _garbled_frames(gcs: GcsLink, rng: random.Random) -> dict[str, list[bytes]]:
     """Datagrams of each kind of bad input, built from valid MAVLink frames."""
     m = gcs.mav
 
@@ -252,7 +253,7 @@ def _garbled_frames(gcs: RawGcs, rng: random.Random) -> dict[str, list[bytes]]:
 
 def test_fuzzed_link_vehicle_keeps_flying_and_counts_drops(start_mock, ports):
     mock = start_mock(*mock_args(ports, 1, "--no-truth", "--gps-fix-delay", "0.3"))
-    gcs = RawGcs(ports["gcs"])
+    gcs = GcsLink(ports["gcs"])
     rng = random.Random(20261213)
 
     async def scenario() -> dict[str, list[bytes]]:

@@ -9,9 +9,9 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
+from sitl.gcs_link import GcsLink
 from sitl.mock_autopilot.px4_modes import MAV_MODE_FLAG_SAFETY_ARMED
 from tests.integration.conftest import mock_args
-from tests.integration.mock_support import RawGcs
 from tests.integration.test_mock_gcs import _counters
 
 pytestmark = pytest.mark.slow
@@ -20,7 +20,7 @@ KEY = bytes(range(1, 33))
 START_TIMESTAMP = 1_000_000  # 10 µs units, as MAVLink signing counts
 
 
-def _armed(gcs: RawGcs, timeout_s: float = 2.0) -> bool:
+def _armed(gcs: GcsLink, timeout_s: float = 2.0) -> bool:
     """Whether the latest heartbeat of vehicle 1 within ``timeout_s`` says armed."""
     gcs.forget()
     hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, timeout_s,
@@ -28,14 +28,14 @@ def _armed(gcs: RawGcs, timeout_s: float = 2.0) -> bool:
     return bool(hb.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
 
 
-def _sign(gcs: RawGcs) -> None:
+def _sign(gcs: GcsLink) -> None:
     gcs.mav.signing.secret_key = KEY
     gcs.mav.signing.sign_outgoing = True
     gcs.mav.signing.link_id = 1
     gcs.mav.signing.timestamp = max(gcs.mav.signing.timestamp, START_TIMESTAMP)
 
 
-def _arm_unsigned_is_refused(gcs: RawGcs) -> None:
+def _arm_unsigned_is_refused(gcs: GcsLink) -> None:
     gcs.mav.signing.sign_outgoing = False
     gcs.heartbeat(1)  # HEARTBEAT is taken unsigned
     gcs.send(1, gcs.mav.command_long_encode(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
@@ -51,7 +51,7 @@ def test_an_unsigned_arm_is_refused_once_a_key_is_set_and_a_signed_one_obeyed(
     keys = tmp_path / "keys"
     args = mock_args(ports, 1, "--no-truth", "--gps-fix-delay", "0.3", "--signing-dir", str(keys))
     mock = start_mock(*args)
-    gcs = RawGcs(ports["gcs"])
+    gcs = GcsLink(ports["gcs"])
     try:
         gcs.wait_vehicle(1)
         hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 2.0, "heartbeat")
@@ -84,7 +84,7 @@ def test_an_unsigned_arm_is_refused_once_a_key_is_set_and_a_signed_one_obeyed(
 
     # The key is kept across a restart: still no unsigned ARM.
     mock = start_mock(*args)
-    gcs = RawGcs(ports["gcs"])
+    gcs = GcsLink(ports["gcs"])
     try:
         gcs.wait_vehicle(1)
         _arm_unsigned_is_refused(gcs)

@@ -31,7 +31,7 @@ from flightsw.keys import (
     state_key,
 )
 from flightsw.peer_bus import GroundStation, ZenohPeerBus
-from flightsw.wire import MAX_PAYLOAD_BYTES, AgentStatusMsg, CommandMsg, encode
+from flightsw.wire import MAX_PAYLOAD_BYTES, AgentStatusMsg, CommandMsg, clock_skew_problem, encode
 from flightsw.zenoh_config import Participants, session_config
 from tests.conftest import ROOT
 from tests.integration.conftest import free_tcp_block
@@ -202,13 +202,14 @@ def test_hostile_payloads_are_dropped_counted_and_never_raise(two_agents):
 
 
 def test_a_peer_that_starts_later_and_only_listens_is_reached(open_session):  # noqa: F811
-    """As the mock autopilot, which only listens: the others' connect retries must reach it."""
+    """Vehicle 1 dials nobody (no lower number): vehicle 2's connect retries must reach it
+    when it starts later."""
     base = free_tcp_block(len(Participants(2).all) + 1)
-    bus = ZenohPeerBus(open_session(1, base, Participants(2).all), SWARM, 1, 2)
+    bus = ZenohPeerBus(open_session(2, base, Participants(2).all), SWARM, 2, 2)
     time.sleep(1.5)  # its first connection attempts fail: nobody listens yet
-    late = ZenohPeerBus(open_session(2, base, peers=()), SWARM, 2, 2)
+    late = ZenohPeerBus(open_session(1, base, Participants(2).all), SWARM, 1, 2)
     try:
-        _drain_until(bus, lambda boxes: 2 in _flat(boxes, "joined"), timeout_s=3.0)
+        _drain_until(bus, lambda boxes: 1 in _flat(boxes, "joined"), timeout_s=3.0)
     finally:
         late.close()
         bus.close()
@@ -329,9 +330,9 @@ def test_replayed_out_of_order_stale_and_absurd_commands_are_refused_and_counted
 
 
 def test_the_loopback_file_is_what_the_default_builds():
-    """configs/zenoh/peer_loopback.json5 documents the default: participant 1 of three."""
+    """configs/zenoh/peer_loopback.json5 documents the default: participant 3 of three."""
     from_file = zenoh.Config.from_file(str(ROOT / "configs" / "zenoh" / "peer_loopback.json5"))
-    built = session_config(1, 7447, Participants(3).all)
+    built = session_config(3, 7447, Participants(3).all)
     keys = ("mode", "listen", "connect", "scouting", "transport/link/tx", "transport/shared_memory")
     for key in keys:
         assert json.loads(from_file.get_json(key)) == json.loads(built.get_json(key)), key
@@ -345,3 +346,41 @@ def test_shared_memory_is_off_in_every_shipped_config(name):
     assert json.loads(from_file.get_json("transport/shared_memory/enabled")) is False
     built = session_config(1, 7447, Participants(3).all)
     assert json.loads(built.get_json("transport/shared_memory/enabled")) is False
+
+
+def test_each_bus_measures_how_far_its_clock_is_from_its_peers(open_session):  # noqa: F811
+    base = free_tcp_block(len(Participants(3).all) + 1)
+    everyone = Participants(3).all
+    skew_s = {1: 0.0, 2: 0.0, 3: 5.0}  # vehicle 3's clock runs 5 s ahead
+
+    def clock_of(i: int):
+        return lambda: time.time() + skew_s[i]
+
+    buses = {
+        i: ZenohPeerBus(open_session(i, base, everyone), SWARM, i, 3, clock=clock_of(i))
+        for i in (1, 2, 3)
+    }
+    try:
+        poll(lambda: all(len(b.alive_peers()) == 2 for b in buses.values()), 5.0, "all alive")
+        for _ in range(3):
+            for i, bus in buses.items():
+                stamp = time.time() + skew_s[i]
+                bus.publish_status(AgentStatusMsg(sender_id=i, t_unix_s=stamp, stage="airborne"))
+            time.sleep(0.05)
+        poll(lambda: all(len(b.peer_clock_offsets()) == 2 for b in buses.values()), 5.0,
+             "every peer's clock heard")  # fmt: skip
+        offsets = {i: b.peer_clock_offsets() for i, b in buses.items()}
+        assert offsets[3][1] == pytest.approx(5.0, abs=0.2)
+        assert offsets[1][3] == pytest.approx(-5.0, abs=0.2)
+        assert offsets[1][2] == pytest.approx(0.0, abs=0.2)
+        # Only vehicle 3 is off from most of its peers.
+        assert [i for i, o in offsets.items() if clock_skew_problem(o)] == [3]
+        # A status on another vehicle's key does not count as that vehicle's clock.
+        buses[1]._status_pub.put(
+            encode(AgentStatusMsg(sender_id=2, t_unix_s=0.0, stage="airborne"))
+        )
+        poll(lambda: buses[3].dropped.get("key_sender_mismatch", 0) >= 1, 5.0, "mismatch")
+        assert buses[3].peer_clock_offsets()[2] == pytest.approx(5.0, abs=0.2)
+    finally:
+        for bus in buses.values():
+            bus.close()

@@ -81,6 +81,7 @@ class FakeAutopilot:
     setpoints: list[tuple[float, np.ndarray, np.ndarray]] = field(default_factory=list)
     pos_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     vel_ned_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    _mode: tuple[str, float] | None = None
 
     def _call(self, name: str) -> None:
         self.calls.append((now_s(), name))
@@ -126,6 +127,15 @@ class FakeAutopilot:
         if self.mode == "offboard":
             self.pos_ned_m, self.vel_ned_m_s = np.array(pos_ned_m), np.array(vel_ned_m_s)
 
+    def flight_mode(self) -> tuple[str, float] | None:
+        name = {"offboard": "OFFBOARD", "hold": "HOLD", "land": "LAND",
+                "return": "RETURN_TO_LAUNCH"}.get(self.mode)  # fmt: skip
+        if name is None:
+            return None
+        if self._mode is None or self._mode[0] != name:
+            self._mode = (name, now_s())
+        return self._mode
+
     def telemetry(self) -> Telemetry | None:
         if self.telemetry_lost:
             return None
@@ -160,6 +170,8 @@ class FakeBus:
     """The swarm as one ground station: commands go in with :meth:`command`."""
 
     pending: list[CommandMsg] = field(default_factory=list)
+    clock_offsets: dict[int, float] = field(default_factory=dict)
+    """What :meth:`peer_clock_offsets` reports: this clock ahead of each peer's (s)."""
     published: list[PeerMsg] = field(default_factory=list)
     statuses: list[AgentStatusMsg] = field(default_factory=list)
     _seq: int = 0
@@ -182,6 +194,9 @@ class FakeBus:
 
     def alive_peers(self) -> frozenset[int]:
         return frozenset()
+
+    def peer_clock_offsets(self) -> dict[int, float]:
+        return dict(self.clock_offsets)
 
     @property
     def dropped(self) -> dict[str, int]:

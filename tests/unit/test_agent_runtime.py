@@ -10,10 +10,25 @@ from concurrent.futures.process import BrokenProcessPool
 import numpy as np
 import pytest
 
+from flightsw.agent_runtime import AUTOPILOT_FAILSAFE_S
 from flightsw.autopilot import AutopilotError
+from flightsw.core.messages import StateMsg
 from flightsw.core.planner import PlannerParams
 from flightsw.planner_process import MAX_RESTARTS, PlannerProcess
-from tests.unit.runtime_fakes import FakeAutopilot, FakePlanner, Flight, now_s, run_virtual, wall_s
+from tests.unit.runtime_fakes import (
+    EPOCH0_UNIX_S,
+    FakeAutopilot,
+    FakePlanner,
+    Flight,
+    now_s,
+    run_virtual,
+    wall_s,
+)
+
+
+def wall_s_at(t_s: float) -> float:
+    """The fakes' wall clock at virtual time ``t_s``."""
+    return EPOCH0_UNIX_S + t_s
 
 
 def setpoint_gaps_s(autopilot: FakeAutopilot, after_s: float) -> list[tuple[float, float]]:
@@ -70,6 +85,35 @@ def test_a_start_outside_the_clock_window_is_refused_and_the_vehicle_keeps_holdi
     refused = [text for kind, text, _ in flight.log.events if kind == "start_refused"]
     assert len(refused) == 2 and all("are the clocks synchronised" in r for r in refused)
     assert flight.log.kinds().count("start") == 1 and flight.log.ticks
+
+
+def test_a_clock_off_from_the_swarms_refuses_the_start_until_it_is_synchronised():
+    async def main():
+        flight = Flight.make()
+        flight.bus.clock_offsets = {2: 5.0, 3: 5.1}  # this clock runs 5 s ahead of both
+        task = asyncio.create_task(flight.runtime.run())
+        await flight.airborne()
+        flight.bus.command("start", epoch_unix_s=wall_s() + 0.5)
+        await asyncio.sleep(3.0)
+        stage_while_off = flight.runtime.stage
+        flight.bus.clock_offsets = {2: 0.3, 3: 5.1}  # synchronised; vehicle 3 is the odd one
+        flight.bus.command("start", epoch_unix_s=wall_s() + 0.5)
+        await flight.until(lambda: flight.runtime.stage == "mission")
+        flight.bus.command("land")
+        return flight, await task, stage_while_off
+
+    flight, code, stage = run_virtual(main)
+    assert stage == "airborne" and code == 0
+    refused = [text for kind, text, _ in flight.log.events if kind == "start_refused"]
+    assert refused == [
+        "this computer's clock is 5.0 s ahead of vehicle(s) 2, 3 (allowed 0.75 s; synchronise "
+        "the clocks: NTP, GNSS time)"
+    ]
+    started = [f for kind, _, f in flight.log.events if kind == "start"]
+    assert started == [
+        {"epoch_unix_s": pytest.approx(started[0]["epoch_unix_s"]),
+         "clock_ahead_of_peers_s": {"2": 0.3, "3": 5.1}}
+    ]  # fmt: skip
 
 
 def test_land_before_the_start_aborts_without_flying_the_mission():
@@ -206,3 +250,45 @@ def test_a_stopped_agent_resynchronises_from_where_the_vehicle_holds_without_sta
     first = next(p for t, p, _ in autopilot.setpoints if t >= t_resume)
     assert np.linalg.norm(first[:2] - autopilot.frozen_at[:2]) < 0.5
     assert autopilot.mode == "landed"
+
+
+class FailsafeAutopilot(FakeAutopilot):
+    """Loses its position estimate at ``at_s`` in offboard and takes PX4's failsafe: it leaves
+    offboard for Land (PX4's Descend, which MAVLink reports as Land) and ignores setpoints."""
+
+    def __init__(self, at_s: float) -> None:
+        super().__init__()
+        self.at_s = at_s
+        self.failed_at_s: float | None = None
+
+    async def send_setpoint(self, pos_ned_m, vel_ned_m_s, yaw_rad, acc_ned_m_s2=None) -> None:
+        await super().send_setpoint(pos_ned_m, vel_ned_m_s, yaw_rad, acc_ned_m_s2)
+        if self.failed_at_s is None and self.mode == "offboard" and now_s() >= self.at_s:
+            self.failed_at_s = now_s()
+            self.mode = "land"
+
+
+def test_an_autopilot_failsafe_takes_the_vehicle_out_of_the_mission_and_is_reported():
+    async def main():
+        flight = Flight.make(autopilot=FailsafeAutopilot(at_s=15.0))
+        task = await flight.fly_mission(lead_s=1.0)
+        return flight, await asyncio.wait_for(task, 60.0)
+
+    flight, code = run_virtual(main)
+    autopilot, runtime = flight.autopilot, flight.runtime
+    assert code == 0 and autopilot.failed_at_s is not None
+    failsafe = [f for kind, _, f in flight.log.events if kind == "autopilot_failsafe"]
+    assert failsafe == [{"mode": "LAND"}]
+    # Seen within the confirmation time (and a tick): no setpoint and no command after it,
+    # for PX4 flies its failsafe alone.
+    seen_s = autopilot.failed_at_s + AUTOPILOT_FAILSAFE_S + 0.1
+    assert autopilot.setpoints[-1][0] <= seen_s
+    assert [name for t, name in autopilot.calls if t > autopilot.failed_at_s] == []
+    # Its state stops (the peers time it out), its status says why, and it waits for the
+    # landing to end.
+    assert runtime.epoch_s is not None
+    last_state_s = max(m.t_s for m in flight.bus.published if isinstance(m, StateMsg))
+    assert last_state_s <= wall_s_at(seen_s) - runtime.epoch_s
+    assert runtime.stage == "landed"
+    assert flight.bus.statuses[-1].detail == "autopilot failsafe: LAND"
+    assert flight.log.kinds()[-2:] == ["landed", "stopped"]

@@ -83,8 +83,10 @@ def test_int32_param_ranges_avoid_signalling_nan_patterns():
     for name in store.names:
         spec = store.spec(name)
         if spec.type == MAV_PARAM_TYPE_INT32:
+            # No value in the range has a signalling NaN's bits: those are the negative
+            # integers -2^23 + 1 .. -2^22 - 1 and the positive ones from 0x7F800001.
             assert not _signalling_nan_bits(int(spec.minimum))
-            assert abs(spec.minimum) < 2**22 and abs(spec.maximum) < 2**22
+            assert spec.minimum > -(2**22) and spec.maximum < 0x7F800000
 
 
 def test_int32_bytewise_is_not_a_cast():

@@ -287,15 +287,34 @@ def test_failure_injection_is_gated_by_sys_failure_en():
     assert not v.failures.link_off
 
 
-def test_gps_loss_in_flight_lands_and_blocks_arming():
-    sim = Sim(SYS_FAILURE_EN=1)
+def test_gps_loss_in_flight_dead_reckons_then_descends_and_blocks_arming():
+    sim = Sim(SYS_FAILURE_EN=1, EKF2_NOAID_TOUT=2_000_000)
     v = sim.airborne()
+    mode_before = v.mode
     assert v.inject_failure(mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF) == 0
     sim.run(0.1)
-    assert not v.position_valid(sim.t)
-    assert v.mode == modes.LAND
+    lost_s = sim.t
+    assert not v.gnss_fix(sim.t) and v.position_valid(sim.t)  # EKF2 dead-reckons
+    assert v.mode == mode_before
+    assert sim.run(3.0, lambda: not v.position_valid(sim.t))
+    assert 1.9 <= sim.t - lost_s <= 2.1  # EKF2_NOAID_TOUT
+    assert v.mode == modes.LAND  # PX4's Descend, reported as Land
+    assert "Failsafe: no position estimate, descending" in texts(v)
     assert sim.run(30, lambda: not v.armed)
     assert v.arm(sim.t) == mav.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_descend_without_a_position_coasts_level_instead_of_braking():
+    sim = Sim(SYS_FAILURE_EN=1, EKF2_NOAID_TOUT=500_000)
+    v = sim.airborne()
+    v.inject_failure(mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_OFF)
+    assert sim.run(1.0, lambda: v.mode == modes.LAND)
+    v.vel[:2] = [2.0, 0.0]  # flying north at 2 m/s as it begins to descend
+    north0, alt0 = float(v.pos[0]), -float(v.pos[2])
+    sim.run(2.0)
+    assert v.vel[0] == pytest.approx(2.0, abs=0.1)  # no horizontal control: it coasts
+    assert float(v.pos[0]) - north0 == pytest.approx(4.0, abs=0.3)
+    assert alt0 - (-float(v.pos[2])) == pytest.approx(2 * 0.7, abs=0.3)  # MPC_LAND_SPEED
 
 
 def test_motor_failure_in_flight_falls_and_disarms_on_impact():
