@@ -19,8 +19,15 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-fuzz: $(STAMP)  ## the wire and validation fuzzers, 20000 inputs per target (minutes)
-	FLIGHTSW_FUZZ_EXAMPLES=20000 $(BIN)/python -m pytest -q -p no:cacheprovider tests/unit/test_fuzz_wire.py
+FUZZ_SECONDS ?= 120
+
+fuzz: $(STAMP)  ## every fuzzer: 20000 Hypothesis inputs per target, then atheris (minutes)
+	FLIGHTSW_FUZZ_EXAMPLES=20000 $(BIN)/python -m pytest -q -p no:cacheprovider \
+		tests/unit/test_fuzz_wire.py tests/unit/test_fuzz_scenario_and_mock.py
+	$(BIN)/python -m pip install -q -e '.[fuzz]'
+	for target in wire scenario mock; do \
+		$(BIN)/python -m tools.fuzz $$target --seconds $(FUZZ_SECONDS) || exit 1; \
+	done
 
 bench: $(STAMP)
 	$(BIN)/python -m tools.bench_fastsim

@@ -107,6 +107,11 @@ reports its mode in its 1 Hz HEARTBEAT, so a report from before a mode change ca
 after it."""
 FAILSAFE_STAGES: dict[str, Stage] = {"LAND": "landing", "RETURN_TO_LAUNCH": "returning"}
 """The stage an agent reports while its autopilot flies a failsafe (otherwise ``hold``)."""
+AUTOPILOT_SILENT_S = 5.0
+"""No telemetry for this long in flight: the autopilot (or its link) is gone, and the agent
+gives up with an error, leaving the vehicle to PX4's offboard-loss failsafe. Longer than
+:data:`AUTOPILOT_FAILSAFE_S` plus a heartbeat, since PX4 stops its position stream when it
+loses its estimate and takes a failsafe that the agent should report as such."""
 STALE_TELEMETRY_S = 0.5
 """Own telemetry older than this is stale: the vehicle's state is not published (its peers
 time it out rather than take an old position for a new one; PX4 stops sending its position
@@ -423,11 +428,21 @@ class AgentRuntime:
                 for pid in inbox.joined:
                     self.flight_log.event("peer_joined", f"vehicle {pid} is back", peer=pid)
                     log.info("peer %d joined", pid)
+                if self.autopilot.armed() is False:
+                    raise AutopilotError(
+                        "the autopilot disarmed in flight: it restarted, or cut its motors"
+                    )
                 if not holding and not stalled_s and self._autopilot_took_over():
                     return "failsafe"
                 telemetry = self.autopilot.telemetry()
                 if telemetry is None:
                     raise AutopilotError("telemetry stopped")
+                silent_s = opts.monotonic() - telemetry.received_s
+                if silent_s > AUTOPILOT_SILENT_S and not stalled_s:
+                    raise AutopilotError(
+                        f"no telemetry from the autopilot for {silent_s:.1f} s: its link is "
+                        "lost or it restarted"
+                    )
                 own_fresh = opts.monotonic() - telemetry.received_s <= STALE_TELEMETRY_S
                 if not own_fresh:
                     self.stats.stale_telemetry_ticks += 1

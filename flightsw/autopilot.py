@@ -98,6 +98,10 @@ class Autopilot(Protocol):
 
     def telemetry(self) -> Telemetry | None: ...
 
+    def armed(self) -> bool | None:
+        """Whether the autopilot last reported itself armed (None: not yet reported)."""
+        ...
+
     def flight_mode(self) -> tuple[str, float] | None:
         """The autopilot's flight mode as MAVSDK names it (``OFFBOARD``, ``HOLD``, ``LAND``,
         ``RETURN_TO_LAUNCH``, ...) and the monotonic time it was first reported; None until
@@ -155,7 +159,7 @@ class MavsdkAutopilot:
         self._tasks: list[asyncio.Task] = []
         self._latest: Telemetry | None = None
         self._in_air = False
-        self._armed = False
+        self._armed: bool | None = None
         self._mode: tuple[str, float] | None = None
         self._traffic: list[AdsbReport] = []
 
@@ -242,6 +246,7 @@ class MavsdkAutopilot:
             asyncio.create_task(self._follow_position(), name="telemetry"),
             asyncio.create_task(self._follow_flags(), name="flags"),
             asyncio.create_task(self._follow_mode(), name="mode"),
+            asyncio.create_task(self._follow_armed(), name="armed"),
         ]
         with contextlib.suppress(Exception):
             await self._telemetry.set_rate_position_velocity_ned(50.0)
@@ -274,8 +279,15 @@ class MavsdkAutopilot:
             if self._mode is None or self._mode[0] != name:
                 self._mode = (name, time.monotonic())
 
+    async def _follow_armed(self) -> None:
+        async for armed in self._telemetry.subscribe_armed():
+            self._armed = bool(armed)
+
     def telemetry(self) -> Telemetry | None:
         return self._latest
+
+    def armed(self) -> bool | None:
+        return self._armed
 
     def flight_mode(self) -> tuple[str, float] | None:
         return self._mode

@@ -67,6 +67,10 @@ class StackOptions:
     """Fault injection: vehicle ``id``'s GNSS receiver fails at mission time ``t``
     (``MAV_CMD_INJECT_FAILURE`` from a ground station on the GCS port, ``SYS_FAILURE_EN`` set
     first, as on PX4 SITL); its autopilot dead-reckons, then takes its failsafe."""
+    restart_autopilot_at_s: float | None = None
+    """Fault injection: the mock autopilot's process killed (SIGKILL) at mission time ``t``
+    and started again: every vehicle boots again, disarmed on the ground at its spawn point,
+    as a PX4 SITL restarted in flight (its log: ``logs/mock-restarted.log``)."""
     clock_skew_s: tuple[int, float] | None = None
     """Fault injection: agent ``id``'s wall clock runs ``s`` seconds ahead (behind when
     negative) of the rest of the stack's."""
@@ -140,6 +144,7 @@ class Stack:
         self.n = options.scenario.swarm.size
         self.out = options.out_dir
         self.procs: dict[str, Proc] = {}
+        self._mock_args: list[str] = []
         self.result_path = self.out / "result.json"
         self.relays: dict[int, UdpRelay] = {}
         self.scenario_path = self.out / "scenario.json"
@@ -177,14 +182,14 @@ class Stack:
         if opts.mavlink_faults is not None:
             autopilot_sends_to = self._start_relays(opts.mavlink_faults)
         if opts.backend == "mock":
-            self._spawn(
-                "mock",
-                ["mock-autopilot", "--scenario", scenario,
-                 "--base-port", str(autopilot_sends_to),
-                 "--local-base-port", str(opts.mavlink_local_base_port),
-                 "--gcs-port", str(opts.gcs_port),
-                 *self._zenoh_args()],
-            )  # fmt: skip
+            self._mock_args = [
+                "mock-autopilot", "--scenario", scenario,
+                "--base-port", str(autopilot_sends_to),
+                "--local-base-port", str(opts.mavlink_local_base_port),
+                "--gcs-port", str(opts.gcs_port),
+                *self._zenoh_args(),
+            ]  # fmt: skip
+            self._spawn("mock", self._mock_args)
         self._spawn(
             "world",
             ["world", scenario, "--backend", opts.backend, "--json", str(self.result_path),
@@ -308,6 +313,7 @@ class Stack:
         limit = self.scenario.mission.time_limit_s + 120.0
         killed = False
         gnss_lost = False
+        restarted = False
         frozen: Proc | None = None
         resumed = False
         world_proc = self.procs["world"]
@@ -320,6 +326,12 @@ class Stack:
                 killed = True
                 faults.append((f"{victim.name} killed", time.time()))
                 progress.say(f"t={t_s:.1f} s: killed {victim.name} (SIGKILL)")
+            restart_at_s = opts.restart_autopilot_at_s
+            if restart_at_s is not None and not restarted and t_s >= restart_at_s:
+                restarted = True
+                self._restart_mock()
+                faults.append(("autopilot restarted", time.time()))
+                progress.say(f"t={t_s:.1f} s: restarted the mock autopilot (SIGKILL)")
             if opts.gnss_loss_at_s and not gnss_lost and t_s >= opts.gnss_loss_at_s[1]:
                 vid = opts.gnss_loss_at_s[0]
                 gnss_lost = True
@@ -357,6 +369,13 @@ class Stack:
                 return f"no result within {limit:g} s of mission time"
             time.sleep(0.25)  # display refresh
         return ""
+
+    def _restart_mock(self) -> None:
+        old = self.procs["mock"]
+        old.expected_exit = True
+        old.popen.kill()
+        old.popen.wait(5.0)
+        self._spawn("mock-restarted", self._mock_args)
 
     def _fail_gnss(self, vid: int) -> float:
         """Inject a GNSS failure into vehicle ``vid`` as a ground station would; returns when
@@ -398,7 +417,7 @@ class Stack:
     def _stop_all(self) -> None:
         order = [
             *(p for n, p in self.procs.items() if n.startswith("agent")),
-            *(self.procs[n] for n in ("world", "mock") if n in self.procs),
+            *(self.procs[n] for n in ("world", "mock", "mock-restarted") if n in self.procs),
         ]
         for proc in order:
             if proc.alive():  # one stopped by a fault injection would not see the signal

@@ -59,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run agent ID's wall clock S seconds ahead (negative: behind), e.g. 2:5",
     )  # fmt: skip
     stack.add_argument(
+        "--restart-autopilot", metavar="T", type=float,
+        help="kill the mock autopilot at mission time T s and start it again",
+    )  # fmt: skip
+    stack.add_argument(
         "--gnss-loss", metavar="ID:T", type=_id_and_seconds,
         help="fail vehicle ID's GNSS at mission time T s (mock backend), e.g. 3:30",
     )  # fmt: skip
@@ -129,6 +133,7 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
             mavlink_faults=faults,
             clock_skew_s=args.clock_skew,
             gnss_loss_at_s=args.gnss_loss,
+            restart_autopilot_at_s=args.restart_autopilot,
         )
     )
     if result.metrics is not None:

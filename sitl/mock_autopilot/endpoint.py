@@ -164,8 +164,12 @@ class VehicleEndpoint:
             result = mav.MAV_RESULT_ACCEPTED if ok else mav.MAV_RESULT_DENIED
         elif c == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             msg_id = _as_int(p[0])
-            extra.append(self.enc.message_interval(msg_id, self.streams.interval_us(msg_id)))
-            result = mav.MAV_RESULT_ACCEPTED
+            if 0 <= msg_id <= 0xFFFF:  # MESSAGE_INTERVAL's message_id is a uint16
+                interval = min(self.streams.interval_us(msg_id), 2**31 - 1)  # an int32
+                extra.append(self.enc.message_interval(msg_id, interval))
+                result = mav.MAV_RESULT_ACCEPTED
+            else:
+                result = mav.MAV_RESULT_DENIED
         elif c == mav.MAV_CMD_INJECT_FAILURE:
             result = v.inject_failure(_as_int(p[0]), _as_int(p[1]))
         else:

@@ -13,7 +13,7 @@ import logging
 import selectors
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,10 +21,10 @@ import numpy as np
 
 from flightsw.adsb import ADSB_REPORT_PERIOD_S
 from flightsw.px4_ports import api_port, local_port
-from sitl.mock_autopilot.endpoint import VehicleEndpoint
+from sitl.mock_autopilot.endpoint import Outgoing, VehicleEndpoint
 from sitl.mock_autopilot.fleet import Fleet
 from sitl.mock_autopilot.geodesy import FleetGeodesy
-from sitl.mock_autopilot.link import FrameDecoder, UdpLink, split_frames
+from sitl.mock_autopilot.link import FrameDecoder, LinkCounters, UdpLink, split_frames
 from sitl.mock_autopilot.params import ParamStore
 from sitl.mock_autopilot.signing import VehicleSigning
 from sitl.mock_autopilot.telemetry import Position
@@ -193,22 +193,9 @@ class MockAutopilotServer:
         link, ep, decoder = self.links[i], self.endpoints[i], self._decoders[i]
         wall = self.clock()
         for data, addr in link.receive():
-            for frame in split_frames(data, link.counters):
-                msg = decoder.decode(frame, link.counters)
-                if msg is None:
-                    continue
-                if not ep.addressed_to_us(msg):
-                    link.counters.other_system += 1
-                    continue
+            for out in handle_datagram(ep, decoder, link.counters, data, self.sim_time_s, wall):
                 link.note_peer(addr, wall)
-                try:
-                    out = ep.handle(msg, self.sim_time_s, wall)
-                except (ValueError, OverflowError, ArithmeticError) as exc:
-                    # A well-formed message with contents the vehicle cannot use.
-                    link.counters.malformed += 1
-                    log.debug("vehicle %d: %s dropped: %s", ep.sysid, msg.get_type(), exc)
-                    continue
-                if ep.vehicle.failures.link_off:
+                if out is None or ep.vehicle.failures.link_off:
                     continue
                 if out.reply:
                     link.send(b"".join(out.reply), [addr])
@@ -272,3 +259,32 @@ class MockAutopilotServer:
                     vel_ned_m_s=(float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2])),
                 )
             )
+
+
+def handle_datagram(
+    ep: VehicleEndpoint,
+    decoder: FrameDecoder,
+    counters: LinkCounters,
+    data: bytes,
+    now_s: float,
+    wall_s: float,
+) -> Iterator[Outgoing | None]:
+    """Handle one received datagram for vehicle ``ep``: per message addressed to it, what
+    to send (None: dropped). Frames that do not decode, messages for others and well-formed
+    messages with contents the vehicle cannot use (a ``ValueError``, ``OverflowError`` or
+    ``ArithmeticError`` in :meth:`VehicleEndpoint.handle`) are counted in ``counters``;
+    nothing else may escape (``tests/unit/test_fuzz_mock_mavlink.py``)."""
+    for frame in split_frames(data, counters):
+        msg = decoder.decode(frame, counters)
+        if msg is None:
+            continue
+        if not ep.addressed_to_us(msg):
+            counters.other_system += 1
+            continue
+        out: Outgoing | None = None
+        try:
+            out = ep.handle(msg, now_s, wall_s)
+        except (ValueError, OverflowError, ArithmeticError) as exc:
+            counters.malformed += 1
+            log.debug("vehicle %d: %s dropped: %s", ep.sysid, msg.get_type(), exc)
+        yield out

@@ -127,6 +127,9 @@ class FakeAutopilot:
         if self.mode == "offboard":
             self.pos_ned_m, self.vel_ned_m_s = np.array(pos_ned_m), np.array(vel_ned_m_s)
 
+    def armed(self) -> bool | None:
+        return self.mode not in ("disarmed", "landed")
+
     def flight_mode(self) -> tuple[str, float] | None:
         name = {"offboard": "OFFBOARD", "hold": "HOLD", "land": "LAND",
                 "return": "RETURN_TO_LAUNCH"}.get(self.mode)  # fmt: skip

@@ -10,8 +10,8 @@ from concurrent.futures.process import BrokenProcessPool
 import numpy as np
 import pytest
 
-from flightsw.agent_runtime import AUTOPILOT_FAILSAFE_S
-from flightsw.autopilot import AutopilotError
+from flightsw.agent_runtime import AUTOPILOT_FAILSAFE_S, AUTOPILOT_SILENT_S
+from flightsw.autopilot import AutopilotError, Telemetry
 from flightsw.core.messages import StateMsg
 from flightsw.core.planner import PlannerParams
 from flightsw.planner_process import MAX_RESTARTS, PlannerProcess
@@ -159,6 +159,45 @@ def test_telemetry_lost_in_flight_stops_the_agent_as_a_runtime_failure():
     assert flight.runtime.stage == "failed" and flight.bus.statuses[-1].stage == "failed"
     assert max(t for t, _, _ in flight.autopilot.setpoints) <= lost_at + 0.1
     assert "stopped" in flight.log.kinds()  # the loop statistics are written on the way out
+
+
+class SilentAutopilot(FakeAutopilot):
+    """Its telemetry stops arriving (the last sample stays), as when the link is cut or the
+    autopilot restarts."""
+
+    silent_from_s: float = float("inf")
+
+    def telemetry(self) -> Telemetry | None:
+        t = super().telemetry()
+        assert t is not None
+        return Telemetry(t.pos_ned_m, t.vel_ned_m_s, min(t.received_s, self.silent_from_s))
+
+
+@pytest.mark.parametrize("how", ["restarted", "silent"])
+def test_an_autopilot_that_restarts_or_falls_silent_in_flight_fails_the_agent(how):
+    async def main():
+        flight = Flight.make(autopilot=SilentAutopilot())
+        task = await flight.fly_mission()
+        await asyncio.sleep(2.0)
+        gone_at = now_s()
+        flight.autopilot.silent_from_s = gone_at
+        if how == "restarted":
+            flight.autopilot.mode = "disarmed"  # it booted again, on the ground
+        with pytest.raises(AutopilotError) as err:
+            await task
+        return flight, gone_at, str(err.value)
+
+    flight, gone_at, error = run_virtual(main)
+    runtime = flight.runtime
+    assert runtime.stage == "failed" and flight.bus.statuses[-1].detail == error
+    last_setpoint_s = max(t for t, _, _ in flight.autopilot.setpoints)
+    if how == "restarted":
+        assert error == "the autopilot disarmed in flight: it restarted, or cut its motors"
+        assert last_setpoint_s <= gone_at + 0.1
+    else:
+        assert error.startswith("no telemetry from the autopilot for 5.")
+        assert abs(last_setpoint_s - gone_at - AUTOPILOT_SILENT_S) <= 0.1  # a tick
+    assert "stopped" in flight.log.kinds()
 
 
 def test_a_dead_planner_is_logged_once_and_the_vehicle_flies_on():

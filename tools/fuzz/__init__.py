@@ -1,0 +1,1 @@
+"""Fuzz targets shared by the bounded Hypothesis tests and the atheris runs (``make fuzz``)."""
