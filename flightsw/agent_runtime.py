@@ -107,11 +107,11 @@ reports its mode in its 1 Hz HEARTBEAT, so a report from before a mode change ca
 after it."""
 FAILSAFE_STAGES: dict[str, Stage] = {"LAND": "landing", "RETURN_TO_LAUNCH": "returning"}
 """The stage an agent reports while its autopilot flies a failsafe (otherwise ``hold``)."""
-AUTOPILOT_SILENT_S = 5.0
+AUTOPILOT_SILENT_S = 8.0
 """No telemetry for this long in flight: the autopilot (or its link) is gone, and the agent
 gives up with an error, leaving the vehicle to PX4's offboard-loss failsafe. Longer than
-:data:`AUTOPILOT_FAILSAFE_S` plus a heartbeat, since PX4 stops its position stream when it
-loses its estimate and takes a failsafe that the agent should report as such."""
+:data:`AUTOPILOT_FAILSAFE_S` plus a few lost heartbeats, since PX4 stops its position stream
+when it loses its estimate and takes a failsafe that the agent should report as such."""
 STALE_TELEMETRY_S = 0.5
 """Own telemetry older than this is stale: the vehicle's state is not published (its peers
 time it out rather than take an old position for a new one; PX4 stops sending its position

@@ -207,6 +207,7 @@ class TcpRelay(threading.Thread):
 
     def __init__(self, listen_port: int, forward_port: int, faults: StreamFaults) -> None:
         super().__init__(daemon=True, name=f"tcp-relay-{listen_port}")
+        self.port = listen_port
         self.faults = faults
         self._rng = random.Random(faults.seed)
         self._server = socket.create_server(("127.0.0.1", listen_port))

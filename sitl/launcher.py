@@ -11,6 +11,7 @@ result JSON and the plots.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
 import signal
@@ -27,8 +28,8 @@ from flightsw.log_files import agent_logs
 from flightsw.peer_bus import GroundStation
 from flightsw.px4_ports import SHARED_FROM, agent_url, api_port
 from flightsw.scenario_file import write_scenario_json
-from flightsw.zenoh_config import open_session
-from sitl.faults import LinkFaults, UdpRelay
+from flightsw.zenoh_config import Participants, endpoint, loopback_settings, open_session
+from sitl.faults import LinkFaults, StreamFaults, TcpRelay, UdpRelay
 from sitl.figures import Run, render_all
 from sitl.free_ports import free_tcp_block, free_udp_block
 from sitl.log_metrics import merge_into_result
@@ -67,6 +68,12 @@ class StackOptions:
     """Fault injection: vehicle ``id``'s GNSS receiver fails at mission time ``t``
     (``MAV_CMD_INJECT_FAILURE`` from a ground station on the GCS port, ``SYS_FAILURE_EN`` set
     first, as on PX4 SITL); its autopilot dead-reckons, then takes its failsafe."""
+    zenoh_faults: StreamFaults | None = None
+    """Fault injection: every Zenoh link between two agents through a
+    :class:`sitl.faults.TcpRelay` with this latency and jitter (loopback default only)."""
+    zenoh_partition_at_s: tuple[float, float] | None = None
+    """With :attr:`zenoh_faults`: at mission time ``t`` the links between the last agent and
+    the others stall for ``s`` seconds (a partition of the swarm), then move again."""
     restart_autopilot_at_s: float | None = None
     """Fault injection: the mock autopilot's process killed (SIGKILL) at mission time ``t``
     and started again: every vehicle boots again, disarmed on the ground at its spawn point,
@@ -144,6 +151,8 @@ class Stack:
         self.n = options.scenario.swarm.size
         self.out = options.out_dir
         self.procs: dict[str, Proc] = {}
+        self.zenoh_relays: dict[tuple[int, int], TcpRelay] = {}
+        """The relayed Zenoh links between agents (lower id, higher id)."""
         self._mock_args: list[str] = []
         self.result_path = self.out / "result.json"
         self.relays: dict[int, UdpRelay] = {}
@@ -201,9 +210,42 @@ class Stack:
                 ["agent", "--id", str(vid), "--config", scenario,
                  "--connect",
                  agent_url(vid - 1, opts.mavlink_base_port, opts.mavlink_local_base_port),
-                 "--log-dir", str(self.out / "agents"), *self._zenoh_args(),
+                 "--log-dir", str(self.out / "agents"), *self._agent_zenoh_args(vid),
                  *self._skew_args(vid), *opts.extra_agent_args],
             )  # fmt: skip
+
+    def _agent_zenoh_args(self, vid: int) -> list[str]:
+        """Agent ``vid``'s Zenoh arguments: the run's, or with :attr:`StackOptions.zenoh_faults`
+        a config file of its own whose links to lower-numbered agents (the ones it dials)
+        go through a relay each."""
+        opts = self.options
+        if opts.zenoh_faults is None:
+            return self._zenoh_args()
+        if opts.zenoh_config is not None:
+            raise UsageError("Zenoh link faults need the loopback default, not --zenoh-config")
+        peers = Participants(self.n).all
+        settings = loopback_settings(vid, opts.zenoh_port, peers)
+        for other in range(1, vid):
+            relay = TcpRelay(free_tcp_block(1), opts.zenoh_port + other,
+                             replace(opts.zenoh_faults, seed=opts.zenoh_faults.seed * 1000
+                                     + 31 * vid + other))  # fmt: skip
+            relay.start()
+            self.zenoh_relays[(other, vid)] = relay
+            direct = endpoint(opts.zenoh_port, other)
+            relayed = f"tcp/127.0.0.1:{relay.port}"
+            settings["connect"]["endpoints"] = [
+                relayed if e == direct else e for e in settings["connect"]["endpoints"]
+            ]
+        path = self.out / "zenoh" / f"agent{vid}.json5"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(settings, indent=2))
+        return ["--zenoh-config", str(path)]
+
+    def _partition(self, seconds: float) -> None:
+        """Stall every relayed link between the last agent and the others."""
+        for (a, b), relay in self.zenoh_relays.items():
+            if self.n in (a, b):
+                relay.stall(seconds)
 
     def _skew_args(self, vid: int) -> list[str]:
         skew = self.options.clock_skew_s
@@ -262,6 +304,8 @@ class Stack:
             gcs.close()
             session.close()
         result.exit_codes = {name: p.popen.returncode for name, p in self.procs.items()}
+        for relay in self.zenoh_relays.values():
+            relay.close()
         for vid, relay in self.relays.items():
             relay.close()
             result.link_counters[vid] = {
@@ -314,6 +358,7 @@ class Stack:
         killed = False
         gnss_lost = False
         restarted = False
+        partitioned = False
         frozen: Proc | None = None
         resumed = False
         world_proc = self.procs["world"]
@@ -326,6 +371,12 @@ class Stack:
                 killed = True
                 faults.append((f"{victim.name} killed", time.time()))
                 progress.say(f"t={t_s:.1f} s: killed {victim.name} (SIGKILL)")
+            split = opts.zenoh_partition_at_s
+            if split is not None and not partitioned and t_s >= split[0]:
+                partitioned = True
+                self._partition(split[1])
+                faults.append(("partitioned", time.time()))
+                progress.say(f"t={t_s:.1f} s: agent {self.n} cut off for {split[1]:g} s")
             restart_at_s = opts.restart_autopilot_at_s
             if restart_at_s is not None and not restarted and t_s >= restart_at_s:
                 restarted = True

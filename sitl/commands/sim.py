@@ -59,6 +59,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run agent ID's wall clock S seconds ahead (negative: behind), e.g. 2:5",
     )  # fmt: skip
     stack.add_argument(
+        "--zenoh-faults", metavar="SPEC",
+        help="every Zenoh link between two agents through a relay, e.g. "
+        "latency_s=0.05,jitter_s=0.1,seed=1 (100 +- 50 ms)",
+    )  # fmt: skip
+    stack.add_argument(
+        "--partition", metavar="T:S", type=_seconds_pair,
+        help="with --zenoh-faults: cut the last agent off from the others at T for S seconds",
+    )  # fmt: skip
+    stack.add_argument(
         "--restart-autopilot", metavar="T", type=float,
         help="kill the mock autopilot at mission time T s and start it again",
     )  # fmt: skip
@@ -69,6 +78,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from flightsw.zenoh_config import add_zenoh_arguments
 
     add_zenoh_arguments(stack)
+
+
+def _seconds_pair(text: str) -> tuple[float, float]:
+    at, sep, length = text.partition(":")
+    try:
+        if sep and float(length) > 0:
+            return float(at), float(length)
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(f"{text!r}: expected T:SECONDS, e.g. 20:10")
 
 
 def _id_and_seconds(text: str) -> tuple[int, float]:
@@ -115,10 +134,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_stack(args: argparse.Namespace, scenario) -> int:
-    from sitl.faults import LinkFaults
+    from sitl.faults import LinkFaults, StreamFaults
     from sitl.launcher import StackOptions, run_stack
 
     faults = LinkFaults.parse(args.mavlink_faults) if args.mavlink_faults else None
+    zenoh_faults = StreamFaults.parse(args.zenoh_faults) if args.zenoh_faults else None
+    if args.partition and zenoh_faults is None:
+        zenoh_faults = StreamFaults()
     out = args.out or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%dT%H%M%S')}"
     result = run_stack(
         StackOptions(
@@ -134,6 +156,8 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
             clock_skew_s=args.clock_skew,
             gnss_loss_at_s=args.gnss_loss,
             restart_autopilot_at_s=args.restart_autopilot,
+            zenoh_faults=zenoh_faults,
+            zenoh_partition_at_s=args.partition,
         )
     )
     if result.metrics is not None:

@@ -195,7 +195,7 @@ def test_an_autopilot_that_restarts_or_falls_silent_in_flight_fails_the_agent(ho
         assert error == "the autopilot disarmed in flight: it restarted, or cut its motors"
         assert last_setpoint_s <= gone_at + 0.1
     else:
-        assert error.startswith("no telemetry from the autopilot for 5.")
+        assert error.startswith(f"no telemetry from the autopilot for {AUTOPILOT_SILENT_S:.0f}.")
         assert abs(last_setpoint_s - gone_at - AUTOPILOT_SILENT_S) <= 0.1  # a tick
     assert "stopped" in flight.log.kinds()
 

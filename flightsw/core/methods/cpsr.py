@@ -39,7 +39,7 @@ class Cpsr(FormationMethod):
             own = registration.slot_of(state.vehicle_id) if registration is not None else None
             return (own if own is not None else slot), registration
         if phase in (Phase.CRUISE, Phase.REFORM):
-            slot = slot_without_lost(state, slot, tick.live)
+            slot = slot_without_lost(state, slot, tick.live, tick.t_s)
         return slot, registration
 
     def reference(self, tick: Tick, slot: int, lag_s: float) -> ReferenceChoice:
@@ -100,12 +100,33 @@ def register(
     )
 
 
-def slot_without_lost(state: AgentState, slot: int, live: Mapping[int, StateMsg]) -> int:
+LOSS_SETTLE_S = 1.0
+"""A peer silent for between ``peer_timeout_s`` and this much longer is lost, but whether
+others go with it is not settled yet: peers cut off together time out a state period or so
+apart, and filling the formation in between moved a vehicle into the slot of one still
+flying (a 2 | 1 partition on the full stack)."""
+
+
+def slot_without_lost(
+    state: AgentState, slot: int, live: Mapping[int, StateMsg], t_s: float
+) -> int:
     """After a vehicle is lost, the live ones fill the front slots, the apex first
     (:mod:`flightsw.core.membership`); nothing changes while the live vehicles already hold
-    exactly those slots, so this settles after one exchange of states."""
+    exactly those slots, so this settles after one exchange of states.
+
+    Only a vehicle that still hears a majority of the swarm (itself included) moves: one
+    that hears fewer may be the one cut off, by a partition of the bus rather than by the
+    others' loss, and the others fly on in their slots on the same reference. Taking the
+    apex then flew it into the vehicle that held it (a 2 | 1 partition on the full stack,
+    ``flightsw sim --partition``). It moves once every loss has settled
+    (:data:`LOSS_SETTLE_S`)."""
     held = {state.vehicle_id: slot, **{vid: m.slot for vid, m in live.items()}}
     if sorted(held.values()) == list(range(len(held))):
+        return slot
+    if 2 * len(held) <= state.mission.size:
+        return slot
+    timeout_s = state.mission.peer_timeout_s
+    if any(timeout_s < t_s - m.t_s <= timeout_s + LOSS_SETTLE_S for m in state.peers.values()):
         return slot
     return slots_without_lost(held, state.mission.slots_fr_m)[state.vehicle_id]
 
