@@ -80,24 +80,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(stack)
 
 
-def _seconds_pair(text: str) -> tuple[float, float]:
-    at, sep, length = text.partition(":")
+def _pair(text: str, first: type, valid, usage: str) -> tuple:
+    """``A:B`` as ``(first(A), float(B))`` if ``valid`` holds, else an argparse error."""
+    a, sep, b = text.partition(":")
     try:
-        if sep and float(length) > 0:
-            return float(at), float(length)
+        pair = (first(a), float(b))
+        if sep and valid(*pair):
+            return pair
     except ValueError:
         pass
-    raise argparse.ArgumentTypeError(f"{text!r}: expected T:SECONDS, e.g. 20:10")
+    raise argparse.ArgumentTypeError(f"{text!r}: expected {usage}")
+
+
+def _seconds_pair(text: str) -> tuple[float, float]:
+    return _pair(text, float, lambda _at, s: s > 0, "T:SECONDS, e.g. 20:10")
 
 
 def _id_and_seconds(text: str) -> tuple[int, float]:
-    vid, sep, skew = text.partition(":")
-    try:
-        if sep and int(vid) >= 1:
-            return int(vid), float(skew)
-    except ValueError:
-        pass
-    raise argparse.ArgumentTypeError(f"{text!r}: expected ID:SECONDS, e.g. 2:5 or 3:-0.5")
+    return _pair(text, int, lambda vid, _s: vid >= 1, "ID:SECONDS, e.g. 2:5 or 3:-0.5")
 
 
 def run(args: argparse.Namespace) -> int:
