@@ -74,6 +74,11 @@ class StackOptions:
     zenoh_partition_at_s: tuple[float, float] | None = None
     """With :attr:`zenoh_faults`: at mission time ``t`` the links between the last agent and
     the others stall for ``s`` seconds (a partition of the swarm), then move again."""
+    zenoh_stall_at_s: tuple[float, float] | None = None
+    """With :attr:`zenoh_faults`: at mission time ``t`` every link between agents stalls for
+    ``s`` seconds (up, but nothing moves), then moves again."""
+    zenoh_reset_at_s: float | None = None
+    """With :attr:`zenoh_faults`: at mission time ``t`` every link between agents is reset."""
     restart_autopilot_at_s: float | None = None
     """Fault injection: the mock autopilot's process killed (SIGKILL) at mission time ``t``
     and started again: every vehicle boots again, disarmed on the ground at its spawn point,
@@ -358,7 +363,7 @@ class Stack:
         killed = False
         gnss_lost = False
         restarted = False
-        partitioned = False
+        partitioned = stalled = reset = False
         frozen: Proc | None = None
         resumed = False
         world_proc = self.procs["world"]
@@ -377,6 +382,20 @@ class Stack:
                 self._partition(split[1])
                 faults.append(("partitioned", time.time()))
                 progress.say(f"t={t_s:.1f} s: agent {self.n} cut off for {split[1]:g} s")
+            stall = opts.zenoh_stall_at_s
+            if stall is not None and not stalled and t_s >= stall[0]:
+                stalled = True
+                for relay in self.zenoh_relays.values():
+                    relay.stall(stall[1])
+                faults.append(("links stalled", time.time()))
+                progress.say(f"t={t_s:.1f} s: every agent link stalled for {stall[1]:g} s")
+            reset_at = opts.zenoh_reset_at_s
+            if reset_at is not None and not reset and t_s >= reset_at:
+                reset = True
+                for relay in self.zenoh_relays.values():
+                    relay.reset()
+                faults.append(("links reset", time.time()))
+                progress.say(f"t={t_s:.1f} s: every agent link reset")
             restart_at_s = opts.restart_autopilot_at_s
             if restart_at_s is not None and not restarted and t_s >= restart_at_s:
                 restarted = True

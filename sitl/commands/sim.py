@@ -16,6 +16,44 @@ from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
 
 
+def _pair(text: str, first: type, valid, usage: str) -> tuple:
+    """``A:B`` as ``(first(A), float(B))`` if ``valid`` holds, else an argparse error."""
+    a, sep, b = text.partition(":")
+    try:
+        pair = (first(a), float(b))
+        if sep and valid(*pair):
+            return pair
+    except ValueError:
+        pass
+    raise argparse.ArgumentTypeError(f"{text!r}: expected {usage}")
+
+
+def _seconds_pair(text: str) -> tuple[float, float]:
+    return _pair(text, float, lambda _at, s: s > 0, "T:SECONDS, e.g. 20:10")
+
+
+def _id_and_seconds(text: str) -> tuple[int, float]:
+    return _pair(text, int, lambda vid, _s: vid >= 1, "ID:SECONDS, e.g. 2:5 or 3:-0.5")
+
+
+FAULT_OPTIONS = (
+    ("--mavlink-faults", "SPEC", str, "every vehicle's MAVLink link through a lossy relay, "
+     "e.g. drop=0.2,duplicate=0.05,reorder=0.05,delay_s=0.01,jitter_s=0.02,seed=1"),
+    ("--zenoh-faults", "SPEC", str, "every Zenoh link between two agents through a relay, "
+     "e.g. latency_s=0.05,jitter_s=0.1,seed=1 (100 +- 50 ms)"),
+    ("--partition", "T:S", _seconds_pair,
+     "cut the last agent off from the others at mission time T for S seconds"),
+    ("--zenoh-stall", "T:S", _seconds_pair,
+     "stall every Zenoh link between agents at T for S seconds"),
+    ("--zenoh-reset", "T", float, "reset every Zenoh link between agents at T"),
+    ("--clock-skew", "ID:S", _id_and_seconds,
+     "run agent ID's wall clock S seconds ahead (negative: behind), e.g. 2:5"),
+    ("--gnss-loss", "ID:T", _id_and_seconds, "fail vehicle ID's GNSS at T, e.g. 3:30"),
+    ("--restart-autopilot", "T", float, "kill the mock autopilot at T and start it again"),
+)  # fmt: skip
+"""Flag, metavar, type and help of each fault ``flightsw sim`` can inject."""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", type=Path, help="scenario TOML file")
     parser.add_argument(
@@ -49,55 +87,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="UDP port vehicle 1's autopilot listens on (PX4: 14580 + instance)",
     )  # fmt: skip
     stack.add_argument("--gcs-port", type=int, default=14550, help="the mock's GCS UDP port")
-    stack.add_argument(
-        "--mavlink-faults", metavar="SPEC",
-        help="every vehicle's MAVLink link through a lossy relay, e.g. "
-        "drop=0.2,duplicate=0.05,reorder=0.05,delay_s=0.01,jitter_s=0.02,seed=1",
-    )  # fmt: skip
-    stack.add_argument(
-        "--clock-skew", metavar="ID:S", type=_id_and_seconds,
-        help="run agent ID's wall clock S seconds ahead (negative: behind), e.g. 2:5",
-    )  # fmt: skip
-    stack.add_argument(
-        "--zenoh-faults", metavar="SPEC",
-        help="every Zenoh link between two agents through a relay, e.g. "
-        "latency_s=0.05,jitter_s=0.1,seed=1 (100 +- 50 ms)",
-    )  # fmt: skip
-    stack.add_argument(
-        "--partition", metavar="T:S", type=_seconds_pair,
-        help="with --zenoh-faults: cut the last agent off from the others at T for S seconds",
-    )  # fmt: skip
-    stack.add_argument(
-        "--restart-autopilot", metavar="T", type=float,
-        help="kill the mock autopilot at mission time T s and start it again",
-    )  # fmt: skip
-    stack.add_argument(
-        "--gnss-loss", metavar="ID:T", type=_id_and_seconds,
-        help="fail vehicle ID's GNSS at mission time T s (mock backend), e.g. 3:30",
-    )  # fmt: skip
+    faults = parser.add_argument_group("fault injection (full stack, mock backend)")
+    for flag, metavar, kind, text in FAULT_OPTIONS:
+        faults.add_argument(flag, metavar=metavar, type=kind, help=text)
     from flightsw.zenoh_config import add_zenoh_arguments
 
     add_zenoh_arguments(stack)
-
-
-def _pair(text: str, first: type, valid, usage: str) -> tuple:
-    """``A:B`` as ``(first(A), float(B))`` if ``valid`` holds, else an argparse error."""
-    a, sep, b = text.partition(":")
-    try:
-        pair = (first(a), float(b))
-        if sep and valid(*pair):
-            return pair
-    except ValueError:
-        pass
-    raise argparse.ArgumentTypeError(f"{text!r}: expected {usage}")
-
-
-def _seconds_pair(text: str) -> tuple[float, float]:
-    return _pair(text, float, lambda _at, s: s > 0, "T:SECONDS, e.g. 20:10")
-
-
-def _id_and_seconds(text: str) -> tuple[int, float]:
-    return _pair(text, int, lambda vid, _s: vid >= 1, "ID:SECONDS, e.g. 2:5 or 3:-0.5")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -139,7 +134,8 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
 
     faults = LinkFaults.parse(args.mavlink_faults) if args.mavlink_faults else None
     zenoh_faults = StreamFaults.parse(args.zenoh_faults) if args.zenoh_faults else None
-    if args.partition and zenoh_faults is None:
+    scheduled = (args.partition, args.zenoh_stall, args.zenoh_reset)
+    if zenoh_faults is None and any(x is not None for x in scheduled):
         zenoh_faults = StreamFaults()
     out = args.out or Path("runs") / f"{scenario.name}-{time.strftime('%Y%m%dT%H%M%S')}"
     result = run_stack(
@@ -158,6 +154,8 @@ def _run_stack(args: argparse.Namespace, scenario) -> int:
             restart_autopilot_at_s=args.restart_autopilot,
             zenoh_faults=zenoh_faults,
             zenoh_partition_at_s=args.partition,
+            zenoh_stall_at_s=args.zenoh_stall,
+            zenoh_reset_at_s=args.zenoh_reset,
         )
     )
     if result.metrics is not None:
