@@ -8,15 +8,15 @@ from __future__ import annotations
 
 import copy
 import logging
-import os
 import tomllib
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as mav
 
 from tests.conftest import SCENARIOS
+from tests.unit.fuzz_settings import FUZZ
 from tools.fuzz.targets import (
     COMMANDS,
     MOCK_MESSAGES,
@@ -26,11 +26,6 @@ from tools.fuzz.targets import (
     scenario_text,
 )
 
-EXAMPLES = int(os.environ.get("FLIGHTSW_FUZZ_EXAMPLES", "300"))
-FUZZ = settings(
-    max_examples=EXAMPLES, derandomize=EXAMPLES <= 1000, deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)  # fmt: skip
 TEXT = (SCENARIOS / "demo_v3.toml").read_bytes()
 RAW = tomllib.loads(TEXT.decode())
 

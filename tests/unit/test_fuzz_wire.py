@@ -8,12 +8,11 @@ same properties for longer.
 from __future__ import annotations
 
 import math
-import os
 
 import msgspec
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flightsw.core.agent import Mission, StepInputs, VehicleState, initial_state, step
@@ -35,12 +34,8 @@ from flightsw.wire import (
     encode,
 )
 from tests.conftest import SCENARIOS
+from tests.unit.fuzz_settings import EXAMPLES, FUZZ
 
-EXAMPLES = int(os.environ.get("FLIGHTSW_FUZZ_EXAMPLES", "300"))
-FUZZ = settings(
-    max_examples=EXAMPLES, derandomize=EXAMPLES <= 1000, deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)  # fmt: skip
 SWARM = 3
 OWN = 1
 
