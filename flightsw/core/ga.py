@@ -44,6 +44,10 @@ class GAParams:
     """Probability of each move being replaced by a random one."""
     rule_reset: float = 0.05
     """Probability of a drone's rule being replaced by a shift-then-straight one."""
+    rescue_generations: int = 120
+    """Generations beyond ``generations`` while the best candidate still has conflicts."""
+    climb_steps: int = 8
+    """Single-change improvements tried from a stalled best candidate that has conflicts."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +84,53 @@ def _shift_bank(
     return np.stack(bank)
 
 
+def _neighbours(rule: np.ndarray, bank: np.ndarray) -> np.ndarray:
+    """Every candidate that differs from ``rule`` ``(n, H)`` in one move, or in one drone's
+    rule taken from ``bank`` ``(B, H)``."""
+    n, H = rule.shape
+    moves = np.repeat(rule[None], n * H * len(MOVES), axis=0).reshape(n, H, len(MOVES), n, H)
+    d, k, m = np.meshgrid(np.arange(n), np.arange(H), np.arange(len(MOVES)), indexing="ij")
+    moves[d, k, m, d, k] = m
+    banked = np.repeat(rule[None], n * len(bank), axis=0).reshape(n, len(bank), n, H)
+    for drone in range(n):
+        banked[drone, :, drone, :] = bank
+    near = np.concatenate([moves.reshape(-1, n, H), banked.reshape(-1, n, H)])
+    return near[(near != rule[None]).any(axis=(1, 2))]
+
+
+def _rescue(
+    problem: AvoidanceProblem,
+    params: GAParams,
+    rng: np.random.Generator,
+    pop: np.ndarray,
+    ev: Evaluation,
+    bank: np.ndarray,
+) -> tuple[np.ndarray, Evaluation]:
+    """The population after a stall on a best candidate that has conflicts: that candidate
+    improved by single changes (:func:`_neighbours`) while they improve it, in place of the
+    worst; or, when none does, the elite kept and the rest drawn afresh."""
+    i = int(np.argmin(ev.fitness))
+    rule, fit = pop[i], float(ev.fitness[i])
+    for _ in range(params.climb_steps):
+        near = _neighbours(rule, bank)
+        near_ev = evaluate(problem, near)
+        j = int(np.argmin(near_ev.fitness))
+        if near_ev.fitness[j] >= fit - 1e-9:
+            break
+        rule, fit = near[j], float(near_ev.fitness[j])
+    P, n, H = pop.shape
+    if fit < float(ev.fitness[i]) - 1e-9:
+        pop = pop.copy()
+        pop[int(np.argmax(ev.fitness))] = rule
+    else:
+        keep = pop[np.argsort(ev.fitness, kind="stable")[: params.elite]]
+        fresh = _random_rules(rng, P - params.elite, n, H)
+        pick = rng.random((P - params.elite, n)) < 0.5
+        fresh[pick] = bank[rng.integers(0, len(bank), int(pick.sum()))]
+        pop = np.concatenate([keep, fresh])
+    return pop, evaluate(problem, pop)
+
+
 def evolve(
     problem: AvoidanceProblem,
     params: GAParams,
@@ -96,7 +147,7 @@ def evolve(
     bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
     stale = 0
     gen = 0
-    for gen in range(1, params.generations + 1):
+    for gen in range(1, params.generations + params.rescue_generations + 1):
         if keep_going is not None and not keep_going(gen):
             gen -= 1
             break
@@ -121,8 +172,16 @@ def evolve(
         best = float(ev.fitness.min())
         stale = stale + 1 if best >= history[-1] - 1e-9 else 0
         history.append(best)
-        if stale >= params.patience:
+        if stale < params.patience and gen < params.generations:
+            continue
+        i = int(np.argmin(ev.fitness))
+        if ev.conflicts[i] == 0:
             break
+        if stale >= params.patience:
+            # Stalled on a plan with conflicts: climb from it; with nothing better near it,
+            # keep the elite and draw the rest afresh.
+            pop, ev = _rescue(problem, params, rng, pop, ev, bank)
+            stale = 0
     i = int(np.argmin(ev.fitness))
     one = evaluate(problem, pop[i : i + 1])
     return GAResult(pop[i].copy(), one, history, gen)
