@@ -3,6 +3,7 @@
     python -m tools.leader_changes [--seeds 3] [--heading-deg 0] [--speeds 0,1,2,2.5,3]
         [--radii 1,3,6] [--offsets -8,-6,-4,-2,-1,0,1,2,4,6,8] [--route-m 150] [--workers 2]
         [--set KEY=VALUE] [--json FILE]
+    python -m tools.leader_changes --scenario configs/scenarios/handover_v3.toml [--seeds 20]
 
 The 3-drone V of ``paper_v3`` (cpsr) meets one obstacle coming the other way along the
 route, swept over its offset across the route (north of it, -8..8 m), its radius (1, 3,
@@ -17,6 +18,9 @@ head-on sweep and any other heading meets the swarm as early. Each encounter is 
 speed, how many encounters hand the apex over with every seed, with some, and with none,
 and who took over; collisions are summed. An encounter whose hand-over depends on the seed
 is a near-tie of the planner's scores, not a robust property of the encounter.
+
+With ``--scenario FILE`` the tool flies that scenario as it is (its own swarm and
+obstacles, ``--set`` applied) with each seed, and says in how many the apex changed hands.
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ def fly(scenario: Scenario) -> dict:
         "final_leader": int(result.series.leader_id[-1]),
         "collisions": m.collisions,
         "completed": m.completed,
+        "mission_time_s": m.mission_time_s,
     }
 
 
@@ -130,8 +135,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--route-m", type=float, default=150.0, help="route length (m)")
     parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
     parser.add_argument("--json", type=Path, default=ROOT / "runs" / "leader_changes.json")
+    parser.add_argument(
+        "--scenario", type=Path, help="fly this scenario file with each seed instead of the sweep"
+    )
     add_set_argument(parser)
     args = parser.parse_args(argv)
+    if args.scenario is not None:
+        return fly_scenario(args)
     base = apply_overrides(
         load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml"), args.overrides
     )
@@ -156,6 +166,30 @@ def main(argv: list[str] | None = None) -> int:
     write_report(args.json, {"seeds": args.seeds, "route_m": args.route_m,
                              "heading_deg": args.heading_deg, "summary": rows,
                              "encounters": encounters})  # fmt: skip
+    return 0
+
+
+def fly_scenario(args: argparse.Namespace) -> int:
+    """``--scenario``: the file's own encounter with seeds 1..``--seeds``."""
+    base = apply_overrides(load_scenario(args.scenario), args.overrides)
+    scenarios = [base.with_method(base.method.name, seed=s) for s in range(1, args.seeds + 1)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        runs = list(pool.map(fly, scenarios))
+    print(f"{'seed':>4} {'changes':>7} {'final leader':>12} {'mission s':>9} {'coll':>4}")
+    for seed, r in enumerate(runs, start=1):
+        leader = f"UAV{r['final_leader']}"
+        print(f"{seed:>4} {r['leader_changes']:>7} {leader:>12} "
+              f"{r['mission_time_s']:>9.2f} {r['collisions']:>4}")  # fmt: skip
+    handed = sum(r["leader_changes"] > 0 for r in runs)
+    times = [r["mission_time_s"] for r in runs]
+    print(
+        f"\n{base.name}: the apex changed hands in {handed} of {len(runs)} seeds; mission "
+        f"{min(times):.1f}–{max(times):.1f} s; {sum(r['collisions'] for r in runs)} collisions; "
+        f"{len(runs)} missions in {time.perf_counter() - t0:.0f} s wall"
+    )
+    write_report(args.json, {"scenario": str(args.scenario), "seeds": args.seeds,
+                             "handed_over": handed, "runs": runs})  # fmt: skip
     return 0
 
 

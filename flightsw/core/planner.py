@@ -140,7 +140,7 @@ class PlannerParams:
     """A plan starts this long after it is requested, so that every proposal reaches every
     vehicle (and is repeated) before anyone acts on it."""
     rebroadcast_s: float = 0.25
-    wall_budget_s: float = 0.04
+    wall_budget_s: float = 0.25
     """Planning stops after this much wall time (when the caller passes a clock): the GA
     then returns its best so far. The fast simulator passes no clock, so its runs stay
     deterministic; the agent runtime does."""
