@@ -587,3 +587,44 @@ def test_no_plan_turns_sharper_than_the_vehicles_can():
     genes[0, 0, :2] = [back_left, back_left]  # from cruise into a back diagonal and out
     assert evaluate(problem, genes).conflicts[0] == 2
     assert TURN2[FORWARD_RIGHT, FORWARD_LEFT] == 4
+
+
+def _boxed_in_v(seed):
+    """The V of three at margin 1.0, a 10.6 m obstacle closing head-on at 2.4 m/s from 19 m:
+    too close for every plan to be conflict-free within the generation budget."""
+    cell = cell_size_m(MIN_SEP, 0.5)
+    problem = problem_for(
+        drones_ne_m=np.array([[0.0, 4.09], [-5.43, -1.67], [6.14, -2.25]]),
+        obstacle_ne_m=np.array([0.02, 18.92]),
+        obstacle_vel_ne_m_s=np.array([0.0, -2.4]),
+        obstacle_radius_m=10.57,
+        uncertainty_margin_m=0.3,
+        frame=GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0),
+        max_speed_m_s=2.0,
+        max_horizon=24,
+        max_accel_m_s2=2.0,
+        recoverable_m=0.0,
+    )
+    return problem, seed
+
+
+def test_with_conflicts_left_at_the_budget_the_ga_searches_on_and_ends_better():
+    problem, seed = _boxed_in_v(786)
+    budget_only = evolve(problem, GAParams(rescue_generations=0), seed)
+    searched_on = evolve(problem, GAParams(), seed)
+    assert budget_only.generations == GAParams().generations
+    assert budget_only.evaluation.conflicts[0] > 0
+    assert searched_on.generations > budget_only.generations
+    assert searched_on.evaluation.conflicts[0] < budget_only.evaluation.conflicts[0]
+    assert searched_on.evaluation.fitness[0] < budget_only.evaluation.fitness[0]
+    # The first generations are the same search.
+    assert searched_on.best_fitness[: budget_only.generations + 1] == budget_only.best_fitness
+
+
+def test_a_search_that_ends_conflict_free_is_not_changed_by_the_rescue():
+    slots = v_slots_fr_m(3, 8.0)
+    slots = slots - slots.mean(axis=0)
+    req = request(slots, 0.3, (slots[:, 0].max() + 30.0, -1.0), (-1.0, 0.0), 3.0, seed=4)
+    params = PlannerParams()
+    plain = dataclasses.replace(params, ga=GAParams(rescue_generations=0))
+    assert make_plan(req, params) == make_plan(req, plain)
