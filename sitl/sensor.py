@@ -38,7 +38,9 @@ def as_emulated(config: SensorConfig) -> SensorConfig:
     """The sensor the fast simulator emulates for ``config``: itself, or under ``source =
     "adsb"`` the obstacles' ADS-B broadcasts as each vehicle's receiver hears them (every
     obstacle, at any range and all around, twice a second, at its true position; in a
-    full-stack run the mock autopilot forwards them instead, :mod:`sitl.mock_autopilot.traffic`)."""
+    full-stack run the mock autopilot forwards them instead, :mod:`sitl.mock_autopilot.traffic`).
+    ADS-B carries no size: :class:`SensorEmulator` then reports the edges of a disc of
+    ``sensor.adsb_radius_m``, as the agent does on the full stack (:mod:`flightsw.adsb`)."""
     if config.source != "adsb":
         return config
     return msgspec.structs.replace(
@@ -73,6 +75,8 @@ class SensorEmulator:
         """One scan at ``t_s``. ``observer_ne_m`` is where each vehicle believes it is (the
         return is reported from there); ``true_ne_m`` where it really is (geometry)."""
         self._next_scan_s = t_s + 1.0 / self.config.rate_hz
+        if self.config.source == "adsb":  # no size on ADS-B: the one the agents assume
+            radii_m = np.full(len(radii_m), self.config.adsb_radius_m)
         true_ne = observer_ne_m if true_ne_m is None else true_ne_m
         dets: list[list[DetectionMsg]] = [[] for _ in range(self.n)]
         labels: list[list[int]] = [[] for _ in range(self.n)]

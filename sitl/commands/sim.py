@@ -95,6 +95,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(stack)
 
 
+def _adsb_size_warnings(scenario) -> list[str]:
+    """Obstacles larger than the agents will take them for: ADS-B carries no size, so under
+    ``sensor.source = "adsb"`` every track has the radius ``sensor.adsb_radius_m``, and the
+    plans, the re-plan check and the safety filter keep their distance from that disc."""
+    sensor = scenario.sensor
+    if sensor.source != "adsb":
+        return []
+    return [
+        f"obstacle {k + 1} has radius_m {obstacle.radius_m:g} but ADS-B reports it as "
+        f"sensor.adsb_radius_m = {sensor.adsb_radius_m:g}: the swarm keeps its distance from "
+        "the smaller disc"
+        for k, obstacle in enumerate(scenario.obstacles)
+        if obstacle.radius_m > sensor.adsb_radius_m
+    ]
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = apply_overrides(load_scenario(args.scenario), args.overrides)
     if args.seed is not None and args.seed < 0:
@@ -102,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario.with_method(args.method, args.seed)
     if args.no_obstacle:
         scenario = scenario.without_obstacles()
+    for warning in _adsb_size_warnings(scenario):
+        print(f"flightsw sim: warning: {warning}", file=sys.stderr)
     if not args.fast:
         if args.log_dir is not None:
             raise UsageError("--log-dir is for the fast simulator: add --fast")

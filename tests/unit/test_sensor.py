@@ -7,7 +7,7 @@ import pytest
 
 from flightsw.core.config import SensorConfig
 from flightsw.core.tracking import radius_from_edges_m
-from sitl.sensor import CLUTTER, SensorEmulator
+from sitl.sensor import CLUTTER, SensorEmulator, as_emulated
 
 EXACT = SensorConfig(range_noise_m=0.0, bearing_noise_rad=0.0)
 
@@ -27,6 +27,15 @@ def test_noise_free_geometry():
     assert det.left_edge_rad < det.bearing_rad < det.right_edge_rad
     assert radius_from_edges_m(det) == pytest.approx(2.0)
     assert s.labels[0] == [0]
+
+
+def test_adsb_returns_carry_the_assumed_radius_not_the_true_one():
+    """ADS-B carries no size: the fast simulator's returns have the edges of
+    ``sensor.adsb_radius_m``, as the agent makes them from the autopilot's reports."""
+    cfg = as_emulated(SensorConfig(source="adsb", adsb_radius_m=3.0))
+    (det,) = scan(cfg, [(0.0, 0.0)], [(60.0, 10.0)], [9.0]).detections[0]
+    assert det.range_m == pytest.approx(math.hypot(60, 10))
+    assert radius_from_edges_m(det) == pytest.approx(3.0)
 
 
 def test_range_counts_to_the_surface():
