@@ -95,7 +95,8 @@ def _neighbours(rule: np.ndarray, bank: np.ndarray) -> np.ndarray:
     for drone in range(n):
         banked[drone, :, drone, :] = bank
     near = np.concatenate([moves.reshape(-1, n, H), banked.reshape(-1, n, H)])
-    return near[(near != rule[None]).any(axis=(1, 2))]
+    changed: np.ndarray = near[(near != rule[None]).any(axis=(1, 2))]
+    return changed
 
 
 def _rescue(
