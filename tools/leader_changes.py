@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
 def fly_scenario(args: argparse.Namespace) -> int:
     """``--scenario``: the file's own encounter with seeds 1..``--seeds``."""
     base = apply_overrides(load_scenario(args.scenario), args.overrides)
-    scenarios = [base.with_method(base.method.name, seed=s) for s in range(1, args.seeds + 1)]
+    scenarios = [base.with_method(seed=s) for s in range(1, args.seeds + 1)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
         runs = list(pool.map(fly, scenarios))

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import msgspec
 
+from flightsw.core.config import Scenario
 from flightsw.core.methods import METHODS
 from flightsw.errors import UsageError
 from flightsw.overrides import add_set_argument, apply_overrides
@@ -95,7 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_arguments(stack)
 
 
-def _adsb_size_warnings(scenario) -> list[str]:
+def _adsb_size_warnings(scenario: Scenario) -> list[str]:
     """Obstacles larger than the agents will take them for: ADS-B carries no size, so under
     ``sensor.source = "adsb"`` every track has the radius ``sensor.adsb_radius_m``, and the
     plans, the re-plan check and the safety filter keep their distance from that disc."""
