@@ -16,7 +16,13 @@ share taken by anything else on the machine is known. Before the runs it measure
 Zenoh transport between two processes with ``tools/bench_peer_bus.py``.
 
     .venv/bin/python -m tools.bench_stack [--scenarios demo_v3 bench_v8] [--json FILE]
-                                          [--no-peer-bus] [--out DIR]
+                                          [--no-peer-bus] [--out DIR] [--set KEY=VALUE]
+                                          [--variant KEY=VALUE[,KEY=VALUE]] [--rounds N]
+
+``--variant`` (repeatable) flies each scenario once per variant, its assignments on top of
+``--set``, and ``--rounds`` repeats the lot in turn, so that variants are compared side by
+side under the same machine load: e.g. ``--scenarios bench_v8 --variant method.proposers=8
+--variant method.proposers=3 --rounds 2``.
 
 The aim is setpoint interval p99 <= 60 ms and max <= 150 ms at 20 Hz (PX4 leaves offboard
 after COM_OF_LOSS_T, 1 s by default; the mock autopilot does the same).
@@ -42,6 +48,7 @@ import numpy as np
 from flightsw.core.config import Scenario
 from flightsw.flightlog import read_flight_log
 from flightsw.log_files import agent_logs
+from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.launcher import Stack, StackOptions
 from sitl.progress import Progress
@@ -268,7 +275,7 @@ MISSION_KEYS = (
 )
 
 
-def run_one(name: str, scenario: Scenario, out: Path) -> dict:
+def run_one(name: str, scenario: Scenario, out: Path, variant: str = "") -> dict:
     if out.exists():
         shutil.rmtree(out)
     options = stack_options(scenario, out)
@@ -293,6 +300,7 @@ def run_one(name: str, scenario: Scenario, out: Path) -> dict:
     metrics = result.metrics or {}
     return {
         "scenario": name,
+        "variant": variant,
         "drones": scenario.swarm.size,
         "ok": result.ok,
         "failure": result.failure,
@@ -341,7 +349,8 @@ def _f(x: object, fmt: str = "{:.1f}") -> str:
 
 def print_run(run: dict) -> None:
     m = run["mission"]
-    print(f"\n{run['scenario']} ({run['drones']} drones): ok={run['ok']} "
+    variant = f" [{run['variant']}]" if run.get("variant") else ""
+    print(f"\n{run['scenario']}{variant} ({run['drones']} drones): ok={run['ok']} "
           f"completed={m['completed']} mission {_f(m['mission_time_s'])} s, "
           f"collisions {m['collisions']}, min separation {_f(m['min_separation_m'], '{:.2f}')} m, "
           f"wall {run['wall_s']:.0f} s"
@@ -390,6 +399,17 @@ def print_run(run: dict) -> None:
     print(f"aim p99 <= {AIM_P99_MS:.0f} ms, max <= {AIM_MAX_MS:.0f} ms: {'; '.join(verdict)}")
 
 
+def print_worst_gaps(runs: list[dict]) -> None:
+    """One line per flight: its worst setpoint interval, overall and while planning."""
+    print("\nworst setpoint interval per flight (ms):")
+    for r in runs:
+        a = r["aggregate"]
+        print(f"  {r['scenario']:>9} {r.get('variant') or 'as shipped':>22}: "
+              f"max {_f(a.get('setpoint_interval_max_ms'))}, p99 "
+              f"{_f(a.get('setpoint_interval_p99_ms'))}; while planning max "
+              f"{_f(a.get('setpoint_interval_planning_max_ms'))}")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", nargs="+", default=["demo_v3", "bench_v8"],
@@ -398,6 +418,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=ROOT / "runs" / "bench_stack.json")
     parser.add_argument("--no-peer-bus", action="store_true", help="skip bench_peer_bus.py")
     parser.add_argument("--peer-bus-seconds", type=float, default=10.0)
+    add_set_argument(parser)
+    parser.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE[,...]",
+                        help="fly each scenario once per variant (repeatable)")  # fmt: skip
+    parser.add_argument("--rounds", type=int, default=1, help="repeat the variants in turn")
     args = parser.parse_args(argv)
 
     report: dict = {"aim": {"setpoint_interval_p99_ms": AIM_P99_MS,
@@ -414,9 +438,19 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"bench_peer_bus.py failed: {bus.get('error', '')[-300:]}")
     runs = []
-    for name in args.scenarios:
-        runs.append(run_one(name, SCENARIOS[name](), args.out / name))
-        print_run(runs[-1])
+    variants = args.variant or [""]
+    for round_ in range(args.rounds):
+        for name in args.scenarios:
+            for i, variant in enumerate(variants):
+                assignments = [*args.overrides, *(a for a in variant.split(",") if a)]
+                scenario = apply_overrides(SCENARIOS[name](), assignments)
+                out = args.out / name
+                if len(variants) > 1 or args.rounds > 1:
+                    out = out / f"round{round_ + 1}-variant{i + 1}"
+                runs.append(run_one(name, scenario, out, variant))
+                print_run(runs[-1])
+    if len(runs) > 1:
+        print_worst_gaps(runs)
     report["runs"] = runs
     write_report(args.json, report)
     return 0 if all(r["ok"] for r in runs) else 1

@@ -48,7 +48,10 @@ from flightsw.core.coordination import (
     broadcast,
     choose,
     may_request,
+    noted_need,
+    proposes,
     requested,
+    reserve_due,
     to_broadcast,
 )
 from flightsw.core.formation import formation_slots_fr_m
@@ -192,6 +195,7 @@ class Mission:
             threat=ThreatParams(k_sigma=scenario.method.danger_k_sigma),
             safety=SafetyParams(margin_m=max(SafetyParams.margin_m, 3.0 * relative_sigma_m)),
             cell_margin_m=scenario.method.cell_margin_m,
+            planner=PlannerParams(proposers=scenario.method.proposers),
             tracker=_tracker_params(scenario, heading_rad(start, goal)),
             sensor_carriers=None
             if scenario.sensor.carried_by is None
@@ -565,14 +569,17 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     )
 
     request = None
-    needs_plan = unsafe or (threat is not None and threat.raised and not planning.in_force(t))
-    if (
-        needs_plan
+    needs_plan = (
+        (unsafe or (threat is not None and threat.raised and not planning.in_force(t)))
         and threat is not None
         and phase not in (Phase.FORM_UP, Phase.ARRIVED)
         and method.makes_plans
-        and may_request(planning, t)
-    ):
+    )
+    planning = noted_need(planning, needs_plan, t)
+    proposer = proposes(state.vehicle_id, live, mission.planner.proposers) or reserve_due(
+        planning, t, mission.planner.reserve_wait_s
+    )
+    if needs_plan and threat is not None and proposer and may_request(planning, t):
         candidate = _plan_request(
             state, planning, threat, tracker, live, pos, vel, go_time, t,
             method.plan_reference(ref_ne, ref_vel_ne), lag,

@@ -180,6 +180,14 @@ class MethodConfig(_Section, frozen=True):
     danger_k_sigma: Annotated[float, Meta(ge=0.0, le=10.0)] = 2.0
     """cpsr, unique: the danger zone reaches this many standard deviations of the track's
     position error beyond the obstacle's radius and the separation."""
+    proposers: Annotated[int, Meta(ge=1)] | None = None
+    """cpsr, unique: how many vehicles make avoidance plans, the lowest-id live ones (unset:
+    every vehicle). The others are in reserve: one plans only when no new proposal has
+    answered a threat within ``PlannerParams.reserve_wait_s`` (a proposer lost). On real
+    vehicles, each with its own computer, every extra proposer is one more GA run to pick
+    the best plan from at no cost; a swarm simulated on one machine plans on every core at
+    once, and 3 keeps eight agents' setpoint streams steady on two cores (``tools/
+    bench_stack.py``)."""
     orca_margin_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.25
     """orca: added to half the separation for each vehicle's radius and to an obstacle's."""
     orca_time_horizon_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 5.0

@@ -1,15 +1,20 @@
 """One plan for the whole swarm, with no single point of failure.
 
-Every vehicle that sees a raised threat and has no plan in force asks its planner for one,
-for the next *epoch*, and broadcasts the result. Every vehicle adopts, among the proposals it
-holds, the highest epoch's best (lowest score, then lowest proposer id): a deterministic rule,
-so vehicles holding the same proposals adopt the same plan. Proposals start
-``commit_delay_s`` after they are requested and are repeated until then, so under message
-loss every vehicle still hears every proposal before anyone acts on it; a better proposal
-that arrives after the adopted plan has started is not switched to (the swarm would be torn
-between two plans mid-manoeuvre). If a proposer is lost, the others' proposals remain, and a
-vehicle always holds its own. A plan that the live track shows to be unsafe (the obstacle
-turned or sped up) makes the vehicle ask for the next epoch.
+The lowest-id live vehicles (``PlannerParams.proposers`` of them, by default every one) are
+the *proposers*: each that sees a raised threat and has no plan in force asks its planner
+for one, for the next *epoch*, and broadcasts the result. The others are in reserve: one
+that has needed a plan for ``reserve_wait_s`` without hearing a new proposal asks for one
+itself, so a lost proposer (still counted live until its peer timeout) delays the plan by
+that much at most.
+Every vehicle adopts, among the proposals it holds, the highest epoch's best (lowest score,
+then lowest proposer id): a deterministic rule, so vehicles holding the same proposals adopt
+the same plan. Proposals start ``commit_delay_s`` after they are requested and are repeated
+until then, so under message loss every vehicle still hears every proposal before anyone
+acts on it; a better proposal that arrives after the adopted plan has started is not
+switched to (the swarm would be torn between two plans mid-manoeuvre). If a proposer is
+lost, the others' proposals remain, and a vehicle that made one always holds its own. A plan
+that the live track shows to be unsafe (the obstacle turned or sped up) makes the vehicle
+ask for the next epoch.
 """
 
 from __future__ import annotations
@@ -36,6 +41,9 @@ class PlanningState:
     last_broadcast_s: float = -1e9
     relayed: tuple[int, int] | None = None
     """(epoch, proposer) of the last plan of another vehicle we passed on."""
+    need_since: tuple[float, int] | None = None
+    """When this vehicle began to need a plan that no proposal has answered, and the
+    newest epoch it held then (a reserve's clock; reset by a newer proposal)."""
     superseded: PlanMsg | None = None
     """The plan that was being flown when ``adopted`` replaced it before its start: it is
     flown on until then (dropping to the formation slot for the commit delay would steer
@@ -93,6 +101,30 @@ def choose(state: PlanningState, t_s: float) -> PlanningState:
             return state
     flying = state.flown(t_s)
     return replace(state, adopted=best, superseded=flying if t_s < best.t0_s else None)
+
+
+def proposes(own_id: int, live_ids: Iterable[int], proposers: int | None) -> bool:
+    """Is this vehicle among the ``proposers`` lowest ids of itself and its live peers
+    (``None``: every vehicle proposes)?"""
+    if proposers is None:
+        return True
+    lower = sum(1 for i in live_ids if i < own_id)
+    return lower < proposers
+
+
+def noted_need(state: PlanningState, needs_plan: bool, t_s: float) -> PlanningState:
+    """Keep the reserve's clock: started when a need for a plan begins, restarted when a
+    newer epoch is heard while it lasts, cleared when it ends."""
+    if not needs_plan:
+        return state if state.need_since is None else replace(state, need_since=None)
+    if state.need_since is not None and state.need_since[1] == state.latest_epoch:
+        return state
+    return replace(state, need_since=(t_s, state.latest_epoch))
+
+
+def reserve_due(state: PlanningState, t_s: float, wait_s: float) -> bool:
+    """Has the need for a plan gone unanswered for ``wait_s``?"""
+    return state.need_since is not None and t_s - state.need_since[0] >= wait_s - 1e-9
 
 
 def may_request(state: PlanningState, t_s: float) -> bool:

@@ -144,6 +144,12 @@ class PlannerParams:
     """Planning stops after this much wall time (when the caller passes a clock): the GA
     then returns its best so far. The fast simulator passes no clock, so its runs stay
     deterministic; the agent runtime does."""
+    proposers: int | None = None
+    """How many vehicles propose plans, the lowest-id live ones (this vehicle counted);
+    ``None``: every vehicle."""
+    reserve_wait_s: float = 0.5
+    """A vehicle in reserve asks for a plan itself once it has needed one this long with no
+    new proposal heard: a lost proposer costs this much more reaction time, no more."""
     max_horizon: int = 24
     """Steps in a plan at most (about 50 s at 2 m/s): an obstacle the swarm cannot pass within
     it (one drifting ahead of it) is planned for that far, then planned for again."""

@@ -58,6 +58,26 @@ def test_the_others_still_avoid_when_the_proposer_is_lost():
     assert proposer not in m.plan_proposers, "the plan flown is another vehicle's"
 
 
+def test_with_the_one_proposer_lost_a_reserve_plans_half_a_second_later():
+    # Only vehicle 1 proposes; it falls silent as the threat is raised. It stays "live"
+    # for the peer timeout (1 s), so vehicles 2 and 3 plan as reserves, after reserve_wait_s.
+    s = apply_overrides(scenario("paper_v3"), ["method.proposers=1"])
+
+    def avoiding_from_s(result):
+        phases = result.series.phase
+        return next(result.series.t_s[i] for i in range(len(phases)) if "avoid" in phases[i])
+
+    alone = run_fast(s)
+    assert alone.metrics.plan_proposers == [1] and len(alone.metrics.plan_latency_ms) == 1
+    lost = run_fast(s, FastSimOptions(remove_at_threat=1))
+    m = lost.metrics
+    assert_safe(m, s)
+    assert m.plan_epochs >= 1 and m.plan_disagreements == 0
+    assert set(m.plan_proposers) <= {2, 3}
+    delay_s = avoiding_from_s(lost) - avoiding_from_s(alone)
+    assert 0.45 <= delay_s <= 0.65, delay_s
+
+
 def test_an_obstacle_that_turns_mid_plan_triggers_a_new_plan():
     s = scenario("paper_v3")
     # The plan is made by about 32 s; at 34 s the obstacle turns at 3 m/s across the route,

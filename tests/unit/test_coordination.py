@@ -2,7 +2,16 @@
 
 import msgspec
 
-from flightsw.core.coordination import PlanningState, absorb, choose, may_request, requested
+from flightsw.core.coordination import (
+    PlanningState,
+    absorb,
+    choose,
+    may_request,
+    noted_need,
+    proposes,
+    requested,
+    reserve_due,
+)
 from flightsw.core.messages import PlanMsg
 
 
@@ -75,3 +84,21 @@ def test_requests_wait_for_an_answer_or_time_out():
     assert not may_request(s, 11.0)
     assert may_request(absorb(s, [plan(epoch=1)]), 11.0)
     assert may_request(s, 14.0)
+
+
+def test_the_lowest_live_ids_propose_and_every_vehicle_by_default():
+    assert [v for v in range(1, 9) if proposes(v, set(range(1, 9)) - {v}, 3)] == [1, 2, 3]
+    # Vehicle 2 silent: vehicle 4 moves up.
+    assert [v for v in (1, 3, 4, 5) if proposes(v, {1, 3, 4, 5} - {v}, 3)] == [1, 3, 4]
+    assert all(proposes(v, set(range(1, 9)) - {v}, None) for v in range(1, 9))
+
+
+def test_a_reserve_plans_only_when_no_proposal_answers_the_need():
+    s = noted_need(PlanningState(), True, 10.0)
+    assert not reserve_due(s, 10.4, 0.5)
+    s = noted_need(s, True, 10.4)  # the need goes on: the clock keeps its start
+    assert reserve_due(s, 10.5, 0.5)
+    # A proposal heard restarts the clock; the need ending clears it.
+    heard = noted_need(absorb(s, [plan(epoch=1)]), True, 10.45)
+    assert not reserve_due(heard, 10.9, 0.5) and reserve_due(heard, 10.95, 0.5)
+    assert not reserve_due(noted_need(s, False, 10.5), 11.0, 0.5)
