@@ -1,6 +1,7 @@
 """Perception benchmark: the Kalman tracker against the paper's equation (3), over many cases.
 
     python -m tools.bench_perception [--variants 50] [--window-s 1.0] [--json FILE]
+                                     [--workers N] [--scheduler tcp://HOST:8786] [--store FILE]
 
 Cases: the paper scenarios and ``--variants`` seeded random encounters (obstacle speed 0-3 m/s
 from any direction, crossing the route where the swarm will be, up to 20 m to either side),
@@ -16,6 +17,8 @@ against the true speed along the true line of sight from the vehicle, difference
 samples (the fair pair); the filter's full 2-D error is shown beside. At the scenario's noise
 each case is flown again with a window of one scan interval, the consecutive-return form as
 written (the flight is the same: (3) does not steer anything).
+
+The missions are Dask tasks, kept in a store as they finish (:mod:`tools.sweep`).
 """
 
 from __future__ import annotations
@@ -25,7 +28,6 @@ import math
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -37,6 +39,7 @@ from sitl.encounters import Encounter, on_route
 from sitl.fastsim import run_fast
 from sitl.obstacles import ObstacleWorld
 from tools.benchlib import ROOT, write_report
+from tools.sweep import add_sweep_arguments, fly_keyed
 
 replace = msgspec.structs.replace
 
@@ -88,6 +91,11 @@ def nominal_collision_s(s: Scenario, depart_s: float) -> float | None:
 
 def with_window(s: Scenario, window_s: float) -> Scenario:
     return replace(s, sensor=replace(s.sensor, paper_window_s=window_s))
+
+
+def measure_consecutive(s: Scenario) -> dict:
+    """:func:`measure`, with equation (3) on consecutive returns as well."""
+    return measure(s, consecutive=True)
 
 
 def measure(s: Scenario, consecutive: bool = False) -> dict:
@@ -204,8 +212,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", type=int, default=50)
     parser.add_argument("--clutter-missions", type=int, default=12)
     parser.add_argument("--window-s", type=float, default=1.0, help="window of equation (3)")
-    parser.add_argument("--json", type=Path, default=ROOT / "runs" / "bench_perception.json")
+    add_sweep_arguments(parser, "bench_perception", png=False)
     args = parser.parse_args(argv)
+
+    def flown(function, scenarios: list[Scenario], group: str) -> list[dict]:
+        keyed = {f"{group} {s.name} seed={s.method.seed}": s for s in scenarios}
+        return list(fly_keyed(keyed, args.workers, args.store, args.scheduler, function).values())
+
     wall0 = time.perf_counter()
 
     scen = ROOT / "configs" / "scenarios"
@@ -221,9 +234,11 @@ def main(argv: list[str] | None = None) -> int:
     ]
     results: dict[str, dict] = {}
     for factor in (1.0, 3.0):
-        rows = [
-            measure(with_noise(s, factor), consecutive=factor == 1.0) for s in papers + variants
-        ]
+        rows = flown(
+            measure_consecutive if factor == 1.0 else measure,
+            [with_noise(s, factor) for s in papers + variants],
+            f"noise x{factor:g}",
+        )
         velocity = {r["scenario"]: velocity_summary([r]) for r in rows[: len(papers)]}
         velocity[f"{len(variants)} encounters"] = velocity_summary(rows[len(papers) :])
         results[f"noise_x{factor:g}"] = {
@@ -233,10 +248,14 @@ def main(argv: list[str] | None = None) -> int:
         }
 
     quiet = replace(base, obstacles=[])
-    clutter_rows = [
-        measure(with_noise(quiet, 1.0, clutter=0.5).with_method(seed=100 + i))
-        for i in range(args.clutter_missions)
-    ]
+    clutter_rows = flown(
+        measure,
+        [
+            with_noise(quiet, 1.0, clutter=0.5).with_method(seed=100 + i)
+            for i in range(args.clutter_missions)
+        ],
+        "clutter",
+    )
     hours = sum(r["sim_time_s"] for r in clutter_rows) / 3600.0
     false_threats = sum(r["false_threats"] for r in clutter_rows)
     results["clutter"] = {

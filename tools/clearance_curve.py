@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                             )
                         groups.append((n, margin, cond, method, setting))
     wall0 = time.perf_counter()
-    results = fly_keyed(flights, args.workers, args.store)
+    results = fly_keyed(flights, args.workers, args.store, args.scheduler)
     wall = time.perf_counter() - wall0
 
     points = []

@@ -1,8 +1,8 @@
 """Where the dynamic leader changes: paper_v3's swarm against a sweep of encounters.
 
     python -m tools.leader_changes [--seeds 3] [--heading-deg 0] [--speeds 0,1,2,2.5,3]
-        [--radii 1,3,6] [--offsets -8,-6,-4,-2,-1,0,1,2,4,6,8] [--route-m 150] [--workers 2]
-        [--set KEY=VALUE] [--json FILE]
+        [--radii 1,3,6] [--offsets -8,-6,-4,-2,-1,0,1,2,4,6,8] [--route-m 150] [--workers N]
+        [--scheduler tcp://HOST:8786] [--set KEY=VALUE] [--json FILE] [--store FILE]
     python -m tools.leader_changes --scenario configs/scenarios/handover_v3.toml [--seeds 20]
 
 The 3-drone V of ``paper_v3`` (cpsr) meets one obstacle coming the other way along the
@@ -21,6 +21,9 @@ is a near-tie of the planner's scores, not a robust property of the encounter.
 
 With ``--scenario FILE`` the tool flies that scenario as it is (its own swarm and
 obstacles, ``--set`` applied) with each seed, and says in how many the apex changed hands.
+
+Flights are Dask tasks and are kept in a store as they finish (:mod:`tools.sweep`): an
+interrupted sweep started again flies only what is missing.
 """
 
 from __future__ import annotations
@@ -30,17 +33,16 @@ import math
 import sys
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from flightsw.core.config import Scenario
-from flightsw.overrides import add_set_argument, apply_overrides
+from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.encounters import Encounter, on_route
-from sitl.fastsim import run_fast
 from tools.benchlib import ROOT, write_report
+from tools.sweep import add_sweep_arguments, fly_keyed
 
 OFFSETS_M = (-8.0, -6.0, -4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0, 6.0, 8.0)
 RADII_M = (1.0, 3.0, 6.0)
@@ -63,18 +65,6 @@ def encounter(base: Scenario, north_m: float, radius_m: float, speed_m_s: float,
         (float(pivot[0]), float(pivot[1])), meet_s, (float(vel[0]), float(vel[1])), radius_m
     )
     return on_route(base, route_m, [meeting.obstacle()]).with_method("cpsr", seed=seed)
-
-
-def fly(scenario: Scenario) -> dict:
-    result = run_fast(scenario)
-    m = result.metrics
-    return {
-        "leader_changes": m.leader_changes,
-        "final_leader": int(result.series.leader_id[-1]),
-        "collisions": m.collisions,
-        "completed": m.completed,
-        "mission_time_s": m.mission_time_s,
-    }
 
 
 def summarise(encounters: list[dict]) -> list[dict]:
@@ -133,12 +123,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--offsets", type=_floats, default=OFFSETS_M,
                         help="north of the route (m), comma-separated")  # fmt: skip
     parser.add_argument("--route-m", type=float, default=150.0, help="route length (m)")
-    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
-    parser.add_argument("--json", type=Path, default=ROOT / "runs" / "leader_changes.json")
     parser.add_argument(
         "--scenario", type=Path, help="fly this scenario file with each seed instead of the sweep"
     )
-    add_set_argument(parser)
+    add_sweep_arguments(parser, "leader_changes", png=False)
     args = parser.parse_args(argv)
     if args.scenario is not None:
         return fly_scenario(args)
@@ -147,14 +135,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     draws = [(n, r, v) for v in args.speeds for r in args.radii for n in args.offsets]
     seeds = range(1, args.seeds + 1)
-    scenarios = [
-        encounter(base, n, r, v, args.route_m, s, args.heading_deg)
+    scenarios = {
+        f"north={n:g} radius={r:g} speed={v:g} heading={args.heading_deg:g} seed={s}": encounter(
+            base, n, r, v, args.route_m, s, args.heading_deg
+        )
         for n, r, v in draws
         for s in seeds
-    ]
+    }
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        runs = list(pool.map(fly, scenarios, chunksize=4))
+    runs = list(fly_keyed(scenarios, args.workers, args.store, args.scheduler).values())
     encounters = [
         {"north_m": n, "radius_m": r, "speed_m_s": v,
          "runs": runs[i * args.seeds : (i + 1) * args.seeds]}
@@ -172,10 +161,11 @@ def main(argv: list[str] | None = None) -> int:
 def fly_scenario(args: argparse.Namespace) -> int:
     """``--scenario``: the file's own encounter with seeds 1..``--seeds``."""
     base = apply_overrides(load_scenario(args.scenario), args.overrides)
-    scenarios = [base.with_method(seed=s) for s in range(1, args.seeds + 1)]
+    scenarios = {
+        f"{base.name} seed={s}": base.with_method(seed=s) for s in range(1, args.seeds + 1)
+    }
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
-        runs = list(pool.map(fly, scenarios))
+    runs = list(fly_keyed(scenarios, args.workers, args.store, args.scheduler).values())
     print(f"{'seed':>4} {'changes':>7} {'final leader':>12} {'mission s':>9} {'coll':>4}")
     for seed, r in enumerate(runs, start=1):
         leader = f"UAV{r['final_leader']}"

@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         for seed in seeds
     }
     wall0 = time.perf_counter()
-    results = fly_keyed(flights, args.workers, args.store)
+    results = fly_keyed(flights, args.workers, args.store, args.scheduler)
     wall = time.perf_counter() - wall0
     table = [summarise(c, results, seeds) for c in cells]
     print_table(table)

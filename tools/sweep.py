@@ -4,10 +4,13 @@ the no-obstacle flight, and spread over seeds.
 A flight is one fast-simulator mission, named by a key that says what it is (case, margin,
 conditions, seed) and stored under that key and a digest of its whole scenario, so that a
 ``--set`` or a changed scenario file flies again instead of reusing another grid's flight
-(a change of the code is not seen: delete the store then). :func:`fly_keyed` flies the
-flights a store does not hold yet, ``workers`` at a time, and appends each result to the
-store (JSON lines) the moment it finishes: an interrupted sweep started again flies only
-what is missing, and a finished flight is never flown twice. :func:`costs` sets a flight
+(a change of the code is not seen: delete the store then). :func:`fly_keyed` submits the
+flights a store does not hold yet as tasks to Dask distributed: a local cluster of
+``--workers`` processes (one per core by default), or the cluster whose scheduler
+``--scheduler tcp://HOST:8786`` names. It appends each result to the store (JSON lines) the
+moment it finishes: an interrupted sweep started again flies only what is missing, and a
+finished flight is never flown twice. ``--workers 0`` flies in this process, one at a time
+(no cluster: for profiling and debugging). :func:`costs` sets a flight
 beside its no-obstacle twin (the same swarm, margin, conditions and seed); :func:`spread`
 sums a column up over seeds.
 """
@@ -17,10 +20,13 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import logging
 import math
-from collections.abc import Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import os
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import msgspec
 import numpy as np
@@ -30,6 +36,9 @@ from flightsw.core.config import Scenario
 from flightsw.overrides import add_set_argument, apply_overrides
 from sitl.fastsim import run_fast
 from tools.benchlib import ROOT
+
+if TYPE_CHECKING:
+    from distributed import Client
 
 DROPPED = ("plan_latency_ms", "obstacle_events", "energy_model")
 """Metrics a sweep does not keep per flight (long lists, constant text)."""
@@ -42,7 +51,7 @@ def add_sweep_arguments(parser: argparse.ArgumentParser, name: str, png: bool = 
     """The flags every sweep shares: ``--set`` for every flight, ``--workers``, and its
     outputs under ``runs/``: ``NAME.json``, ``NAME.png``, the store ``NAME.flights.jsonl``."""
     add_set_argument(parser, "change a scenario key in every flight; repeatable")
-    parser.add_argument("--workers", type=int, default=2, help="missions flown at once")
+    add_cluster_arguments(parser)
     parser.add_argument("--json", type=Path, default=RUNS / f"{name}.json")
     if png:
         parser.add_argument("--png", type=Path, default=RUNS / f"{name}.png")
@@ -52,13 +61,74 @@ def add_sweep_arguments(parser: argparse.ArgumentParser, name: str, png: bool = 
     )  # fmt: skip
 
 
+def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
+    """Where the flights fly: ``--workers`` local processes, or ``--scheduler``'s cluster."""
+    parser.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1,
+        help="local Dask worker processes, one flight each at a time (default: one per core; "
+        "0: fly in this process, one at a time)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--scheduler", metavar="tcp://HOST:8786",
+        help="fly on this running Dask cluster instead (its workers need this repository "
+        "and its virtual environment, started from the repository's root)",
+    )  # fmt: skip
+
+
 def fly(scenario: Scenario) -> dict:
-    """One mission in the fast simulator: its metrics, plus the planner's work."""
-    m = run_fast(scenario).metrics
+    """One mission in the fast simulator: its metrics, plus the planner's work and the
+    vehicle that led at the end."""
+    result = run_fast(scenario)
+    m = result.metrics
     row = {k: v for k, v in m.to_json_dict().items() if k not in DROPPED}
     row["plans_made"] = len(m.plan_latency_ms)
     row["plan_latency_max_ms"] = max(m.plan_latency_ms, default=None)
+    row["final_leader"] = int(result.series.leader_id[-1])
     return row
+
+
+@contextmanager
+def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Client]:
+    """A Dask distributed client: of the cluster at ``scheduler``, or of a local cluster of
+    ``workers`` single-threaded processes on loopback (no dashboard), closed on exit."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        with Client(scheduler) as client:
+            yield client
+        return
+    with (
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address=None, silence_logs=logging.ERROR,
+        ) as cluster,
+        Client(cluster) as client,
+    ):  # fmt: skip
+        yield client
+
+
+def run_tasks(
+    function: Callable[[Scenario], dict],
+    tasks: dict[str, Scenario],
+    workers: int,
+    scheduler: str | None,
+    done: Callable[[str, dict], None],
+) -> None:
+    """``function`` on every task's scenario, ``done(key, result)`` as each finishes (in
+    the order they finish): in this process for ``workers`` 0 without a scheduler, else as
+    Dask tasks."""
+    if not tasks:
+        return
+    if workers <= 0 and scheduler is None:
+        for key, scenario in tasks.items():
+            done(key, function(scenario))
+        return
+    from distributed import as_completed
+
+    with dask_client(workers, scheduler) as client:
+        futures = {client.submit(function, s, pure=False): k for k, s in tasks.items()}
+        for future in as_completed(futures):
+            done(futures[future], future.result())
 
 
 def scenario_digest(scenario: Scenario) -> str:
@@ -85,9 +155,16 @@ def load_store(path: Path | None) -> dict[str, dict]:
     return done
 
 
-def fly_keyed(flights: dict[str, Scenario], workers: int, store: Path | None) -> dict[str, dict]:
-    """The metrics of every flight in ``flights`` (key -> scenario), flying only those the
-    store lacks and appending each to it as it finishes, with a progress bar (time left)."""
+def fly_keyed(
+    flights: dict[str, Scenario],
+    workers: int,
+    store: Path | None,
+    scheduler: str | None = None,
+    function: Callable[[Scenario], dict] = fly,
+) -> dict[str, dict]:
+    """The rows ``function`` gives (by default :func:`fly`'s metrics) for every flight in
+    ``flights`` (key -> scenario), flying only those the store lacks (:func:`run_tasks`) and
+    appending each to it as it finishes, with a progress bar (time left)."""
     stored = load_store(store)
     keys = {k: store_key(k, s) for k, s in flights.items()}
     done = {k: stored[keys[k]] for k in flights if keys[k] in stored}
@@ -107,14 +184,7 @@ def fly_keyed(flights: dict[str, Scenario], workers: int, store: Path | None) ->
                     f.write(json.dumps({"key": keys[key], "metrics": metrics}) + "\n")
             bar.advance(task)
 
-        if workers <= 1:
-            for key in todo:
-                keep(key, fly(flights[key]))
-        elif todo:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = {pool.submit(fly, flights[k]): k for k in todo}
-                for future in as_completed(futures):
-                    keep(futures[future], future.result())
+        run_tasks(function, {k: flights[k] for k in todo}, workers, scheduler, keep)
     return {k: done[k] for k in flights}
 
 

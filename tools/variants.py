@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         for m in METHODS:
             flights[f"{tag}/{i}/{m}"] = scenario.with_method(m)
     wall0 = time.perf_counter()
-    results = fly_keyed(flights, args.workers, args.store)
+    results = fly_keyed(flights, args.workers, args.store, args.scheduler)
     wall = time.perf_counter() - wall0
 
     variants = []

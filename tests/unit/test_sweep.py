@@ -27,9 +27,9 @@ def test_stored_flights_are_not_flown_again_and_a_torn_line_is_ignored(tmp_path)
     line = json.dumps({"key": sweep.store_key("a", a), "metrics": done})
     store.write_text(line + "\n" + '{"key": "b", "met')
     assert sweep.load_store(store) == {sweep.store_key("a", a): done}
-    assert sweep.fly_keyed({"a": a}, workers=1, store=store) == {"a": done}
+    assert sweep.fly_keyed({"a": a}, workers=0, store=store) == {"a": done}
     with pytest.raises(Exception):  # noqa: B017 - any failure: the missing one is flown
-        sweep.fly_keyed({"a": a, "c": unflyable("c")}, workers=1, store=store)
+        sweep.fly_keyed({"a": a, "c": unflyable("c")}, workers=0, store=store)
 
 
 def test_a_changed_scenario_under_the_same_key_is_flown_again(tmp_path):
@@ -40,7 +40,7 @@ def test_a_changed_scenario_under_the_same_key_is_flown_again(tmp_path):
     changed = unflyable("a, bolder")
     assert sweep.store_key("a", changed) != sweep.store_key("a", a)
     with pytest.raises(Exception):  # noqa: B017 - flown, not taken from the store
-        sweep.fly_keyed({"a": changed}, workers=1, store=store)
+        sweep.fly_keyed({"a": changed}, workers=0, store=store)
 
 
 def test_costs_against_the_no_obstacle_twin():
