@@ -24,7 +24,7 @@ import logging
 import math
 import os
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -97,6 +97,9 @@ def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Client]:
         with Client(scheduler) as client:
             yield client
         return
+    # The worker processes log as distributed's configuration says when they import it:
+    # errors only, like this process (silence_logs).
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
     with (
         LocalCluster(
             n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -104,7 +107,13 @@ def dask_client(workers: int, scheduler: str | None = None) -> Iterator[Client]:
         ) as cluster,
         Client(cluster) as client,
     ):  # fmt: skip
-        yield client
+        try:
+            yield client
+        finally:
+            # The workers first: one still running when the scheduler closes logs an error
+            # (its heartbeat fails) although nothing was lost.
+            with suppress(Exception):
+                client.retire_workers(close_workers=True)
 
 
 def run_tasks(
