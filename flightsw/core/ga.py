@@ -48,6 +48,12 @@ class GAParams:
     """Generations beyond ``generations`` while the best candidate still has conflicts."""
     climb_steps: int = 8
     """Single-change improvements tried from a stalled best candidate that has conflicts."""
+    climb_genes: int = 2_000_000
+    """At most this many moves (candidates × drones × steps) evaluated per climbing step. A
+    larger neighbourhood (16 drones and more; 8 drones stay below it) is sampled, and its
+    climb stops once the candidate is conflict-free: one step then costs about as much as
+    a few dozen generations, and the climb does not polish a large swarm's plan for
+    seconds."""
 
 
 @dataclass(frozen=True)
@@ -84,17 +90,42 @@ def _shift_bank(
     return np.stack(bank)
 
 
-def _neighbours(rule: np.ndarray, bank: np.ndarray) -> np.ndarray:
-    """Every candidate that differs from ``rule`` ``(n, H)`` in one move, or in one drone's
-    rule taken from ``bank`` ``(B, H)``."""
+def _neighbourhood_sampled(rule: np.ndarray, bank: np.ndarray, max_genes: int | None) -> bool:
+    """Does :func:`_neighbours` of ``rule`` hold more than ``max_genes`` moves?"""
     n, H = rule.shape
-    moves = np.repeat(rule[None], n * H * len(MOVES), axis=0).reshape(n, H, len(MOVES), n, H)
-    d, k, m = np.meshgrid(np.arange(n), np.arange(H), np.arange(len(MOVES)), indexing="ij")
-    moves[d, k, m, d, k] = m
-    banked = np.repeat(rule[None], n * len(bank), axis=0).reshape(n, len(bank), n, H)
-    for drone in range(n):
-        banked[drone, :, drone, :] = bank
-    near = np.concatenate([moves.reshape(-1, n, H), banked.reshape(-1, n, H)])
+    return max_genes is not None and (n * H * len(MOVES) + n * len(bank)) * n * H > max_genes
+
+
+def _neighbours(
+    rule: np.ndarray,
+    bank: np.ndarray,
+    rng: np.random.Generator | None = None,
+    max_genes: int | None = None,
+) -> np.ndarray:
+    """Every candidate that differs from ``rule`` ``(n, H)`` in one move, or in one drone's
+    rule taken from ``bank`` ``(B, H)``; when they hold more than ``max_genes`` moves in all,
+    a sample of as many of them, drawn with ``rng``."""
+    n, H = rule.shape
+    M = len(MOVES)
+    single, banked_count = n * H * M, n * len(bank)
+    total = single + banked_count
+    if rng is not None and _neighbourhood_sampled(rule, bank, max_genes):
+        pick = np.sort(rng.choice(total, size=max(1, max_genes // (n * H)), replace=False))
+        near = np.repeat(rule[None], len(pick), axis=0)
+        one = pick[pick < single]
+        d, k, m = np.unravel_index(one, (n, H, M))
+        near[np.arange(len(one)), d, k] = m
+        from_bank = pick[pick >= single] - single
+        drone, b = np.divmod(from_bank, len(bank))
+        near[len(one) + np.arange(len(from_bank)), drone] = bank[b]
+    else:
+        moves = np.repeat(rule[None], single, axis=0).reshape(n, H, M, n, H)
+        d, k, m = np.meshgrid(np.arange(n), np.arange(H), np.arange(M), indexing="ij")
+        moves[d, k, m, d, k] = m
+        banked = np.repeat(rule[None], banked_count, axis=0).reshape(n, len(bank), n, H)
+        for drone in range(n):
+            banked[drone, :, drone, :] = bank
+        near = np.concatenate([moves.reshape(-1, n, H), banked.reshape(-1, n, H)])
     changed: np.ndarray = near[(near != rule[None]).any(axis=(1, 2))]
     return changed
 
@@ -106,19 +137,26 @@ def _rescue(
     pop: np.ndarray,
     ev: Evaluation,
     bank: np.ndarray,
+    keep_going: Callable[[], bool] | None = None,
 ) -> tuple[np.ndarray, Evaluation]:
     """The population after a stall on a best candidate that has conflicts: that candidate
-    improved by single changes (:func:`_neighbours`) while they improve it, in place of the
-    worst; or, when none does, the elite kept and the rest drawn afresh."""
+    improved by single changes (:func:`_neighbours`) while they improve it (and
+    ``keep_going()`` allows), in place of the worst; or, when none does, the elite kept and
+    the rest drawn afresh."""
     i = int(np.argmin(ev.fitness))
     rule, fit = pop[i], float(ev.fitness[i])
+    sampled = _neighbourhood_sampled(rule, bank, params.climb_genes)
     for _ in range(params.climb_steps):
-        near = _neighbours(rule, bank)
+        if keep_going is not None and not keep_going():
+            break
+        near = _neighbours(rule, bank, rng, params.climb_genes)
         near_ev = evaluate(problem, near)
         j = int(np.argmin(near_ev.fitness))
         if near_ev.fitness[j] >= fit - 1e-9:
             break
         rule, fit = near[j], float(near_ev.fitness[j])
+        if sampled and near_ev.conflicts[j] == 0:
+            break
     P, n, H = pop.shape
     if fit < float(ev.fitness[i]) - 1e-9:
         pop = pop.copy()
@@ -181,7 +219,8 @@ def evolve(
         if stale >= params.patience:
             # Stalled on a plan with conflicts: climb from it; with nothing better near it,
             # keep the elite and draw the rest afresh.
-            pop, ev = _rescue(problem, params, rng, pop, ev, bank)
+            more = None if keep_going is None else (lambda g=gen: keep_going(g))
+            pop, ev = _rescue(problem, params, rng, pop, ev, bank, more)
             stale = 0
     i = int(np.argmin(ev.fitness))
     one = evaluate(problem, pop[i : i + 1])
