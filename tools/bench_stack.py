@@ -17,7 +17,7 @@ Zenoh transport between two processes with ``tools/bench_peer_bus.py``.
 
     .venv/bin/python -m tools.bench_stack [--scenarios demo_v3 bench_v8] [--json FILE]
                                           [--no-peer-bus] [--out DIR] [--set KEY=VALUE]
-                                          [--variant KEY=VALUE[,KEY=VALUE]] [--rounds N]
+                                          [--variant KEY=VALUE [KEY=VALUE ...]] [--rounds N]
 
 ``--variant`` (repeatable) flies each scenario once per variant, its assignments on top of
 ``--set``, and ``--rounds`` repeats the lot in turn, so that variants are compared side by
@@ -419,8 +419,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-peer-bus", action="store_true", help="skip bench_peer_bus.py")
     parser.add_argument("--peer-bus-seconds", type=float, default=10.0)
     add_set_argument(parser)
-    parser.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE[,...]",
-                        help="fly each scenario once per variant (repeatable)")  # fmt: skip
+    parser.add_argument("--variant", action="append", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="fly each scenario once per variant, these assignments on top of "
+                        "--set (repeatable)")  # fmt: skip
     parser.add_argument("--rounds", type=int, default=1, help="repeat the variants in turn")
     args = parser.parse_args(argv)
 
@@ -438,16 +439,15 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"bench_peer_bus.py failed: {bus.get('error', '')[-300:]}")
     runs = []
-    variants = args.variant or [""]
+    variants: list[list[str]] = args.variant or [[]]
     for round_ in range(args.rounds):
         for name in args.scenarios:
             for i, variant in enumerate(variants):
-                assignments = [*args.overrides, *(a for a in variant.split(",") if a)]
-                scenario = apply_overrides(SCENARIOS[name](), assignments)
+                scenario = apply_overrides(SCENARIOS[name](), [*args.overrides, *variant])
                 out = args.out / name
                 if len(variants) > 1 or args.rounds > 1:
                     out = out / f"round{round_ + 1}-variant{i + 1}"
-                runs.append(run_one(name, scenario, out, variant))
+                runs.append(run_one(name, scenario, out, " ".join(variant)))
                 print_run(runs[-1])
     if len(runs) > 1:
         print_worst_gaps(runs)

@@ -576,10 +576,15 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         and method.makes_plans
     )
     planning = noted_need(planning, needs_plan, t)
-    proposer = proposes(state.vehicle_id, live, mission.planner.proposers) or reserve_due(
-        planning, t, mission.planner.reserve_wait_s
-    )
-    if needs_plan and threat is not None and proposer and may_request(planning, t):
+    if (
+        needs_plan
+        and threat is not None
+        and (
+            proposes(state.vehicle_id, live, mission.planner.proposers)
+            or reserve_due(planning, t, mission.planner.reserve_wait_s)
+        )
+        and may_request(planning, t)
+    ):
         candidate = _plan_request(
             state, planning, threat, tracker, live, pos, vel, go_time, t,
             method.plan_reference(ref_ne, ref_vel_ne), lag,

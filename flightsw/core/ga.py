@@ -90,34 +90,32 @@ def _shift_bank(
     return np.stack(bank)
 
 
-def _neighbourhood_sampled(rule: np.ndarray, bank: np.ndarray, max_genes: int | None) -> bool:
-    """Does :func:`_neighbours` of ``rule`` hold more than ``max_genes`` moves?"""
+def _neighbourhood_moves(rule: np.ndarray, bank: np.ndarray) -> int:
+    """Moves (candidates × drones × steps) in :func:`_neighbours` of ``rule``."""
     n, H = rule.shape
-    return max_genes is not None and (n * H * len(MOVES) + n * len(bank)) * n * H > max_genes
+    return int((n * H * len(MOVES) + n * len(bank)) * n * H)
 
 
 def _neighbours(
     rule: np.ndarray,
     bank: np.ndarray,
-    rng: np.random.Generator | None = None,
-    max_genes: int | None = None,
+    sample: tuple[np.random.Generator, int] | None = None,
 ) -> np.ndarray:
     """Every candidate that differs from ``rule`` ``(n, H)`` in one move, or in one drone's
-    rule taken from ``bank`` ``(B, H)``; when they hold more than ``max_genes`` moves in all,
-    a sample of as many of them, drawn with ``rng``."""
+    rule taken from ``bank`` ``(B, H)``; with ``sample = (rng, count)``, ``count`` of them
+    drawn with ``rng``."""
     n, H = rule.shape
     M = len(MOVES)
     single, banked_count = n * H * M, n * len(bank)
-    total = single + banked_count
-    if rng is not None and _neighbourhood_sampled(rule, bank, max_genes):
-        pick = np.sort(rng.choice(total, size=max(1, max_genes // (n * H)), replace=False))
+    if sample is not None:
+        rng, count = sample
+        pick = np.sort(rng.choice(single + banked_count, size=count, replace=False))
         near = np.repeat(rule[None], len(pick), axis=0)
         one = pick[pick < single]
         d, k, m = np.unravel_index(one, (n, H, M))
         near[np.arange(len(one)), d, k] = m
-        from_bank = pick[pick >= single] - single
-        drone, b = np.divmod(from_bank, len(bank))
-        near[len(one) + np.arange(len(from_bank)), drone] = bank[b]
+        drone, b = np.divmod(pick[pick >= single] - single, len(bank))
+        near[len(one) + np.arange(len(drone)), drone] = bank[b]
     else:
         moves = np.repeat(rule[None], single, axis=0).reshape(n, H, M, n, H)
         d, k, m = np.meshgrid(np.arange(n), np.arange(H), np.arange(M), indexing="ij")
@@ -145,11 +143,13 @@ def _rescue(
     the rest drawn afresh."""
     i = int(np.argmin(ev.fitness))
     rule, fit = pop[i], float(ev.fitness[i])
-    sampled = _neighbourhood_sampled(rule, bank, params.climb_genes)
+    n, H = rule.shape
+    sampled = _neighbourhood_moves(rule, bank) > params.climb_genes
+    sample = (rng, max(1, params.climb_genes // (n * H))) if sampled else None
     for _ in range(params.climb_steps):
         if keep_going is not None and not keep_going():
             break
-        near = _neighbours(rule, bank, rng, params.climb_genes)
+        near = _neighbours(rule, bank, sample)
         near_ev = evaluate(problem, near)
         j = int(np.argmin(near_ev.fitness))
         if near_ev.fitness[j] >= fit - 1e-9:
@@ -157,7 +157,7 @@ def _rescue(
         rule, fit = near[j], float(near_ev.fitness[j])
         if sampled and near_ev.conflicts[j] == 0:
             break
-    P, n, H = pop.shape
+    P = len(pop)
     if fit < float(ev.fitness[i]) - 1e-9:
         pop = pop.copy()
         pop[int(np.argmax(ev.fitness))] = rule

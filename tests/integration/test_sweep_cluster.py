@@ -33,6 +33,13 @@ def _flight(row: dict) -> dict:
     return {k: v for k, v in row.items() if k not in WALL_CLOCK}
 
 
+def fly_on_worker(scenario) -> dict:
+    """:func:`tools.sweep.fly`, and the Dask worker that flew it."""
+    from distributed import get_worker
+
+    return {**sweep.fly(scenario), "worker": get_worker().address}
+
+
 def _store_keys(path) -> list[str]:
     return [json.loads(line)["key"] for line in path.read_text().splitlines() if line.strip()]
 
@@ -42,9 +49,12 @@ def test_a_local_cluster_flies_what_the_store_lacks_as_one_process_would(tmp_pat
     store = tmp_path / "flights.jsonl"
     first = {"demo_v3 seed=1": flights["demo_v3 seed=1"]}
     in_process = sweep.fly_keyed(first, workers=0, store=store)
-    on_cluster = sweep.fly_keyed(flights, workers=2, store=store)
+    on_cluster = sweep.fly_keyed(flights, workers=2, store=store, function=fly_on_worker)
     assert on_cluster["demo_v3 seed=1"] == in_process["demo_v3 seed=1"]
     assert len(_store_keys(store)) == 3, "the stored flight is not flown again"
+    flown = [on_cluster[f"demo_v3 seed={s}"] for s in (2, 3)]
+    assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in flown), "on a Dask worker"
+    on_cluster = {k: {f: v for f, v in r.items() if f != "worker"} for k, r in on_cluster.items()}
     again = sweep.fly_keyed({"demo_v3 seed=2": flights["demo_v3 seed=2"]}, workers=0, store=None)
     assert _flight(again["demo_v3 seed=2"]) == _flight(on_cluster["demo_v3 seed=2"]), (
         "a worker flies as this process does"

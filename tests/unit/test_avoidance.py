@@ -631,19 +631,19 @@ def test_a_search_that_ends_conflict_free_is_not_changed_by_the_rescue():
 
 
 def test_a_large_swarms_climbing_neighbourhood_is_sampled_within_its_move_budget():
-    from flightsw.core.ga import _neighbourhood_sampled, _neighbours, _shift_bank
+    from flightsw.core.ga import _neighbourhood_moves, _neighbours, _shift_bank
 
     H = 24
     bank = _shift_bank(H, 9, True, (2, 8, 3, 7))  # a 9 m obstacle's widest bank, 4 lane moves
     eight = np.full((8, H), 1)
-    assert not _neighbourhood_sampled(eight, bank, GAParams().climb_genes), "8 drones: all"
+    assert _neighbourhood_moves(eight, bank) <= GAParams().climb_genes, "8 drones: all"
     rule = np.random.default_rng(3).integers(0, 9, (32, H))
-    assert _neighbourhood_sampled(rule, bank, GAParams().climb_genes)
-    near = _neighbours(rule, bank, np.random.default_rng(1), max_genes=100 * 32 * H)
+    assert _neighbourhood_moves(rule, bank) > GAParams().climb_genes
+    near = _neighbours(rule, bank, (np.random.default_rng(1), 100))
     assert 0 < len(near) <= 100
     changed_drones = (near != rule[None]).any(axis=2).sum(axis=1)
     assert set(changed_drones.tolist()) == {1}, "each a change of one drone's rule"
     small, small_bank = rule[:2, :4], bank[:5, :4]
     full = {r.tobytes() for r in _neighbours(small, small_bank)}
-    sample = _neighbours(small, small_bank, np.random.default_rng(2), max_genes=10 * 2 * 4)
+    sample = _neighbours(small, small_bank, (np.random.default_rng(2), 10))
     assert 0 < len(sample) <= 10 and {r.tobytes() for r in sample} <= full
