@@ -39,18 +39,21 @@ def consensus_leader(leaders: Sequence[int]) -> int:
 def disturbance_reached(
     t_s: float,
     drones_ne_m: np.ndarray,
-    obstacle_ne_m: np.ndarray,
-    radius_m: float,
+    obstacles_ne_m: np.ndarray,
+    radii_m: np.ndarray,
     mission: Mission,
     min_separation_m: float,
 ) -> float | None:
-    """``t_s`` if every drone is past the line through the obstacle's centre perpendicular
+    """``t_s`` if every drone is past the line through each obstacle's centre perpendicular
     to the route (with radius and safety distance as margin), the paper's highest formation
-    disturbance, judged from ground truth."""
+    disturbance, judged from ground truth. Obstacles whose line lies behind the route's
+    start (never en route) do not count; with none en route, there is no disturbance."""
     u = mission.route.direction_ne
-    line = float(obstacle_ne_m @ u) + radius_m + min_separation_m
-    ahead = float(np.asarray(mission.route.start_ne_m) @ u) < line  # the obstacle is en route
-    return t_s if ahead and bool(((drones_ne_m @ u) > line).all()) else None
+    lines = np.asarray(obstacles_ne_m, dtype=float).reshape(-1, 2) @ u + radii_m + min_separation_m
+    ahead = float(np.asarray(mission.route.start_ne_m) @ u) < lines  # the obstacles en route
+    along = drones_ne_m @ u
+    past = bool(all((along > line).all() for line in lines[ahead]))
+    return t_s if ahead.any() and past else None
 
 
 def _since(t_s: float | None, t0_s: float | None) -> float | None:
@@ -154,7 +157,7 @@ class MissionScorer:
         obstacles_now = self.world.positions_ne_m(t_s)
         if self.highest_disturbance_s is None and len(self.world):
             self.highest_disturbance_s = disturbance_reached(
-                t_s, pos_ned_m[active, :2], obstacles_now[0], self.world.radii_m[0],
+                t_s, pos_ned_m[active, :2], obstacles_now, self.world.radii_m,
                 self.mission, self.scenario.swarm.min_separation_m,
             )  # fmt: skip
         flying = [p for p, a in zip(phases, active, strict=True) if a]

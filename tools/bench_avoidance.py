@@ -27,6 +27,7 @@ from flightsw.core.avoidance import GridFrame, build_problem, cell_size_m
 from flightsw.core.avoidance_exact import solve_exact
 from flightsw.core.formation import v2_slots_fr_m, v_slots_fr_m
 from flightsw.core.ga import GAParams, evolve
+from flightsw.core.messages import ObstacleEstimate
 from flightsw.core.planner import PlannerParams, PlanRequest, make_plan
 from flightsw.core.tshape import fr_to_ne
 from flightsw.scenario_file import load_scenario
@@ -105,10 +106,14 @@ def _problem(req: PlanRequest):
     frame = GridFrame(np.zeros(2), req.heading_rad, cell, cell / 2.0, 0.0)
     return build_problem(
         drones_ne_m=np.asarray(req.vehicles_ne_m),
-        obstacle_ne_m=np.asarray(req.obstacle_ne_m),
-        obstacle_vel_ne_m_s=np.asarray(req.obstacle_vel_ne_m_s),
-        obstacle_radius_m=req.obstacle_radius_m,
-        uncertainty_margin_m=0.5,
+        obstacles=[
+            ObstacleEstimate(
+                ne_m=req.obstacle_ne_m,
+                vel_ne_m_s=req.obstacle_vel_ne_m_s,
+                radius_m=req.obstacle_radius_m,
+                uncertainty_margin_m=0.5,
+            )
+        ],
         frame=frame,
         min_separation_m=MIN_SEP,
         max_speed_m_s=4.0,
@@ -142,10 +147,14 @@ def optimality_gap(cases: int) -> dict:
         vel = np.array([rng.uniform(-2, 0), rng.uniform(-0.5, 0.5)])
         problem = build_problem(
             drones_ne_m=drones,
-            obstacle_ne_m=obs,
-            obstacle_vel_ne_m_s=vel,
-            obstacle_radius_m=rng.uniform(1, 3),
-            uncertainty_margin_m=0.3,
+            obstacles=[
+                ObstacleEstimate(
+                    ne_m=(float(obs[0]), float(obs[1])),
+                    vel_ne_m_s=(float(vel[0]), float(vel[1])),
+                    radius_m=rng.uniform(1, 3),
+                    uncertainty_margin_m=0.3,
+                )
+            ],
             frame=frame,
             min_separation_m=MIN_SEP,
             max_speed_m_s=4.0,

@@ -55,7 +55,7 @@ from flightsw.core.coordination import (
     to_broadcast,
 )
 from flightsw.core.formation import formation_slots_fr_m
-from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg, state_ne_at
+from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg, plan_obstacles, state_ne_at
 from flightsw.core.methods import FormationMethod, method_from_config
 from flightsw.core.methods.base import Tick
 from flightsw.core.methods.cpsr import Cpsr
@@ -388,9 +388,10 @@ def _perceive(
     reference_ne: np.ndarray,
     phase: Phase,
     live: Mapping[int, StateMsg],
-) -> tuple[TrackerState, list[Track], tuple[TrackView, ...], Threat | None]:
+) -> tuple[TrackerState, list[Track], tuple[TrackView, ...], Threat | None, list[Threat]]:
     """Fuse own and peers' detections; predict every confirmed track to now (returned for
-    the rest of the step to share) and assess it against the plan."""
+    the rest of the step to share) and assess each one seen lately against the plan. Returns
+    the most urgent threat and every assessment."""
     mission = state.mission
     params = mission.tracker
     tracker = state.tracker
@@ -398,7 +399,7 @@ def _perceive(
         observers = _observers_ne_m(state, own_ne, live, t_s)
         tracker = ingest(tracker, detections, t_s, params, observers)
     if not tracker.tracks:
-        return tracker, [], (), None
+        return tracker, [], (), None, []
     planned_vel = np.zeros(2) if phase is Phase.ARRIVED else mission.cruise_vel_ne_m_s
     offsets = mission.slot_offsets_ne_m[: mission.size]
     views, threats, confirmed = [], [], []
@@ -443,7 +444,7 @@ def _perceive(
         threat = min(raised, key=lambda th: th.time_to_impact_s)
     else:
         threat = min(threats, key=lambda th: th.miss_distance_m - th.danger_radius_m, default=None)
-    return tracker, confirmed, tuple(views), threat
+    return tracker, confirmed, tuple(views), threat, threats
 
 
 def _reference(
@@ -508,7 +509,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     speed = math.hypot(vel[0], vel[1])
     d_rms = _d_rms_known(mission, state, own_ne, live)
 
-    tracker, confirmed, tracks, threat = _perceive(
+    tracker, confirmed, tracks, threat, threats = _perceive(
         state,
         [*inputs.detections, *peer_detections],
         t,
@@ -586,7 +587,7 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         and may_request(planning, t)
     ):
         candidate = _plan_request(
-            state, planning, threat, tracker, live, pos, vel, go_time, t,
+            state, planning, threat, threats, tracker, live, pos, vel, go_time, t,
             method.plan_reference(ref_ne, ref_vel_ne), lag,
         )  # fmt: skip
         # Within a grid cell of the goal there is no plan to make: the vehicles go to their
@@ -766,6 +767,7 @@ def _plan_request(
     state: AgentState,
     planning: PlanningState,
     threat: Threat,
+    threats: list[Threat],
     tracker: TrackerState,
     live: Mapping[int, StateMsg],
     pos: tuple[float, ...],
@@ -778,7 +780,9 @@ def _plan_request(
     """Everything the planner needs, predicted for the plan's start. ``reference``: the
     reference's position and velocity now when it is not the route's clock (the unique
     baseline's, which follows its leader or waits for it); ``lag_s``: route time the
-    reference has given up."""
+    reference has given up. ``threat``: the most urgent one, which the plan is for; it keeps
+    clear of the other tracks of ``threats`` too that are raised or pass near the formation
+    (:func:`_other_obstacles`)."""
     mission = state.mission
     t0 = t + mission.planner.commit_delay_s
     if reference is not None:
@@ -790,15 +794,20 @@ def _plan_request(
     predicted = {state.vehicle_id: (pos[0] + vel[0] * (t0 - t), pos[1] + vel[1] * (t0 - t))}
     for pid, m in live.items():
         predicted[pid] = state_ne_at(m, t0)
-    track = next(tr for tr in tracker.tracks if tr.track_id == threat.track_id)
+    by_id = {tr.track_id: tr for tr in tracker.tracks}
+    others = [
+        (predict_track(by_id[th.track_id], t0, mission.tracker), th)
+        for th in _other_obstacles(threat, threats, mission.planner)
+    ]
     return plan_request(
         proposer_id=state.vehicle_id,
         epoch=planning.latest_epoch + 1,
         t0_s=t0,
         reference_ne_m=ref0,
         vehicles_ne_m=predicted,
-        obstacle=predict_track(track, t0, mission.tracker),
+        obstacle=predict_track(by_id[threat.track_id], t0, mission.tracker),
         threat=threat,
+        others=others,
         route=mission.route,
         heading_rad=mission.heading_rad,
         min_separation_m=mission.min_separation_m,
@@ -806,6 +815,23 @@ def _plan_request(
         cell_margin_m=mission.cell_margin_m,
         mission_seed=mission.seed,
     )
+
+
+def _other_obstacles(threat: Threat, threats: list[Threat], params: PlannerParams) -> list[Threat]:
+    """The tracks besides the most urgent ``threat`` that a plan keeps clear of: those raised
+    as threats, soonest impact first, then those whose predicted path passes the formation
+    within their danger radius plus ``params.keep_clear_m`` (where a swerve could take a
+    drone), closest first; ``params.max_obstacles`` in all at most."""
+    others = [th for th in threats if th.track_id != threat.track_id]
+    raised = sorted((th for th in others if th.raised), key=lambda th: th.time_to_impact_s)
+    near = sorted(
+        (
+            th for th in others
+            if not th.raised and th.miss_distance_m < th.danger_radius_m + params.keep_clear_m
+        ),
+        key=lambda th: th.miss_distance_m - th.danger_radius_m,
+    )  # fmt: skip
+    return [*raised, *near][: max(0, params.max_obstacles - 1)]
 
 
 PLAN_WORSE_TOLERANCE_M = 0.5
@@ -832,20 +858,30 @@ def _plan_still_safe(
     plan = planning.adopted
     assert plan is not None
     threat = state.mission.threat
-    own_obstacle = np.asarray(plan.obstacle_ne_m) + (t - plan.t0_s) * np.asarray(
-        plan.obstacle_vel_ne_m_s
-    )
-    planned = plan_clearance_m(
-        plan,
-        state.vehicle_id,
-        t_s=t,
-        obstacle_ne_m=own_obstacle,
-        obstacle_vel_ne_m_s=np.asarray(plan.obstacle_vel_ne_m_s),
-        obstacle_radius_m=plan.obstacle_radius_m,
-    )
-    short = planned < state.mission.min_separation_m
+    # Each obstacle the plan was made for, where its estimate then puts it now, and how
+    # close the plan was made to pass it.
+    own = []
+    for obstacle in plan_obstacles(plan):
+        at_now = np.asarray(obstacle.ne_m) + (t - plan.t0_s) * np.asarray(obstacle.vel_ne_m_s)
+        planned = plan_clearance_m(
+            plan,
+            state.vehicle_id,
+            t_s=t,
+            obstacle_ne_m=at_now,
+            obstacle_vel_ne_m_s=np.asarray(obstacle.vel_ne_m_s),
+            obstacle_radius_m=obstacle.radius_m,
+        )
+        own.append((at_now, obstacle.radius_m, planned))
     for track in confirmed:
-        if short and np.linalg.norm(track.x[:2] - own_obstacle) <= plan.obstacle_radius_m:
+        made_for = next(
+            (
+                (at_now, planned) for at_now, radius, planned in own
+                if planned < state.mission.min_separation_m
+                and np.linalg.norm(track.x[:2] - at_now) <= radius
+            ),
+            None,
+        )  # fmt: skip
+        if made_for is not None:
             # Like with like: the plan's clearance is of the mean estimate it was made for.
             clearance = plan_clearance_m(
                 plan,
@@ -855,7 +891,7 @@ def _plan_still_safe(
                 obstacle_vel_ne_m_s=track.x[2:],
                 obstacle_radius_m=track.radius_m,
             )
-            if clearance < planned - PLAN_WORSE_TOLERANCE_M:
+            if clearance < made_for[1] - PLAN_WORSE_TOLERANCE_M:
                 return False
             continue
         clearance = plan_clearance_m(

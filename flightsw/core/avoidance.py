@@ -81,10 +81,13 @@ Everything here is pure and vectorised over a population of candidates.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import cast
 
 import numpy as np
+
+from flightsw.core.messages import ObstacleEstimate
 
 # Moves in (forward, right) cells: stay, then clockwise from straight on.
 MOVES = np.array(
@@ -123,17 +126,53 @@ class FitnessWeights:
 
 
 @dataclass(frozen=True)
-class AvoidanceProblem:
-    """One threat, as the grid sees it. Cell units unless named otherwise."""
+class GridObstacle:
+    """One obstacle as the grid sees it, moving at constant velocity. Cell units."""
 
-    start_cells: np.ndarray
-    """``(n, 2)`` int: each drone's cell at step 0."""
-    obstacle_cells: np.ndarray
-    """``(H + 1, 2)`` float: the obstacle centre at each step (and its motion between)."""
+    cells: np.ndarray
+    """``(H + 1, 2)`` float: the centre at each cruise step (and its motion between)."""
     inflated_radius_cells: float
     """Obstacle radius + safety distance + uncertainty margin, in cells."""
     pass_margin_cells: float
     """Obstacle radius + safety distance: how far past its centre line a drone must be."""
+    pass_direction: tuple[float, float] = (1.0, 0.0)
+    """Unit vector (forward, right) the obstacle's line is perpendicular to: a drone has
+    passed once its position along it exceeds the obstacle's plus the margin."""
+    must_pass: np.ndarray | None = None
+    """``(n,)`` bool: the drones the obstacle would meet flying straight on (see
+    :func:`in_the_way`); the others count as past while in their formation cell. None: all.
+    None of them: the obstacle is only kept clear of (it is in no drone's way)."""
+
+    def at(self, elapsed_steps: float | np.ndarray) -> np.ndarray:
+        """The centre ``(..., 2)`` at ``elapsed_steps`` (any shape, cruise steps from the
+        plan's start), moving at the constant velocity of :attr:`cells`."""
+        oc = self.cells
+        vel = (oc[-1] - oc[0]) / (len(oc) - 1) if len(oc) > 1 else np.zeros(2)
+        centre: np.ndarray = oc[0] + np.asarray(elapsed_steps, dtype=float)[..., None] * vel
+        return centre
+
+    def lines(self, elapsed_steps: np.ndarray | None = None) -> np.ndarray:
+        """Where, along :attr:`pass_direction`, a drone is past the obstacle: ``(H + 1,)``
+        at each cruise step, or at ``elapsed_steps`` (any shape, cruise steps)."""
+        d = np.asarray(self.pass_direction)
+        obs = self.cells if elapsed_steps is None else self.at(elapsed_steps)
+        lines: np.ndarray = obs @ d + self.pass_margin_cells
+        return lines
+
+    def must_pass_mask(self, n: int) -> np.ndarray:
+        if self.must_pass is None:
+            return np.ones(n, dtype=bool)
+        return np.asarray(self.must_pass, dtype=bool)
+
+
+@dataclass(frozen=True)
+class AvoidanceProblem:
+    """One threat, as the grid sees it: the drones and every obstacle the plan must keep
+    clear of, the most urgent first. Cell units unless named otherwise."""
+
+    start_cells: np.ndarray
+    """``(n, 2)`` int: each drone's cell at step 0."""
+    obstacles: tuple[GridObstacle, ...]
     horizon: int
     """H, steps in a rule."""
     half_width_cells: int
@@ -142,33 +181,37 @@ class AvoidanceProblem:
     """False when a diagonal move (√2 cells per step) would exceed the maximum speed even in a
     slow step (:attr:`slow_factor`)."""
     weights: FitnessWeights = field(default_factory=FitnessWeights)
-    pass_direction: tuple[float, float] = (1.0, 0.0)
-    """Unit vector (forward, right) the obstacle's line is perpendicular to: a drone has
-    passed once its position along it exceeds the obstacle's plus the margin."""
     max_turn_cells: float = math.inf
     """The largest change of velocity between consecutive moves, cells per step, that the
     vehicles' acceleration allows in one step (``max_accel · step_s² / cell``)."""
-    must_pass: np.ndarray | None = None
-    """``(n,)`` bool: the drones the obstacle would meet flying straight on (see
-    :func:`in_the_way`); the others count as past while in their formation cell. None: all."""
     slow_factor: float = 1.0
     """How many cruise steps a step lasts in which some drone moves diagonally: 1 when a
     diagonal step at cruise is within the top speed, else the swarm slows down for that step
-    (see the module's notes). The obstacle then moves at constant velocity: its cells at
-    fractional cruise steps lie on the line through ``obstacle_cells``."""
+    (see the module's notes). The obstacles then move at constant velocity: their cells at
+    fractional cruise steps lie on the lines through their ``cells``."""
     recoverable_cells: float = math.inf
     """Ground (cells) the formation can still make up after the plan before its goal, flying
     faster than cruise; any more the reference gives up (scored by
     ``FitnessWeights.lost_ground``). Infinite: none is ever lost."""
 
-    def must_pass_mask(self) -> np.ndarray:
-        if self.must_pass is None:
-            return np.ones(self.n, dtype=bool)
-        return np.asarray(self.must_pass, dtype=bool)
+    @property
+    def primary(self) -> GridObstacle:
+        """The most urgent obstacle, the one the threat was raised for."""
+        return self.obstacles[0]
 
     @property
     def n(self) -> int:
         return len(self.start_cells)
+
+    @property
+    def max_inflated_radius_cells(self) -> float:
+        return max(ob.inflated_radius_cells for ob in self.obstacles)
+
+    def to_pass(self) -> list[tuple[GridObstacle, np.ndarray]]:
+        """The obstacles some drone must get past, each with who must (:attr:`GridObstacle.
+        must_pass`)."""
+        pairs = [(ob, ob.must_pass_mask(self.n)) for ob in self.obstacles]
+        return [(ob, mask) for ob, mask in pairs if mask.any()]
 
 
 @dataclass(frozen=True)
@@ -209,24 +252,6 @@ def pass_direction(obstacle_vel_cells_per_step: np.ndarray) -> tuple[float, floa
     return (float(rel[0] / norm), float(rel[1] / norm))
 
 
-def pass_lines(problem: AvoidanceProblem, elapsed_steps: np.ndarray | None = None) -> np.ndarray:
-    """Where, along :attr:`AvoidanceProblem.pass_direction`, a drone is past the obstacle:
-    ``(H + 1,)`` at each cruise step, or at ``elapsed_steps`` (any shape, cruise steps)."""
-    d = np.asarray(problem.pass_direction)
-    obs = problem.obstacle_cells if elapsed_steps is None else obstacle_at(problem, elapsed_steps)
-    lines: np.ndarray = obs @ d + problem.pass_margin_cells
-    return lines
-
-
-def obstacle_at(problem: AvoidanceProblem, elapsed_steps: float | np.ndarray) -> np.ndarray:
-    """The obstacle's centre ``(..., 2)`` at ``elapsed_steps`` (any shape, cruise steps from
-    the plan's start), moving at the constant velocity of ``obstacle_cells``."""
-    oc = problem.obstacle_cells
-    vel = (oc[-1] - oc[0]) / (len(oc) - 1) if len(oc) > 1 else np.zeros(2)
-    centre: np.ndarray = oc[0] + np.asarray(elapsed_steps, dtype=float)[..., None] * vel
-    return centre
-
-
 def diagonal_slow_factor(step_speed_m_s: float, max_speed_m_s: float) -> float:
     """Cruise steps a step with a diagonal move lasts, for cells crossed at
     ``step_speed_m_s`` (cruise): 1 if the diagonal (√2 × that) is within ``max_speed_m_s``,
@@ -250,18 +275,20 @@ def in_the_way(
     obstacle_cells: np.ndarray,
     obstacle_vel_cells_per_step: np.ndarray,
     inflated_radius_cells: float,
+    all_if_none: bool = True,
 ) -> np.ndarray:
     """``(n,)`` which drones, flying straight on at one cell a step from ``start_cells``
     forever, come within ``inflated_radius_cells`` of the obstacle moving at constant velocity
     from ``obstacle_cells`` (closest approach in closed form, over all future time). All of
-    them when none is: the threat was raised for the formation, so someone has to pass."""
+    them when none is and ``all_if_none``: the threat was raised for the formation, so someone
+    has to pass."""
     rel = np.asarray(start_cells, dtype=float) - np.asarray(obstacle_cells, dtype=float)
     w = MOVES[FORWARD] - np.asarray(obstacle_vel_cells_per_step, dtype=float)
     ww = float(w @ w)
     t = np.zeros(len(rel)) if ww < 1e-12 else np.maximum(0.0, -(rel @ w) / ww)
     miss = np.linalg.norm(rel + t[:, None] * w, axis=1)
     meets = miss < inflated_radius_cells
-    return meets if meets.any() else np.ones(len(rel), dtype=bool)
+    return meets if meets.any() or not all_if_none else np.ones(len(rel), dtype=bool)
 
 
 def nominal_cells(problem: AvoidanceProblem, steps: np.ndarray) -> np.ndarray:
@@ -272,19 +299,29 @@ def nominal_cells(problem: AvoidanceProblem, steps: np.ndarray) -> np.ndarray:
 
 
 def done_at(
-    problem: AvoidanceProblem, pos: np.ndarray, steps: np.ndarray, lines: np.ndarray | None = None
+    problem: AvoidanceProblem,
+    pos: np.ndarray,
+    steps: np.ndarray,
+    elapsed_steps: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Is every drone past the obstacle (or, if not in its way, in its formation cell)?
-    ``pos`` ``(..., n, T, 2)``: cell positions at ``steps`` ``(T,)``; returns ``(..., T)``.
-    ``lines``: the pass lines then (broadcast against ``(..., n, T)``), when the steps do not
-    all last a cruise step; by default :func:`pass_lines` at ``steps``."""
-    along = pos @ np.asarray(problem.pass_direction)  # (..., n, T)
-    past = along > (pass_lines(problem)[steps] if lines is None else lines)
-    exempt = ~problem.must_pass_mask()
-    if exempt.any():
-        in_cell = (pos == nominal_cells(problem, steps)).all(axis=-1)  # (..., n, T)
-        past = past | (in_cell & exempt[:, None])
-    done: np.ndarray = past.all(axis=-2)
+    """Is every drone past every obstacle in its way (and, for each such obstacle it is not
+    in the way of, past it too or in its formation cell)? ``pos`` ``(..., n, T, 2)``: cell
+    positions at ``steps`` ``(T,)``; returns ``(..., T)``. ``elapsed_steps``: the time then,
+    in cruise steps (broadcast against ``(..., n, T)``), when the steps do not all last a
+    cruise step; by default ``steps``."""
+    done: np.ndarray | None = None
+    in_cell = None
+    for obstacle, must in problem.to_pass():
+        along = pos @ np.asarray(obstacle.pass_direction)  # (..., n, T)
+        lines = obstacle.lines()[steps] if elapsed_steps is None else obstacle.lines(elapsed_steps)
+        past = along > lines
+        if not must.all():
+            if in_cell is None:
+                in_cell = (pos == nominal_cells(problem, steps)).all(axis=-1)  # (..., n, T)
+            past = past | (in_cell & ~must[:, None])
+        done = past.all(axis=-2) if done is None else done & past.all(axis=-2)
+    if done is None:  # nothing in anyone's way: done as soon as the plan starts
+        done = np.ones((*pos.shape[:-3], len(steps)), dtype=bool)
     return done
 
 
@@ -297,10 +334,7 @@ def cell_size_m(min_separation_m: float, tracking_margin_m: float = 1.0) -> floa
 def build_problem(
     *,
     drones_ne_m: np.ndarray,
-    obstacle_ne_m: np.ndarray,
-    obstacle_vel_ne_m_s: np.ndarray,
-    obstacle_radius_m: float,
-    uncertainty_margin_m: float,
+    obstacles: Sequence[ObstacleEstimate],
     frame: GridFrame,
     min_separation_m: float,
     max_speed_m_s: float,
@@ -310,41 +344,61 @@ def build_problem(
     max_accel_m_s2: float = math.inf,
     recoverable_m: float = math.inf,
 ) -> AvoidanceProblem:
-    """Lay the grid for one threat. Positions are swarm frame at the plan's start time.
-    ``recoverable_m``: ground the formation can still make up after the plan (see
-    :attr:`AvoidanceProblem.recoverable_cells`)."""
+    """Lay the grid for one threat: ``obstacles``, the most urgent first, as estimated at the
+    plan's start (swarm frame), each with its track's margin of uncertainty. Positions are
+    swarm frame at the plan's start time. ``recoverable_m``: ground the formation can still
+    make up after the plan (see :attr:`AvoidanceProblem.recoverable_cells`).
+
+    Every drone has to get past the obstacles in its way; the first obstacle is in someone's
+    way even when the grid's rounding leaves it in no one's (the threat was raised for it),
+    the others only when they are. The horizon is the longest any of them needs."""
     start = np.rint(frame.to_cells(drones_ne_m)).astype(np.int64)
-    obs0 = frame.to_cells(obstacle_ne_m)
-    vel_cells = frame.to_cells(np.asarray(obstacle_ne_m) + obstacle_vel_ne_m_s) - obs0  # per s
-    vel_steps = vel_cells * frame.step_s  # cells per step
-    pass_margin = (obstacle_radius_m + min_separation_m) / frame.cell_m
-    direction = pass_direction(vel_steps)
-    d = np.asarray(direction)
-    inflated = (obstacle_radius_m + min_separation_m + uncertainty_margin_m) / frame.cell_m
-    # The drones sit on rounded cells: widen by the rounding (up to √2/2 cell) so that a
-    # drone the continuous threat assessment sees in the way is in the way here too.
-    must_pass = in_the_way(start, obs0, vel_steps, inflated + math.sqrt(0.5))
-    # Steps until the rearmost drone in the way, flying straight on, is past the line.
-    closing = float((MOVES[FORWARD] - vel_steps) @ d)
-    gap = float(obs0 @ d + pass_margin - (start[must_pass] @ d).min())
-    needed = math.ceil(max(gap, 0.0) / closing) if closing > 1e-6 else max_horizon
+    spread = int(np.abs(start[:, 1]).max()) if len(start) else 0
+    grid_obstacles, needed, half_width = [], 0, spread + 2
+    for k, estimate in enumerate(obstacles):
+        obs0 = frame.to_cells(np.asarray(estimate.ne_m, dtype=float))
+        vel_cells = frame.to_cells(np.add(estimate.ne_m, estimate.vel_ne_m_s)) - obs0  # per s
+        vel_steps = vel_cells * frame.step_s  # cells per step
+        pass_margin = (estimate.radius_m + min_separation_m) / frame.cell_m
+        direction = pass_direction(vel_steps)
+        d = np.asarray(direction)
+        inflated = (
+            estimate.radius_m + min_separation_m + estimate.uncertainty_margin_m
+        ) / frame.cell_m
+        # The drones sit on rounded cells: widen by the rounding (up to √2/2 cell) so that a
+        # drone the continuous threat assessment sees in the way is in the way here too.
+        must_pass = in_the_way(
+            start, obs0, vel_steps, inflated + math.sqrt(0.5), all_if_none=k == 0
+        )
+        if must_pass.any():
+            # Steps until the rearmost drone in the way, flying straight on, is past the line.
+            closing = float((MOVES[FORWARD] - vel_steps) @ d)
+            gap = float(obs0 @ d + pass_margin - (start[must_pass] @ d).min())
+            needed = max(
+                needed, math.ceil(max(gap, 0.0) / closing) if closing > 1e-6 else max_horizon
+            )
+        half_width = max(half_width, spread + math.ceil(2.0 * inflated + abs(obs0[1])) + 2)
+        grid_obstacles.append((obs0, vel_steps, inflated, pass_margin, direction, must_pass))
     horizon = int(min(max_horizon, max(needed + slack_steps, 2)))
     steps = np.arange(horizon + 1)[:, None]
-    spread = int(np.abs(start[:, 1]).max()) if len(start) else 0
-    half_width = spread + math.ceil(2.0 * inflated + abs(obs0[1])) + 2
     slow = diagonal_slow_factor(frame.cell_m / frame.step_s, max_speed_m_s)
     return AvoidanceProblem(
         start_cells=start,
-        obstacle_cells=obs0 + steps * vel_steps,
-        inflated_radius_cells=inflated,
-        pass_margin_cells=pass_margin,
+        obstacles=tuple(
+            GridObstacle(
+                cells=obs0 + steps * vel_steps,
+                inflated_radius_cells=inflated,
+                pass_margin_cells=pass_margin,
+                pass_direction=direction,
+                must_pass=must_pass,
+            )
+            for obs0, vel_steps, inflated, pass_margin, direction, must_pass in grid_obstacles
+        ),
         horizon=horizon,
         half_width_cells=half_width,
         diagonal_allowed=math.isfinite(slow),
         max_turn_cells=max_accel_m_s2 * frame.step_s**2 / frame.cell_m,
         weights=weights or FitnessWeights(),
-        pass_direction=direction,
-        must_pass=must_pass,
         slow_factor=slow if math.isfinite(slow) else 1.0,
         recoverable_cells=recoverable_m / frame.cell_m,
     )
@@ -422,12 +476,9 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     slow = problem.slow_factor != 1.0
     durations = step_durations(problem, genes) if slow else np.ones((P, H))  # (P, H)
     elapsed = np.concatenate([np.zeros((P, 1)), np.cumsum(durations, axis=1)], axis=1)
-    # The obstacle at each step's time: the same for every candidate unless steps slow down.
-    obs = obstacle_at(problem, elapsed) if slow else problem.obstacle_cells[None]  # (P|1, H+1, 2)
-    lines = pass_lines(problem, elapsed)[:, None, :] if slow else None
 
-    # Highest disturbance: first step at which every drone is done with the obstacle.
-    past = done_at(problem, pos, np.arange(H + 1), lines)  # (P, H+1)
+    # Highest disturbance: first step at which every drone is done with the obstacles.
+    past = done_at(problem, pos, np.arange(H + 1), elapsed[:, None, :] if slow else None)
     passed = cast(np.ndarray, past.any(axis=1))  # (P,): ``past`` is 2-D
     K = np.where(passed, past.argmax(axis=1), H)  # (P,)
     active_steps = np.arange(H + 1)[None, :] <= K[:, None]  # (P, H+1) steps that count
@@ -447,18 +498,25 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
 
     # Conflicts, counted over the steps that count.
     conflicts = np.zeros(P, dtype=np.int64)
-    r2 = problem.inflated_radius_cells**2
-    rel = pos - obs[:, None, :, :]
-    d2_obs = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (P, n, H+1)
-    rel_mid = 0.5 * (rel[:, :, 1:, :] + rel[:, :, :-1, :])  # both move linearly in a step
-    d2_mid = rel_mid[..., 0] ** 2 + rel_mid[..., 1] ** 2  # (P, n, H)
-    conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
-    conflicts += ((d2_mid < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
-    closest2 = np.minimum(
-        np.where(active_steps[:, None, :], d2_obs, np.inf).min(axis=2),
-        np.where(active_moves[:, None, :], d2_mid, np.inf).min(axis=2),
-    )  # (P, n)
-    room = np.clip(np.sqrt(closest2) - problem.inflated_radius_cells, 0.0, w.clearance_cap_cells)
+    room = np.full((P, problem.n), np.inf)
+    for obstacle in problem.obstacles:
+        # The obstacle at each step's time: the same for every candidate unless steps slow.
+        obs = obstacle.at(elapsed) if slow else obstacle.cells[None]  # (P|1, H+1, 2)
+        r2 = obstacle.inflated_radius_cells**2
+        rel = pos - obs[:, None, :, :]
+        d2_obs = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (P, n, H+1)
+        rel_mid = 0.5 * (rel[:, :, 1:, :] + rel[:, :, :-1, :])  # both move linearly in a step
+        d2_mid = rel_mid[..., 0] ** 2 + rel_mid[..., 1] ** 2  # (P, n, H)
+        conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
+        conflicts += ((d2_mid < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
+        closest2 = np.minimum(
+            np.where(active_steps[:, None, :], d2_obs, np.inf).min(axis=2),
+            np.where(active_moves[:, None, :], d2_mid, np.inf).min(axis=2),
+        )  # (P, n)
+        room = np.minimum(
+            room,
+            np.clip(np.sqrt(closest2) - obstacle.inflated_radius_cells, 0.0, w.clearance_cap_cells),
+        )
     cramped = (1.0 - room / w.clearance_cap_cells).mean(axis=1)  # (P,) in [0, 1]
     if problem.n > 1:
         big = 4 * (problem.half_width_cells + 2 * H + 8)
@@ -540,15 +598,15 @@ def lane_moves(problem: AvoidanceProblem) -> tuple[int, ...]:
 def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.ndarray:
     """The seeded candidates: straight on, and every shift left / right by k cells (made by
     :func:`side_moves` at the start) then straight on — for the whole swarm, for only the
-    drones whose straight path meets the obstacle, and parting the swarm around it.
-    ``(S, n, H)``."""
+    drones whose straight path meets an obstacle, and parting the swarm around the most
+    urgent one. ``(S, n, H)``."""
     n, H = problem.n, problem.horizon
     right, left = side_moves(problem.diagonal_allowed)
-    max_shift = max_shift or min(H, math.ceil(2 * problem.inflated_radius_cells) + 2)
+    max_shift = max_shift or min(H, math.ceil(2 * problem.max_inflated_radius_cells) + 2)
     straight = np.full((n, H), FORWARD, dtype=np.int64)
     blocked = _blocked_straight(problem)
     # Part the swarm around the obstacle: those on its left go left, the others right.
-    left_of = problem.start_cells[:, 1] < problem.obstacle_cells[0, 1]
+    left_of = problem.start_cells[:, 1] < problem.primary.cells[0, 1]
     rules = [straight]
     for k in range(1, max_shift + 1):
         for move in (right, left):
@@ -567,11 +625,13 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
 
 
 def _blocked_straight(problem: AvoidanceProblem) -> np.ndarray:
-    """``(n,)`` which drones flying straight on would meet the inflated obstacle."""
+    """``(n,)`` which drones flying straight on would meet an inflated obstacle."""
     genes = np.full((1, problem.n, problem.horizon), FORWARD, dtype=np.int64)
     pos = trajectories(problem, genes)[0]  # (n, H+1, 2)
-    d = np.linalg.norm(pos - problem.obstacle_cells[None, :, :], axis=2)
-    blocked: np.ndarray = (d < problem.inflated_radius_cells).any(axis=1)
+    blocked = np.zeros(problem.n, dtype=bool)
+    for obstacle in problem.obstacles:
+        d = np.linalg.norm(pos - obstacle.cells[None, :, :], axis=2)
+        blocked |= (d < obstacle.inflated_radius_cells).any(axis=1)
     return blocked
 
 

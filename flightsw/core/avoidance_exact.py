@@ -30,9 +30,8 @@ from flightsw.core.avoidance import (
     STAY,
     TURN2,
     AvoidanceProblem,
+    GridObstacle,
     done_at,
-    obstacle_at,
-    pass_lines,
 )
 
 
@@ -56,16 +55,10 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     je = MOVE_ENERGY[joint].sum(axis=1)  # (J,)
     slow = problem.slow_factor != 1.0
     jd = np.where(DIAGONAL[joint].any(axis=1), problem.slow_factor, 1.0)  # (J,) step lengths
-    obs = problem.obstacle_cells
-    line = pass_lines(problem)
-    d = np.asarray(problem.pass_direction)
-    line_rate = float((obstacle_at(problem, 1.0) - obstacle_at(problem, 0.0)) @ d)
+    to_pass = problem.to_pass()
     depths = np.sort(problem.start_cells[:, 0])[::-1].astype(float)
-    # The most a move can advance a drone along d (1 cell straight on in the paper's case).
-    reach = float(np.max(MOVES[~DIAGONAL | problem.diagonal_allowed] @ d))
-    r2 = problem.inflated_radius_cells**2
+    allowed_moves = MOVES[~DIAGONAL | problem.diagonal_allowed]
     start = problem.start_cells.astype(np.int64)
-    must = problem.must_pass_mask()
 
     turn_limit2 = problem.max_turn_cells**2 + 1e-9
     created = start[None]  # (S, n, 2) joint states of this step, as created
@@ -77,9 +70,8 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
     best_cost, best_at = upper_bound, None
     expanded = 0
     for k in range(H + 1):
-        along = created @ d  # (S, n)
-        lines = pass_lines(problem, created_s)[:, None, None] if slow else None
-        passed = done_at(problem, created[:, :, None, :], np.array([k]), lines)[:, 0]
+        elapsed_now = created_s[:, None, None] if slow else None
+        passed = done_at(problem, created[:, :, None, :], np.array([k]), elapsed_now)[:, 0]
         if passed.any():
             idx = np.flatnonzero(passed)
             nominal = start + np.array([k, 0])
@@ -98,23 +90,16 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
                 best_at = (k, int(idx[i]), int(created_e[idx[i]]), float(dev[i]))
         if k == H:
             break
-        # Lower bound on what an open state still costs. Time: advancing along d as fast as
-        # a move can (``reach`` a step), the first step at which every drone in the
-        # obstacle's way is past the (moving) line. (The others may be done in their cells
-        # at any step.) Energy: what is spent so far; straight on costs nothing more.
-        if slow:
-            # Steps last a cruise step or more: in the time left the drones advance along d
-            # at most ``reach`` a cruise step, while the line moves on at ``line_rate``.
-            behind = line[0] + line_rate * created_s[:, None] - along[:, must]  # (S, m)
-            closing = reach - line_rate
-            need = np.where(behind < 0.0, 0.0, behind / closing if closing > 1e-12 else np.inf)
-            lb = w.time * (created_s + np.maximum(1.0, need.max(axis=1))) + w.energy * created_e
-        else:
-            ahead = np.arange(1, H - k + 1)  # steps from now
-            u = along[:, must, None] + reach * ahead[None, None, :]  # (S, m, steps)
-            past_all = (u > line[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
-            first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, H - k + 1)
-            lb = w.time * (k + first) + w.energy * created_e
+        # Lower bound on what an open state still costs. Time: for each obstacle, advancing
+        # along its pass direction as fast as a move can, the first step at which every
+        # drone in its way is past its (moving) line; the latest of these. (The others may
+        # be done in their cells at any step.) Energy: what is spent so far; straight on
+        # costs nothing more.
+        lb = np.zeros(len(created))
+        for obstacle, must in to_pass:
+            lb = np.maximum(lb, _steps_to_pass(obstacle, must, created, created_s, k, H, slow,
+                                               allowed_moves))  # fmt: skip
+        lb = w.time * lb + w.energy * created_e
         alive = np.flatnonzero(~passed & (lb < best_cost))
         if not len(alive):
             break
@@ -122,16 +107,20 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         elapsed = created_s[alive]
         expanded += len(states)
         nxt = states[:, None, :, :] + jm[None, :, :, :]  # (S, J, n, 2)
-        if slow:
-            after = elapsed[:, None] + jd[None, :]  # (S, J)
-            obs_next = obstacle_at(problem, after)[:, :, None, :]
-            obs_mid = obstacle_at(problem, elapsed[:, None] + 0.5 * jd[None, :])[:, :, None, :]
-        else:
-            obs_next, obs_mid = obs[k + 1], 0.5 * (obs[k] + obs[k + 1])
-        rel = nxt - obs_next
-        ok = ((rel**2).sum(axis=3) >= r2).all(axis=2)
-        mid = 0.5 * (nxt + states[:, None]) - obs_mid
-        ok &= ((mid**2).sum(axis=3) >= r2).all(axis=2)
+        ok = np.ones(nxt.shape[:2], dtype=bool)
+        for obstacle in problem.obstacles:
+            if slow:
+                after = elapsed[:, None] + jd[None, :]  # (S, J)
+                obs_next = obstacle.at(after)[:, :, None, :]
+                obs_mid = obstacle.at(elapsed[:, None] + 0.5 * jd[None, :])[:, :, None, :]
+            else:
+                obs = obstacle.cells
+                obs_next, obs_mid = obs[k + 1], 0.5 * (obs[k] + obs[k + 1])
+            r2 = obstacle.inflated_radius_cells**2
+            rel = nxt - obs_next
+            ok &= ((rel**2).sum(axis=3) >= r2).all(axis=2)
+            mid = 0.5 * (nxt + states[:, None]) - obs_mid
+            ok &= ((mid**2).sum(axis=3) >= r2).all(axis=2)
         ok &= (np.abs(nxt[..., 1]) <= problem.half_width_cells).all(axis=2)
         if slow:
             d_last = np.where(DIAGONAL[last].any(axis=1), problem.slow_factor, 1.0)  # (S,)
@@ -184,3 +173,38 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         node = int(parent[node])
     rule = np.array(moves[::-1]).T if moves else np.zeros((n, 0), dtype=np.int64)
     return ExactResult(best_cost, k, e, dev, rule, expanded)
+
+
+def _steps_to_pass(
+    obstacle: GridObstacle,
+    must: np.ndarray,
+    states: np.ndarray,
+    elapsed: np.ndarray,
+    k: int,
+    horizon: int,
+    slow: bool,
+    allowed_moves: np.ndarray,
+) -> np.ndarray:
+    """``(S,)``: a lower bound on the cruise steps from the start until every drone in the
+    obstacle's way (``must``) is past its line, from ``states`` ``(S, n, 2)`` at step ``k``
+    (``elapsed`` cruise steps), each advancing along the pass direction as fast as a move
+    can."""
+    d = np.asarray(obstacle.pass_direction)
+    # The most a move can advance a drone along d (1 cell straight on in the paper's case).
+    reach = float(np.max(allowed_moves @ d))
+    along = states @ d  # (S, n)
+    if slow:
+        # Steps last a cruise step or more: in the time left the drones advance along d at
+        # most ``reach`` a cruise step, while the line moves on at ``line_rate``.
+        line = obstacle.lines()
+        line_rate = float((obstacle.at(1.0) - obstacle.at(0.0)) @ d)
+        behind = line[0] + line_rate * elapsed[:, None] - along[:, must]  # (S, m)
+        closing = reach - line_rate
+        need = np.where(behind < 0.0, 0.0, behind / closing if closing > 1e-12 else np.inf)
+        bound: np.ndarray = elapsed + np.maximum(1.0, need.max(axis=1))
+        return bound
+    ahead = np.arange(1, horizon - k + 1)  # steps from now
+    u = along[:, must, None] + reach * ahead[None, None, :]  # (S, m, steps)
+    past_all = (u > obstacle.lines()[k + 1 :][None, None, :]).all(axis=1)  # (S, steps)
+    first = np.where(past_all.any(axis=1), past_all.argmax(axis=1) + 1, horizon - k + 1)
+    return (k + first).astype(float)

@@ -182,7 +182,7 @@ def evolve(
     pop = np.concatenate([seeds, _random_rules(rng, P - len(seeds), n, H)])
     ev = evaluate(problem, pop)
     history = [float(ev.fitness.min())]
-    max_shift = max(2, int(np.ceil(2 * problem.inflated_radius_cells)) + 2)
+    max_shift = max(2, int(np.ceil(2 * problem.max_inflated_radius_cells)) + 2)
     bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
     stale = 0
     gen = 0

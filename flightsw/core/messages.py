@@ -44,6 +44,16 @@ class DetectionMsg(msgspec.Struct, frozen=True, kw_only=True, tag="detection"):
     right_edge_rad: float
 
 
+class ObstacleEstimate(msgspec.Struct, frozen=True, kw_only=True):
+    """An obstacle as a plan was made for it: its estimate at the plan's start, its radius
+    and the margin its track's uncertainty was given (swarm frame)."""
+
+    ne_m: tuple[float, float]
+    vel_ne_m_s: tuple[float, float]
+    radius_m: float
+    uncertainty_margin_m: float = 0.0
+
+
 class PlanMsg(msgspec.Struct, frozen=True, kw_only=True, tag="plan"):
     """An avoidance plan proposed for the whole swarm: timed waypoints per vehicle.
 
@@ -68,6 +78,19 @@ class PlanMsg(msgspec.Struct, frozen=True, kw_only=True, tag="plan"):
     obstacle_vel_ne_m_s: tuple[float, float]
     obstacle_radius_m: float
     generations: int = 0
+    more_obstacles: tuple[ObstacleEstimate, ...] = ()
+    """Further obstacles the plan keeps clear of, when several threaten at once (the most
+    urgent is ``obstacle_*``). Senders that predate it omit it: none."""
+
+
+def plan_obstacles(plan: PlanMsg) -> list[ObstacleEstimate]:
+    """Every obstacle a plan was made for, the most urgent first."""
+    first = ObstacleEstimate(
+        ne_m=plan.obstacle_ne_m,
+        vel_ne_m_s=plan.obstacle_vel_ne_m_s,
+        radius_m=plan.obstacle_radius_m,
+    )
+    return [first, *plan.more_obstacles]
 
 
 def state_ne_at(msg: StateMsg, t_s: float) -> tuple[float, float]:

@@ -10,7 +10,7 @@ feeds the logged plan back in reproduces every decision.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +24,7 @@ from flightsw.core.avoidance import (
     waypoints_cells,
 )
 from flightsw.core.ga import GAParams, evolve
-from flightsw.core.messages import PlanMsg
+from flightsw.core.messages import ObstacleEstimate, PlanMsg
 from flightsw.core.route import RouteProfile
 from flightsw.core.threat import Threat
 from flightsw.core.tracking import Track, predicted_position_std_m
@@ -58,6 +58,19 @@ class PlanRequest:
     plan ends there at the latest (see :func:`goal_steps`)."""
     cell_margin_m: float = 1.0
     """The grid's cell is √2 (``min_separation_m`` + this): room for tracking error."""
+    more_obstacles: tuple[ObstacleEstimate, ...] = ()
+    """Further obstacles to keep clear of, as predicted for ``t0_s``: the other tracks that
+    threaten or pass near the formation (see :func:`plan_request`)."""
+
+    def obstacles(self) -> list[ObstacleEstimate]:
+        """Every obstacle of the plan, the one the threat was raised for first."""
+        first = ObstacleEstimate(
+            ne_m=self.obstacle_ne_m,
+            vel_ne_m_s=self.obstacle_vel_ne_m_s,
+            radius_m=self.obstacle_radius_m,
+            uncertainty_margin_m=self.uncertainty_margin_m,
+        )
+        return [first, *self.more_obstacles]
 
 
 def plan_request(
@@ -75,14 +88,22 @@ def plan_request(
     max_speed_m_s: float,
     cell_margin_m: float,
     mission_seed: int,
+    others: Sequence[tuple[Track, Threat]] = (),
 ) -> PlanRequest:
     """The request for a plan starting at ``t0_s``: the reference and the vehicles (by id)
     expected there then, the obstacle's track predicted to then, and the threat's margin of
-    uncertainty (its danger radius less the obstacle and the separation). The seed is a
+    uncertainty (its danger radius less the obstacle and the separation); likewise each
+    of ``others``, the further tracks the plan keeps clear of, with their assessments. The
+    seed is a
     function of the mission's seed, the epoch and the proposer, so that proposers differ and
     a replay plans the same."""
     ids = sorted(vehicles_ne_m)
-    margin = threat.danger_radius_m - threat.obstacle_radius_m - min_separation_m
+
+    def margin_m(assessment: Threat) -> float:
+        return max(
+            0.0, assessment.danger_radius_m - assessment.obstacle_radius_m - min_separation_m
+        )
+
     return PlanRequest(
         proposer_id=proposer_id,
         epoch=epoch,
@@ -94,7 +115,7 @@ def plan_request(
         obstacle_ne_m=(float(obstacle.x[0]), float(obstacle.x[1])),
         obstacle_vel_ne_m_s=(float(obstacle.x[2]), float(obstacle.x[3])),
         obstacle_radius_m=threat.obstacle_radius_m,
-        uncertainty_margin_m=max(0.0, margin),
+        uncertainty_margin_m=margin_m(threat),
         min_separation_m=min_separation_m,
         cruise_speed_m_s=route.cruise_speed_m_s,
         max_speed_m_s=max_speed_m_s,
@@ -103,6 +124,15 @@ def plan_request(
         cell_margin_m=cell_margin_m,
         route_remaining_m=float(
             (np.asarray(route.goal_ne_m, float) - reference_ne_m) @ route.direction_ne
+        ),
+        more_obstacles=tuple(
+            ObstacleEstimate(
+                ne_m=(float(track.x[0]), float(track.x[1])),
+                vel_ne_m_s=(float(track.x[2]), float(track.x[3])),
+                radius_m=assessment.obstacle_radius_m,
+                uncertainty_margin_m=margin_m(assessment),
+            )
+            for track, assessment in others
         ),
     )
 
@@ -153,6 +183,13 @@ class PlannerParams:
     max_horizon: int = 24
     """Steps in a plan at most (about 50 s at 2 m/s): an obstacle the swarm cannot pass within
     it (one drifting ahead of it) is planned for that far, then planned for again."""
+    max_obstacles: int = 8
+    """Obstacles one plan keeps clear of at most: the threat it is for and the nearest
+    others."""
+    keep_clear_m: float = 20.0
+    """A track not raised as a threat is planned around too when its predicted path passes
+    a formation slot within its danger radius plus this much: where a swerve around the
+    threat could take a drone (about five cells of a grid for 2 m of separation)."""
 
 
 def make_plan(
@@ -182,10 +219,7 @@ def make_plan(
     horizon = max(1, min(params.max_horizon, goal_steps(request)))
     problem = build_problem(
         drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),
-        obstacle_ne_m=np.asarray(request.obstacle_ne_m, dtype=float),
-        obstacle_vel_ne_m_s=np.asarray(request.obstacle_vel_ne_m_s, dtype=float),
-        obstacle_radius_m=request.obstacle_radius_m,
-        uncertainty_margin_m=request.uncertainty_margin_m,
+        obstacles=request.obstacles(),
         frame=frame,
         min_separation_m=request.min_separation_m,
         max_speed_m_s=request.max_speed_m_s,
@@ -215,6 +249,7 @@ def make_plan(
         obstacle_vel_ne_m_s=request.obstacle_vel_ne_m_s,
         obstacle_radius_m=request.obstacle_radius_m,
         generations=result.generations,
+        more_obstacles=request.more_obstacles,
     )
 
 

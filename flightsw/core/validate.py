@@ -11,7 +11,14 @@ import math
 
 import numpy as np
 
-from flightsw.core.messages import WIRE_VERSION, DetectionMsg, PlanMsg, StateMsg
+from flightsw.core.messages import (
+    WIRE_VERSION,
+    DetectionMsg,
+    ObstacleEstimate,
+    PlanMsg,
+    StateMsg,
+    plan_obstacles,
+)
 
 MAX_RANGE_M = 10_000.0
 MAX_ABS_POSITION_M = 1.0e6
@@ -23,6 +30,8 @@ MAX_ABS_TIME_S = 1.0e7
 nonsense: carried forward, a finite but absurd time turns positions into infinities."""
 MAX_ABS_ANGLE_RAD = 4.0 * math.pi
 MAX_PLAN_STEP_S = 60.0
+MAX_PLAN_OBSTACLES = 16
+"""Obstacles one plan may carry (a vehicle plans for at most ``PlannerParams.max_obstacles``)."""
 
 
 def _finite(*values: float) -> bool:
@@ -83,15 +92,16 @@ def check_own_detection(msg: DetectionMsg, swarm_size: int, own_id: int) -> str 
 
 
 def _check_plan(msg: PlanMsg, swarm_size: int) -> str | None:
-    if not _finite(msg.score, msg.t0_s, msg.step_s, *msg.obstacle_ne_m,
-                   *msg.obstacle_vel_ne_m_s, msg.obstacle_radius_m):  # fmt: skip
+    if not _finite(msg.score, msg.t0_s, msg.step_s):
         return "non_finite"
-    if not 0.0 < msg.step_s <= MAX_PLAN_STEP_S or msg.epoch < 0 or msg.obstacle_radius_m < 0.0:
+    if not 0.0 < msg.step_s <= MAX_PLAN_STEP_S or msg.epoch < 0 or abs(msg.t0_s) > MAX_ABS_TIME_S:
         return "out_of_range"
-    if abs(msg.t0_s) > MAX_ABS_TIME_S or max(map(abs, msg.obstacle_ne_m)) > MAX_ABS_POSITION_M:
-        return "out_of_range"
-    if math.hypot(*msg.obstacle_vel_ne_m_s) > MAX_SPEED_M_S or msg.obstacle_radius_m > MAX_RANGE_M:
-        return "out_of_range"
+    if len(msg.more_obstacles) >= MAX_PLAN_OBSTACLES:
+        return "bad_plan"
+    for obstacle in plan_obstacles(msg):
+        problem = _check_obstacle(obstacle)
+        if problem is not None:
+            return problem
     if not 1 <= msg.proposer_id <= swarm_size:
         return "unknown_sender"
     ids = msg.vehicle_ids
@@ -111,5 +121,22 @@ def _check_plan(msg: PlanMsg, swarm_size: int) -> str | None:
     if not np.isfinite(wps).all():
         return "non_finite"
     if np.abs(wps).max() > MAX_ABS_POSITION_M:
+        return "out_of_range"
+    return None
+
+
+def _check_obstacle(obstacle: ObstacleEstimate) -> str | None:
+    """An obstacle a plan was made for: finite, within the swarm's space, a radius and a
+    margin no larger than the sensor's reach, a speed no faster than anything we track."""
+    if not _finite(*obstacle.ne_m, *obstacle.vel_ne_m_s, obstacle.radius_m,
+                   obstacle.uncertainty_margin_m):  # fmt: skip
+        return "non_finite"
+    if max(map(abs, obstacle.ne_m)) > MAX_ABS_POSITION_M:
+        return "out_of_range"
+    if math.hypot(*obstacle.vel_ne_m_s) > MAX_SPEED_M_S:
+        return "out_of_range"
+    if not 0.0 <= obstacle.radius_m <= MAX_RANGE_M:
+        return "out_of_range"
+    if not 0.0 <= obstacle.uncertainty_margin_m <= MAX_RANGE_M:
         return "out_of_range"
     return None

@@ -106,10 +106,7 @@ def yielding_planner(request, params, clock=None):
                       cell, cell / request.cruise_speed_m_s, request.t0_s)  # fmt: skip
     problem = build_problem(
         drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),
-        obstacle_ne_m=np.asarray(request.obstacle_ne_m),
-        obstacle_vel_ne_m_s=np.asarray(request.obstacle_vel_ne_m_s),
-        obstacle_radius_m=request.obstacle_radius_m,
-        uncertainty_margin_m=request.uncertainty_margin_m,
+        obstacles=request.obstacles(),
         frame=frame,
         min_separation_m=request.min_separation_m,
         max_speed_m_s=request.max_speed_m_s,

@@ -26,7 +26,7 @@ from flightsw.core.avoidance import (
 from flightsw.core.avoidance_exact import solve_exact
 from flightsw.core.formation import line_slots_fr_m, v2_slots_fr_m, v_slots_fr_m
 from flightsw.core.ga import GAParams, evolve
-from flightsw.core.messages import PlanMsg
+from flightsw.core.messages import ObstacleEstimate, PlanMsg
 from flightsw.core.planner import (
     PlannerParams,
     PlanRequest,
@@ -60,15 +60,17 @@ def request(slots_fr, heading, obstacle_fr, obstacle_vel_fr, radius, seed=1, ref
 def problem_for(drones_ne_m, obstacle_ne_m, frame, **given):
     """``build_problem`` for drones and a 1 m obstacle standing at ``obstacle_ne_m``, no
     uncertainty margin, the test separation, 4 m/s top speed (``given`` changes any of it)."""
-    usual = {
-        "obstacle_vel_ne_m_s": np.zeros(2),
-        "obstacle_radius_m": 1.0,
-        "uncertainty_margin_m": 0.0,
-        "min_separation_m": MIN_SEP,
-        "max_speed_m_s": 4.0,
+    obstacle = {
+        "vel_ne_m_s": tuple(given.pop("obstacle_vel_ne_m_s", (0.0, 0.0))),
+        "radius_m": given.pop("obstacle_radius_m", 1.0),
+        "uncertainty_margin_m": given.pop("uncertainty_margin_m", 0.0),
     }
+    usual = {"min_separation_m": MIN_SEP, "max_speed_m_s": 4.0}
     return build_problem(
-        drones_ne_m=drones_ne_m, obstacle_ne_m=obstacle_ne_m, frame=frame, **(usual | given)
+        drones_ne_m=drones_ne_m,
+        obstacles=[ObstacleEstimate(ne_m=tuple(obstacle_ne_m), **obstacle)],
+        frame=frame,
+        **(usual | given),
     )
 
 
@@ -214,15 +216,15 @@ def test_conflict_rules_guarantee_the_cell_spacing_for_every_pair_of_moves():
     the fitness sees no conflict, they stay at least cell/√2 apart throughout the step."""
     import itertools
 
-    from flightsw.core.avoidance import MOVES, AvoidanceProblem
+    from flightsw.core.avoidance import MOVES, AvoidanceProblem, GridObstacle
 
     checked = 0
     for d in itertools.product(range(-2, 3), repeat=2):
         if d == (0, 0):
             continue
+        far = GridObstacle(np.array([[99.0, 99.0]] * 2), 0.5, 0.0)
         problem = AvoidanceProblem(
-            start_cells=np.array([[0, 0], d]), obstacle_cells=np.array([[99.0, 99.0]] * 2),
-            inflated_radius_cells=0.5, pass_margin_cells=0.0, horizon=1, half_width_cells=9,
+            start_cells=np.array([[0, 0], d]), obstacles=(far,), horizon=1, half_width_cells=9,
             diagonal_allowed=True,
         )  # fmt: skip
         genes = np.array(list(itertools.product(range(9), repeat=2)))[:, :, None]
@@ -313,7 +315,7 @@ def test_ga_is_close_to_the_exact_optimum_against_a_crossing_obstacle(seed):
         frame=frame,
         max_horizon=9,
     )
-    assert problem.pass_direction != (1.0, 0.0)
+    assert problem.primary.pass_direction != (1.0, 0.0)
     ga = evolve(problem, GAParams(), seed)
     exact = solve_exact(problem)
     assert exact.rule is not None
@@ -362,7 +364,7 @@ def test_a_drone_out_of_the_obstacles_way_does_not_have_to_pass_it():
         frame=frame,
         max_horizon=12,
     )
-    assert problem.must_pass.tolist() == [True, False]
+    assert problem.primary.must_pass.tolist() == [True, False]
     exact = solve_exact(problem)
     # The far drone flies straight on throughout, and the plan ends before it would have
     # reached the obstacle's line flying straight on (7 + margin cells ahead of it).
@@ -384,7 +386,7 @@ def test_when_the_grid_puts_nobody_in_the_obstacles_way_everyone_passes_it():
         frame=frame,
         max_horizon=12,
     )
-    assert problem.must_pass.tolist() == [True, True]
+    assert problem.primary.must_pass.tolist() == [True, True]
 
 
 def test_a_drone_whose_timing_does_not_matter_keeps_its_place_instead_of_hovering():
