@@ -2,9 +2,11 @@
 
     python -m tools.variants [--variants 50] [--seed 2024] [--route-m 140] [--json FILE]
                              [--workers 2] [--margin 2.0] [--set KEY=VALUE ...] [--store FILE]
+                             [--obstacles 1-4]
 
 Each variant is a V of 3, 5, 8, 12 or 16 drones (in turn) flying a route shorter than the
-paper's, and one obstacle drawn at random: its offset across the route (within the
+paper's, and one obstacle drawn at random (``--obstacles LO-HI``: LO to HI of them, the
+others meeting the reference 40–75 % along the route): its offset across the route (within the
 formation's half-width plus its radius), speed 0–3 m/s, heading, radius 1–6 m. The
 obstacle is placed so that, moving at constant velocity, it is at that offset from the
 route just when the reference centroid passes it, about 55 % along the route; draws whose
@@ -41,52 +43,82 @@ from tools.sweep import add_sweep_arguments, cost_spreads, costs, fly_keyed, fmt
 SIZES = (3, 5, 8, 12, 16)
 METHODS = ("cpsr", "unique", "orca")
 MEET_FRACTION = 0.55
-"""Where along the route the obstacle crosses the reference's path."""
+"""Where along the route the (first) obstacle crosses the reference's path."""
+MORE_MEET_FRACTIONS = (0.4, 0.75)
+"""Where along the route any further obstacle does, drawn uniformly."""
 
 
-def make_variant(base: Scenario, index: int, rng: np.random.Generator, route_m: float):
-    """Variant ``index`` of ``base``: (scenario, the draw that made it)."""
+def make_variant(
+    base: Scenario, index: int, rng: np.random.Generator, route_m: float, obstacles=(1, 1)
+):
+    """Variant ``index`` of ``base``: (scenario, the draw that made it). ``obstacles``: the
+    least and most obstacles it meets; one meets the reference at :data:`MEET_FRACTION`
+    along the route, the others at :data:`MORE_MEET_FRACTIONS`."""
     size = SIZES[index % len(SIZES)]
     swarm = msgspec.structs.replace(base.swarm, size=size, formation="v")
     slots = formation_slots_fr_m(swarm)[:size]
     half_width = float(np.abs(slots[:, 1]).max())
-    cruise = swarm.cruise_speed_m_s
     start = np.asarray(base.mission.start_ne_m, float)
-    # The reference reaches the meeting point this long after departure (plus the form-up).
-    s_meet = MEET_FRACTION * route_m
-    t_meet = 2.5 + cruise / (2.0 * swarm.max_accel_m_s2) + s_meet / cruise
-    spawn_fr = slots  # the formation at the start, forward = east
-    while True:
-        radius = float(rng.uniform(1.0, 6.0))
-        offset = float(rng.uniform(-1.0, 1.0)) * (half_width + radius)
-        speed = float(rng.uniform(0.0, 3.0))
-        heading = float(rng.uniform(0.0, 2.0 * math.pi))
-        vel = speed * np.array([math.cos(heading), math.sin(heading)])
-        meet = start + np.array([-offset, s_meet])  # offset to the right = south
-        encounter = Encounter(
-            (float(meet[0]), float(meet[1])), t_meet, (float(vel[0]), float(vel[1])), radius
-        )
-        obs0 = encounter.start_ne_m()
-        rel_speed = float(np.linalg.norm(vel - np.array([0.0, cruise])))
-        spawn_ne = start + np.column_stack([-spawn_fr[:, 1], spawn_fr[:, 0]])
-        gap = float(np.linalg.norm(spawn_ne - obs0, axis=1).min()) - radius
-        if rel_speed >= 0.5 and gap >= 30.0:
-            break
+    spawn_ne = start + np.column_stack([-slots[:, 1], slots[:, 0]])  # forward = east
+
+    def draw_obstacle(fraction: float) -> tuple[Encounter, dict]:
+        cruise = swarm.cruise_speed_m_s
+        # The reference reaches the meeting point this long after departure (plus form-up).
+        s_meet = fraction * route_m
+        t_meet = 2.5 + cruise / (2.0 * swarm.max_accel_m_s2) + s_meet / cruise
+        while True:
+            radius = float(rng.uniform(1.0, 6.0))
+            offset = float(rng.uniform(-1.0, 1.0)) * (half_width + radius)
+            speed = float(rng.uniform(0.0, 3.0))
+            heading = float(rng.uniform(0.0, 2.0 * math.pi))
+            vel = speed * np.array([math.cos(heading), math.sin(heading)])
+            meet = start + np.array([-offset, s_meet])  # offset to the right = south
+            encounter = Encounter(
+                (float(meet[0]), float(meet[1])), t_meet, (float(vel[0]), float(vel[1])), radius
+            )
+            obs0 = encounter.start_ne_m()
+            rel_speed = float(np.linalg.norm(vel - np.array([0.0, cruise])))
+            gap = float(np.linalg.norm(spawn_ne - obs0, axis=1).min()) - radius
+            if rel_speed >= 0.5 and gap >= 30.0:
+                return encounter, {
+                    "radius_m": radius, "offset_m": offset, "speed_m_s": speed,
+                    "heading_deg": math.degrees(heading),
+                }  # fmt: skip
+
+    first, first_draw = draw_obstacle(MEET_FRACTION)
+    encounters = [first]
+    draw = {"variant": index, "drones": size, **first_draw}
+    lo, hi = obstacles
+    if hi > 1:
+        count = int(rng.integers(lo, hi + 1))
+        more = [draw_obstacle(float(rng.uniform(*MORE_MEET_FRACTIONS))) for _ in range(count - 1)]
+        encounters += [e for e, _ in more]
+        draw |= {"obstacles": count, "more_obstacles": [d for _, d in more]}
     scenario = on_route(
-        msgspec.structs.replace(base, swarm=swarm), route_m, [encounter.obstacle()],
-        time_limit_s=route_m / cruise + 150.0, name=f"variant_{index:03d}",
+        msgspec.structs.replace(base, swarm=swarm), route_m, [e.obstacle() for e in encounters],
+        time_limit_s=route_m / swarm.cruise_speed_m_s + 150.0, name=f"variant_{index:03d}",
     ).with_method(seed=index + 1)  # fmt: skip
-    draw = {
-        "variant": index, "drones": size, "radius_m": radius, "offset_m": offset,
-        "speed_m_s": speed, "heading_deg": math.degrees(heading),
-    }  # fmt: skip
     return scenario, draw
 
 
-def make_variants(n: int, seed: int, route_m: float) -> list[tuple[Scenario, dict]]:
+def make_variants(
+    n: int, seed: int, route_m: float, obstacles: tuple[int, int] = (1, 1)
+) -> list[tuple[Scenario, dict]]:
     base = load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml")
     rng = np.random.default_rng(seed)
-    return [make_variant(base, i, rng, route_m) for i in range(n)]
+    return [make_variant(base, i, rng, route_m, obstacles) for i in range(n)]
+
+
+def obstacle_range(text: str) -> tuple[int, int]:
+    """``--obstacles``: ``N`` or ``LO-HI`` (1 to 8)."""
+    lo, _, hi = text.partition("-")
+    try:
+        pair = (int(lo), int(hi or lo))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N or LO-HI, got {text!r}") from None
+    if not 1 <= pair[0] <= pair[1] <= 8:
+        raise argparse.ArgumentTypeError(f"expected 1 <= LO <= HI <= 8, got {text!r}")
+    return pair
 
 
 def reaction_s(scenario: Scenario) -> float:
@@ -185,16 +217,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--margin", type=float, default=None, help="speed margin (max speed / cruise)"
     )
+    parser.add_argument(
+        "--obstacles", type=obstacle_range, default=(1, 1), metavar="N|LO-HI",
+        help="obstacles per variant, drawn uniformly from LO to HI (default 1)",
+    )  # fmt: skip
     add_sweep_arguments(parser, "variants", png=False)
     parser.set_defaults(store=None)  # kept only when asked for (--store FILE)
     args = parser.parse_args(argv)
 
-    made = make_variants(args.variants, args.seed, args.route_m)
+    made = make_variants(args.variants, args.seed, args.route_m, args.obstacles)
     overrides = list(args.overrides)
     if args.margin is not None:
         speed = args.margin * made[0][0].swarm.cruise_speed_m_s
         overrides.insert(0, f"swarm.max_speed_m_s={speed!r}")
     tag = f"{args.seed}/{args.route_m:g}/{'|'.join(overrides)}"
+    if args.obstacles != (1, 1):
+        tag += "/obstacles={}-{}".format(*args.obstacles)
     flights = {}
     reaction = math.inf
     for i, (scenario, _) in enumerate(made):
@@ -231,8 +269,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     report = {
         "seed": args.seed, "route_m": args.route_m, "workers": args.workers, "wall_s": wall,
-        "overrides": overrides, "reaction_s": reaction, "summary": summary, "by_size": by_size,
-        "variants": variants,
+        "overrides": overrides, "obstacles": list(args.obstacles), "reaction_s": reaction,
+        "summary": summary, "by_size": by_size, "variants": variants,
     }  # fmt: skip
     write_report(args.json, report)
     return 0

@@ -80,7 +80,7 @@ from flightsw.core.safety import (
     neighbours_of,
     safe_velocity,
 )
-from flightsw.core.threat import Threat, ThreatParams, assess
+from flightsw.core.threat import Threat, ThreatParams, assess, plannable
 from flightsw.core.tracking import (
     Track,
     TrackerParams,
@@ -525,7 +525,12 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     # below) starts: flying on beats dropping to the slot, and the safety filter guards the
     # gap.
     sighted = [tr for tr in confirmed if recently_seen(tr, t, mission.tracker)]
-    unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, sighted, t)
+    by_id = {tr.track_id: tr for tr in confirmed}
+    unsettled = {
+        th.track_id for th in threats
+        if not plannable(by_id[th.track_id], th.time_to_impact_s, mission.threat)
+    }  # fmt: skip
+    unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, sighted, t, unsettled)
 
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
     reformed = slot_error <= mission.reform.done_slot_error_m and not (
@@ -587,7 +592,8 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         and may_request(planning, t)
     ):
         candidate = _plan_request(
-            state, planning, threat, threats, tracker, live, pos, vel, go_time, t,
+            state, planning, threat, [th for th in threats if th.track_id not in unsettled],
+            tracker, live, pos, vel, go_time, t,
             method.plan_reference(ref_ne, ref_vel_ne), lag,
         )  # fmt: skip
         # Within a grid cell of the goal there is no plan to make: the vehicles go to their
@@ -818,10 +824,11 @@ def _plan_request(
 
 
 def _other_obstacles(threat: Threat, threats: list[Threat], params: PlannerParams) -> list[Threat]:
-    """The tracks besides the most urgent ``threat`` that a plan keeps clear of: those raised
-    as threats, soonest impact first, then those whose predicted path passes the formation
-    within their danger radius plus ``params.keep_clear_m`` (where a swerve could take a
-    drone), closest first; ``params.max_obstacles`` in all at most."""
+    """The tracks of ``threats`` (those settled enough to plan against) besides the most
+    urgent ``threat`` that a plan keeps clear of: those raised as threats, soonest impact
+    first, then those whose predicted path passes the formation within their danger radius
+    plus ``params.keep_clear_m`` (where a swerve could take a drone), closest first;
+    ``params.max_obstacles`` in all at most."""
     others = [th for th in threats if th.track_id != threat.track_id]
     raised = sorted((th for th in others if th.raised), key=lambda th: th.time_to_impact_s)
     near = sorted(
@@ -840,10 +847,22 @@ before the plan counts as unsafe when it was made short of the safety distance."
 
 
 def _plan_still_safe(
-    state: AgentState, planning: PlanningState, confirmed: list[Track], t: float
+    state: AgentState,
+    planning: PlanningState,
+    confirmed: list[Track],
+    t: float,
+    unsettled: set[int] | frozenset[int] = frozenset(),
 ) -> bool:
     """Does the rest of this vehicle's plan keep clear of every obstacle as tracked now?
-    ``confirmed``: the confirmed tracks predicted to ``t``.
+    ``confirmed``: the confirmed tracks predicted to ``t``; ``unsettled``: the ids of those
+    whose velocity is not yet known well enough to plan against
+    (:func:`~flightsw.core.threat.plannable`).
+
+    An unsettled track that is not one the plan was made for does not count yet: no plan
+    could be made for it either, and judged by its wide first uncertainty it would throw away
+    one plan after another for the second or so it takes to settle (the safety filter keeps
+    the vehicle clear of it meanwhile). Once settled it is judged like the others and, if the
+    plan does not keep clear of it, the next plan is made for it too.
 
     Clear means the safety distance plus half the margin a danger zone would give the track's
     uncertainty now (``k_sigma / 2`` standard deviations carried forward): a plan made on a
@@ -873,6 +892,10 @@ def _plan_still_safe(
         )
         own.append((at_now, obstacle.radius_m, planned))
     for track in confirmed:
+        if track.track_id in unsettled and not any(
+            np.linalg.norm(track.x[:2] - at_now) <= radius for at_now, radius, _ in own
+        ):
+            continue
         made_for = next(
             (
                 (at_now, planned) for at_now, radius, planned in own

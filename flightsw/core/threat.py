@@ -88,6 +88,14 @@ def closest_approach(
     return t, miss
 
 
+def plannable(track_now: Track, time_to_impact_s: float, params: ThreatParams) -> bool:
+    """Is the track's velocity known well enough to plan against (standard deviation under
+    ``settle_speed_sigma_m_s``), or its impact too near (``urgent_s``) to wait for that?
+    What a raised threat needs, and what makes a track count in a plan."""
+    settled = max_std_m(track_now.P[2:, 2:]) <= params.settle_speed_sigma_m_s
+    return bool(settled or time_to_impact_s <= params.urgent_s)
+
+
 def assess(
     track: Track,
     *,
@@ -111,10 +119,9 @@ def assess(
     poi = (F @ now.x)[:2]
     sigma = float(predicted_position_std_m(now.P, tau, params.uncertainty_horizon_s))
     danger = track.radius_m + min_separation_m + params.k_sigma * sigma
-    settled = max_std_m(now.P[2:, 2:]) <= params.settle_speed_sigma_m_s
     return Threat(
         track_id=track.track_id,
-        raised=bool(miss[j] < danger and (settled or tau <= params.urgent_s)),
+        raised=bool(miss[j] < danger and plannable(now, tau, params)),
         time_to_impact_s=tau,
         point_of_impact_ne_m=(float(poi[0]), float(poi[1])),
         d_impact_m=float(np.linalg.norm(poi - np.asarray(reference_ne_m))),
