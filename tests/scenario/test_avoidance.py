@@ -207,3 +207,17 @@ def test_an_obstacle_too_fast_to_clear_in_full_gets_its_best_plan_flown(seed):
     assert 1 <= m.plan_epochs <= 6
     assert m.min_obstacle_clearance_m > 1.0
     assert m.min_separation_m >= s.swarm.min_separation_m
+
+
+@pytest.mark.parametrize("name", ["converging_v3", "static_and_moving_v3", "stream_v3"])
+def test_several_obstacles_are_planned_around_together(name):
+    """Two obstacles converging from either side, a static one on the route with a moving
+    one beyond it, a crossing stream of three: each plan keeps clear of every obstacle seen,
+    so the swarm needs no more plans than there are obstacles. (Planning around the most
+    urgent one only, the swarm threw away 17, 24 and 57 plans here, each unsafe against
+    another obstacle the moment it was made.)"""
+    s = scenario(name)
+    m = run_fast(s).metrics
+    assert_safe(m, s)
+    assert m.highest_disturbance_s is not None
+    assert 1 <= m.plan_epochs <= len(s.obstacles)

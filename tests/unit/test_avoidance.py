@@ -19,9 +19,11 @@ from flightsw.core.avoidance import (
     GridFrame,
     build_problem,
     cell_size_m,
+    done_at,
     evaluate,
     pass_direction,
     step_durations,
+    trajectories,
 )
 from flightsw.core.avoidance_exact import solve_exact
 from flightsw.core.formation import line_slots_fr_m, v2_slots_fr_m, v_slots_fr_m
@@ -75,17 +77,16 @@ def problem_for(drones_ne_m, obstacle_ne_m, frame, **given):
 
 
 def continuous_check(plan, req, samples_per_step=10):
-    """Independent of the grid: sample the plan in time and measure real distances."""
+    """Independent of the grid: sample the plan in time and measure real distances (to the
+    surface of the nearest of the request's obstacles)."""
     n_wp = len(plan.waypoints_ne_m[0])
     ts = plan.t0_s + np.linspace(0, (n_wp - 1) * plan.step_s, (n_wp - 1) * samples_per_step + 1)
-    obs0, vel = np.asarray(req.obstacle_ne_m), np.asarray(req.obstacle_vel_ne_m_s)
     min_pair, min_obs = math.inf, math.inf
     for t in ts:
         pos = np.array([plan_setpoint(plan, i, t)[0] for i in plan.vehicle_ids])
-        obs = obs0 + vel * (t - plan.t0_s)
-        min_obs = min(
-            min_obs, float(np.linalg.norm(pos - obs, axis=1).min()) - req.obstacle_radius_m
-        )
+        for ob in req.obstacles():
+            at = np.asarray(ob.ne_m) + np.asarray(ob.vel_ne_m_s) * (t - plan.t0_s)
+            min_obs = min(min_obs, float(np.linalg.norm(pos - at, axis=1).min()) - ob.radius_m)
         if len(pos) > 1:
             d = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(len(pos)) * 1e9
             min_pair = min(min_pair, float(d.min()))
@@ -649,3 +650,104 @@ def test_a_large_swarms_climbing_neighbourhood_is_sampled_within_its_move_budget
     full = {r.tobytes() for r in _neighbours(small, small_bank)}
     sample = _neighbours(small, small_bank, (np.random.default_rng(2), 10))
     assert 0 < len(sample) <= 10 and {r.tobytes() for r in sample} <= full
+
+
+# Several obstacles at once.
+
+
+def still(ne_m, radius_m=3.0, margin_m=0.5):
+    return ObstacleEstimate(
+        ne_m=(float(ne_m[0]), float(ne_m[1])), vel_ne_m_s=(0.0, 0.0), radius_m=radius_m,
+        uncertainty_margin_m=margin_m,
+    )  # fmt: skip
+
+
+def test_a_plan_keeps_clear_of_every_obstacle_of_its_request():
+    """A V flying north meets an obstacle on its route; a second one stands where the way
+    round the first, planned alone, would take its left wing. Planned for both, every drone
+    keeps the separation from both."""
+    slots = v_slots_fr_m(3, 8.0)
+    slots = slots - slots.mean(axis=0)
+    alone = request(slots, 0.0, (30.0, 0.5), (0.0, 0.0), 3.0, seed=3)
+    second = still((44.0, -10.0))
+    both = dataclasses.replace(alone, more_obstacles=(second,))
+    plan_alone = make_plan(alone, PlannerParams())
+    _, from_second = continuous_check(plan_alone, dataclasses.replace(
+        alone, obstacle_ne_m=second.ne_m, obstacle_radius_m=second.radius_m))  # fmt: skip
+    assert from_second < MIN_SEP, "the test's second obstacle is in the lone plan's way"
+    plan = make_plan(both, PlannerParams())
+    assert plan.more_obstacles == (second,)
+    min_pair, min_obs = continuous_check(plan, both)
+    assert min_pair >= MIN_SEP - 1e-6
+    assert min_obs >= MIN_SEP - 1e-6
+
+
+def test_an_obstacle_in_no_ones_way_changes_nothing_it_does_not_have_to():
+    """A second obstacle far to the side of the route is kept clear of but is nobody's to
+    pass: the plan is the one made without it."""
+    slots = v_slots_fr_m(3, 8.0)
+    slots = slots - slots.mean(axis=0)
+    alone = request(slots, 0.0, (30.0, 0.5), (0.0, 0.0), 3.0, seed=3)
+    far = dataclasses.replace(alone, more_obstacles=(still((30.0, 60.0)),))
+    frame = GridFrame(np.zeros(2), 0.0, cell_size_m(MIN_SEP), cell_size_m(MIN_SEP) / 2.0, 10.0)
+    problem = build_problem(
+        drones_ne_m=np.asarray(far.vehicles_ne_m), obstacles=far.obstacles(), frame=frame,
+        min_separation_m=MIN_SEP, max_speed_m_s=4.0,
+    )  # fmt: skip
+    assert problem.primary.must_pass.any()
+    assert not problem.obstacles[1].must_pass.any()
+    assert (
+        make_plan(far, PlannerParams()).waypoints_ne_m
+        == make_plan(alone, PlannerParams()).waypoints_ne_m
+    )
+
+
+def test_the_highest_disturbance_waits_for_every_obstacle_in_the_way():
+    """Two drones abreast, each with an obstacle of its own ahead, the second further on:
+    a step at which the first is past its obstacle but the second not past its own is not
+    the highest disturbance."""
+    frame = GridFrame(np.zeros(2), 0.0, cell_size_m(MIN_SEP), 1.0, 0.0)
+    cell = frame.cell_m
+    drones = np.array([[0.0, -2 * cell], [0.0, 2 * cell]])
+    problem = build_problem(
+        drones_ne_m=drones,
+        obstacles=[still((4 * cell, -2 * cell), 1.0, 0.0), still((8 * cell, 2 * cell), 1.0, 0.0)],
+        frame=frame, min_separation_m=MIN_SEP, max_speed_m_s=4.0, max_horizon=20,
+    )  # fmt: skip
+    assert problem.primary.must_pass.tolist() == [True, False]
+    assert problem.obstacles[1].must_pass.tolist() == [False, True]
+    # Straight on (through both obstacles: the conflicts are not what this is about).
+    pos = trajectories(problem, np.full((1, 2, problem.horizon), FORWARD))
+    done = done_at(problem, pos, np.arange(problem.horizon + 1))[0]
+    first = int(done.argmax())
+    margin = (1.0 + MIN_SEP) / cell
+    assert done.any()
+    assert pos[0, 1, first, 0] > 8 + margin  # the second drone is past the far obstacle
+    assert pos[0, 1, first - 1, 0] <= 8 + margin
+    assert problem.horizon >= first
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_exact_solver_and_the_ga_agree_on_two_obstacles(seed):
+    """Two drones, two moving obstacles: the exact rule is conflict-free under the GA's own
+    fitness, and the GA's best is within 5 % of it."""
+    rng = np.random.default_rng(50 + seed)
+    frame = GridFrame(np.zeros(2), 0.0, cell_size_m(MIN_SEP), cell_size_m(MIN_SEP) / 2.0, 0.0)
+    drones = np.array([[0.0, 0.0], [-5.0, 5.0]]) + rng.normal(0, 0.3, (2, 2))
+    obstacles = [
+        ObstacleEstimate(
+            ne_m=(float(rng.uniform(16, 22)), float(rng.uniform(-3, 3)) + side),
+            vel_ne_m_s=(float(rng.uniform(-1.5, 0)), 0.0), radius_m=float(rng.uniform(1, 2)),
+            uncertainty_margin_m=0.3,
+        )
+        for side in (-6.0, 8.0)
+    ]  # fmt: skip
+    problem = build_problem(
+        drones_ne_m=drones, obstacles=obstacles, frame=frame, min_separation_m=MIN_SEP,
+        max_speed_m_s=4.0, max_horizon=9,
+    )  # fmt: skip
+    assert len(problem.obstacles) == 2
+    exact, _ = exact_rule_checked(problem)
+    ga = evolve(problem, GAParams(), seed)
+    assert exact.fitness <= ga.evaluation.cost[0] + 1e-9
+    assert ga.evaluation.cost[0] <= 1.05 * exact.fitness

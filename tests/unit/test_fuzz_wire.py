@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from flightsw.core.agent import Mission, StepInputs, VehicleState, initial_state, step
-from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
+from flightsw.core.messages import DetectionMsg, ObstacleEstimate, PlanMsg, StateMsg
 from flightsw.core.validate import (
     MAX_ABS_POSITION_M,
     MAX_ABS_TIME_S,
@@ -50,6 +50,11 @@ SAMPLES = [
             waypoints_ne_m=(((0.0, 0.0), (0.0, 1.0)), ((5.0, 0.0), (5.0, 1.0)),
                             ((-5.0, 0.0), (-5.0, 1.0))),
             obstacle_ne_m=(0.0, 30.0), obstacle_vel_ne_m_s=(0.0, -1.0), obstacle_radius_m=3.0),
+    PlanMsg(sender_id=3, proposer_id=3, epoch=2, score=4.5, t0_s=4.0, step_s=0.5,
+            vehicle_ids=(1, 3), waypoints_ne_m=(((0.0, 0.0), (0.0, 1.0)), ((5.0, 0.0), (5.0, 1.0))),
+            obstacle_ne_m=(0.0, 30.0), obstacle_vel_ne_m_s=(0.0, -1.0), obstacle_radius_m=3.0,
+            more_obstacles=(ObstacleEstimate(ne_m=(8.0, 40.0), vel_ne_m_s=(1.0, 0.0),
+                                             radius_m=2.0, uncertainty_margin_m=0.5),)),
     CommandMsg(seq=7, command="land", sent_unix_s=1.7e9),
     AgentStatusMsg(sender_id=2, t_unix_s=1.7e9, stage="mission"),
 ]  # fmt: skip
