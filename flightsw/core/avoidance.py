@@ -31,6 +31,14 @@ the rest of the swarm is free the moment the drones in the obstacle's way are pa
 the grid's rounding leaves no drone in the obstacle's way, every drone has to pass it, as in
 the paper.
 
+Several obstacles. A problem holds every obstacle the plan keeps clear of, the one the
+threat was raised for first (:class:`GridObstacle`, each with its own inflated radius, pass
+line and drones in its way). A drone inside any of them is a conflict; the highest
+disturbance is the first step at which every drone is done with every obstacle someone has
+to pass (past it, or, if not in its way, in its formation cell). Only the first obstacle is
+in everyone's way when the rounding leaves it in no one's; a further obstacle in no one's
+way is only kept clear of.
+
 "Perpendicular to the swarm's velocity" is the paper's case, an obstacle coming the other
 way. In general the line is perpendicular to the swarm's velocity *relative to the
 obstacle* (:func:`pass_direction`): for an oncoming obstacle the two agree; for one that

@@ -27,7 +27,7 @@ from flightsw.core.agent import (
     StepOutputs,
     VehicleState,
 )
-from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg
+from flightsw.core.messages import DetectionMsg, ObstacleEstimate, PlanMsg, StateMsg
 from flightsw.core.planner import PlanRequest
 from flightsw.flightlog import (
     FlightLogWriter,
@@ -69,6 +69,7 @@ def synthetic_tick(k: int) -> tuple[StepInputs, StepOutputs]:
         sender_id=2, proposer_id=2, epoch=1, score=12.5, t0_s=t + 1.0, step_s=1.5,
         vehicle_ids=(1, 2), waypoints_ne_m=(((0.0, 1.0), (0.5, 2.0)), ((3.0, 1.0), (3.0, 2.5))),
         obstacle_ne_m=(10.0, 40.0), obstacle_vel_ne_m_s=(0.0, -1.0), obstacle_radius_m=3.0,
+        more_obstacles=(ObstacleEstimate(ne_m=(20.0, 45.0), vel_ne_m_s=(1.0, 0.0), radius_m=2.0),),
     )  # fmt: skip
     det = DetectionMsg(
         sender_id=1, seq=k, t_s=t, observer_ne_m=(0.1, 0.2), observer_vel_ne_m_s=(0.0, 2.0),
@@ -94,7 +95,7 @@ def synthetic_tick(k: int) -> tuple[StepInputs, StepOutputs]:
         vehicle_ids=(1, 2, 3), vehicles_ne_m=((0.0, 1.0), (2.0, 3.0), (4.0, 5.0)),
         obstacle_ne_m=(1.0, 30.0), obstacle_vel_ne_m_s=(0.0, -1.0), obstacle_radius_m=3.0,
         uncertainty_margin_m=0.5, min_separation_m=2.0, cruise_speed_m_s=2.0,
-        max_speed_m_s=4.0, seed=123,
+        max_speed_m_s=4.0, seed=123, more_obstacles=plan.more_obstacles,
     )  # fmt: skip
     diagnostics = Diagnostics(
         phase=Phase.CRUISE, leader_id=1, slot=0, slot_error_m=0.25, reference_ne_m=(0.0, t),
