@@ -2,14 +2,14 @@
 
     python -m tools.variants [--variants 50] [--seed 2024] [--route-m 140] [--json FILE]
                              [--workers 2] [--margin 2.0] [--set KEY=VALUE ...] [--store FILE]
-                             [--obstacles 1-4]
+                             [--obstacles 1-4] [--sizes 3,5,8]
 
-Each variant is a V of 3, 5, 8, 12 or 16 drones (in turn) flying a route shorter than the
-paper's, and one obstacle drawn at random (``--obstacles LO-HI``: LO to HI of them, the
-others meeting the reference 40–75 % along the route): its offset across the route (within the
-formation's half-width plus its radius), speed 0–3 m/s, heading, radius 1–6 m. The
-obstacle is placed so that, moving at constant velocity, it is at that offset from the
-route just when the reference centroid passes it, about 55 % along the route; draws whose
+Each variant is a V of 3, 5, 8, 12 or 16 drones (in turn, or ``--sizes``) flying a route
+shorter than the paper's, and one obstacle drawn at random (``--obstacles LO-HI``: LO to HI
+of them, the others meeting the reference 40–75 % along the route): its offset across the
+route (within the formation's half-width plus its radius), speed 0–3 m/s, heading, radius
+1–6 m. The obstacle is placed so that, moving at constant velocity, it is at that offset from
+the route just when the reference centroid passes it, about 55 % along the route; draws whose
 obstacle would start near the formation or barely move relative to the swarm are drawn
 again. Every variant flies without the obstacle, then with cpsr, unique and orca; the
 table gives per method the distribution of mission time / no-obstacle time (median, p90,
@@ -49,12 +49,18 @@ MORE_MEET_FRACTIONS = (0.4, 0.75)
 
 
 def make_variant(
-    base: Scenario, index: int, rng: np.random.Generator, route_m: float, obstacles=(1, 1)
+    base: Scenario,
+    index: int,
+    rng: np.random.Generator,
+    route_m: float,
+    obstacles: tuple[int, int] = (1, 1),
+    sizes: tuple[int, ...] = SIZES,
 ):
     """Variant ``index`` of ``base``: (scenario, the draw that made it). ``obstacles``: the
     least and most obstacles it meets; one meets the reference at :data:`MEET_FRACTION`
-    along the route, the others at :data:`MORE_MEET_FRACTIONS`."""
-    size = SIZES[index % len(SIZES)]
+    along the route, the others at :data:`MORE_MEET_FRACTIONS`. Its swarm size is the next
+    of ``sizes`` in turn."""
+    size = sizes[index % len(sizes)]
     swarm = msgspec.structs.replace(base.swarm, size=size, formation="v")
     slots = formation_slots_fr_m(swarm)[:size]
     half_width = float(np.abs(slots[:, 1]).max())
@@ -102,11 +108,26 @@ def make_variant(
 
 
 def make_variants(
-    n: int, seed: int, route_m: float, obstacles: tuple[int, int] = (1, 1)
+    n: int,
+    seed: int,
+    route_m: float,
+    obstacles: tuple[int, int] = (1, 1),
+    sizes: tuple[int, ...] = SIZES,
 ) -> list[tuple[Scenario, dict]]:
     base = load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml")
     rng = np.random.default_rng(seed)
-    return [make_variant(base, i, rng, route_m, obstacles) for i in range(n)]
+    return [make_variant(base, i, rng, route_m, obstacles, sizes) for i in range(n)]
+
+
+def swarm_sizes(text: str) -> tuple[int, ...]:
+    """``--sizes``: comma-separated swarm sizes, each 1 to 64."""
+    try:
+        sizes = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected sizes like 3,5,8, got {text!r}") from None
+    if not sizes or not all(1 <= n <= 64 for n in sizes):
+        raise argparse.ArgumentTypeError(f"expected sizes from 1 to 64, got {text!r}")
+    return sizes
 
 
 def obstacle_range(text: str) -> tuple[int, int]:
@@ -221,11 +242,15 @@ def main(argv: list[str] | None = None) -> int:
         "--obstacles", type=obstacle_range, default=(1, 1), metavar="N|LO-HI",
         help="obstacles per variant, drawn uniformly from LO to HI (default 1)",
     )  # fmt: skip
+    parser.add_argument(
+        "--sizes", type=swarm_sizes, default=SIZES, metavar="N,N,...",
+        help="swarm sizes the variants take in turn (default 3,5,8,12,16)",
+    )  # fmt: skip
     add_sweep_arguments(parser, "variants", png=False)
     parser.set_defaults(store=None)  # kept only when asked for (--store FILE)
     args = parser.parse_args(argv)
 
-    made = make_variants(args.variants, args.seed, args.route_m, args.obstacles)
+    made = make_variants(args.variants, args.seed, args.route_m, args.obstacles, args.sizes)
     overrides = list(args.overrides)
     if args.margin is not None:
         speed = args.margin * made[0][0].swarm.cruise_speed_m_s
@@ -233,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     tag = f"{args.seed}/{args.route_m:g}/{'|'.join(overrides)}"
     if args.obstacles != (1, 1):
         tag += "/obstacles={}-{}".format(*args.obstacles)
+    if args.sizes != SIZES:
+        tag += "/sizes=" + ",".join(map(str, args.sizes))
     flights = {}
     reaction = math.inf
     for i, (scenario, _) in enumerate(made):
@@ -256,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarise(variants, reaction)
     print_summary(summary, len(variants), reaction)
     by_size = {}
-    for size in SIZES:
+    for size in args.sizes:
         rows = [v for v in variants if v["drones"] == size]
         by_size[size] = {
             "variants": len(rows),
