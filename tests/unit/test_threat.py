@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flightsw.core.threat import Threat, ThreatParams, assess, closest_approach
+from flightsw.core.threat import Threat, ThreatParams, assess, closest_approach, plannable
 from flightsw.core.tracking import Track, TrackerParams
 
 TRACKER = TrackerParams()
@@ -126,3 +126,37 @@ def test_velocity_uncertainty_is_carried_forward_at_most_the_uncertainty_horizon
     near = danger(5.0, PARAMS)
     assert near.time_to_impact_s == pytest.approx(5.0)
     assert near.danger_radius_m == pytest.approx(3.0 + 2.0 + 2.0 * 0.3 * 5.0, abs=1e-3)
+
+
+def test_a_track_is_plannable_once_its_velocity_settles_or_its_impact_is_near():
+    vague = track((50.0, 0.0), (0.0, -1.0), vel_sigma_m_s=1.0)
+    sharp = track((50.0, 0.0), (0.0, -1.0), vel_sigma_m_s=0.1)
+    assert not plannable(vague, 10.0, PARAMS)
+    assert plannable(vague, PARAMS.urgent_s, PARAMS)
+    assert plannable(sharp, 10.0, PARAMS)
+
+
+def threat(track_id, raised, miss_m, danger_m=6.0, impact_s=10.0):
+    return Threat(track_id, raised, impact_s, (0.0, 0.0), 0.0, danger_m, miss_m, 0, 3.0)
+
+
+def test_a_plan_keeps_clear_of_the_raised_threats_then_the_near_tracks():
+    """Besides the most urgent threat: the other raised ones, soonest impact first, then the
+    tracks passing within their danger radius plus ``keep_clear_m``, closest first; far ones
+    not; ``max_obstacles`` in all."""
+    from flightsw.core.agent import _other_obstacles
+    from flightsw.core.planner import PlannerParams
+
+    urgent = threat(1, True, 1.0, impact_s=5.0)
+    threats = [
+        urgent,
+        threat(2, False, 6.0 + 19.0),  # near: 19 m beyond its danger radius
+        threat(3, True, 2.0, impact_s=20.0),
+        threat(4, False, 6.0 + 25.0),  # far
+        threat(5, True, 3.0, impact_s=8.0),
+        threat(6, False, 6.0 + 1.0),
+    ]
+    params = PlannerParams(keep_clear_m=20.0)
+    assert [th.track_id for th in _other_obstacles(urgent, threats, params)] == [5, 3, 6, 2]
+    capped = PlannerParams(keep_clear_m=20.0, max_obstacles=3)
+    assert [th.track_id for th in _other_obstacles(urgent, threats, capped)] == [5, 3]
