@@ -506,7 +506,7 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
 
     # Conflicts, counted over the steps that count.
     conflicts = np.zeros(P, dtype=np.int64)
-    room = np.full((P, problem.n), np.inf)
+    room: np.ndarray | None = None  # (P, n) closest clearance to any obstacle, capped
     for obstacle in problem.obstacles:
         # The obstacle at each step's time: the same for every candidate unless steps slow.
         obs = obstacle.at(elapsed) if slow else obstacle.cells[None]  # (P|1, H+1, 2)
@@ -521,10 +521,11 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
             np.where(active_steps[:, None, :], d2_obs, np.inf).min(axis=2),
             np.where(active_moves[:, None, :], d2_mid, np.inf).min(axis=2),
         )  # (P, n)
-        room = np.minimum(
-            room,
-            np.clip(np.sqrt(closest2) - obstacle.inflated_radius_cells, 0.0, w.clearance_cap_cells),
+        clear = np.clip(
+            np.sqrt(closest2) - obstacle.inflated_radius_cells, 0.0, w.clearance_cap_cells
         )
+        room = clear if room is None else np.minimum(room, clear)
+    assert room is not None  # a problem has an obstacle
     cramped = (1.0 - room / w.clearance_cap_cells).mean(axis=1)  # (P,) in [0, 1]
     if problem.n > 1:
         big = 4 * (problem.half_width_cells + 2 * H + 8)
