@@ -39,6 +39,8 @@ class Referee:
     separation_violations: int = 0
     obstacle_violations: int = 0
     first_obstacle_violation_s: float | None = None
+    first_violation_by_obstacle_s: list[float | None] = field(default_factory=list)
+    """Per obstacle, when a vehicle first came inside its safety distance."""
     leader_changes: int = 0
     leader_id: int = 0
     _pairs_violating: np.ndarray | None = None
@@ -168,6 +170,11 @@ class Referee:
             self.obstacle_violations += onsets
             if onsets and self.first_obstacle_violation_s is None:
                 self.first_obstacle_violation_s = t_s
+            firsts = self.first_violation_by_obstacle_s
+            firsts += [None] * (violating.shape[1] - len(firsts))
+            for j in np.flatnonzero((violating & ~previous).any(axis=0)):
+                if firsts[j] is None:
+                    firsts[j] = t_s
             self._obstacle_violating = violating
 
     def _near_goal(self, flying: np.ndarray, tol: float) -> bool:

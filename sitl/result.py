@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 import typing
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import msgspec
@@ -117,6 +117,11 @@ class SimMetrics:
     min_separation_required_m: float | None = None
     """The scenario's ``swarm.min_separation_m`` (None in results written before it was
     recorded)."""
+    first_detection_by_obstacle_s: list[float | None] = field(default_factory=list)
+    """Per obstacle (scenario order), its first return on any vehicle's sensor."""
+    first_violation_by_obstacle_s: list[float | None] = field(default_factory=list)
+    """Per obstacle, when a vehicle first came inside its safety distance (None: never).
+    With ``first_detection_by_obstacle_s``, how long each breached obstacle had been seen."""
 
     @classmethod
     def from_json_dict(cls, raw: dict) -> SimMetrics:

@@ -254,6 +254,11 @@ class MissionScorer:
             paper_window_s=scenario.sensor.paper_window_s,
             false_threats=perception.false_threats,
             first_obstacle_violation_s=referee.first_obstacle_violation_s,
+            first_detection_by_obstacle_s=list(perception.first_detection_s),
+            first_violation_by_obstacle_s=(
+                referee.first_violation_by_obstacle_s
+                + [None] * (k - len(referee.first_violation_by_obstacle_s))
+            ),
             plan_latency_ms=list(stats.plan_latency_ms),
             **plan_summary(stats.executed),
             highest_disturbance_s=self.highest_disturbance_s,

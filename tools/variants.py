@@ -151,8 +151,16 @@ def reaction_s(scenario: Scenario) -> float:
 
 
 def seen_late(run: dict, reaction: float) -> bool:
-    """Was the obstacle's safety distance breached less than ``reaction`` seconds after the
-    first detection (or before any)? Then the sensors, not the method, let it through."""
+    """Was an obstacle's safety distance breached less than ``reaction`` seconds after that
+    obstacle's first detection (or before it)? Then the sensors, not the method, let it
+    through. (Flights stored before the per-obstacle times: the first detection of any.)"""
+    by_obstacle = run.get("first_violation_by_obstacle_s")
+    if by_obstacle:  # each breached obstacle against its own first detection
+        seen_each = run["first_detection_by_obstacle_s"]
+        return any(
+            b is not None and (s is None or b - s < reaction)
+            for b, s in zip(by_obstacle, seen_each, strict=True)
+        )
     breach, seen = run["first_obstacle_violation_s"], run["first_detection_s"]
     return breach is not None and (seen is None or breach - seen < reaction)
 

@@ -56,3 +56,16 @@ def test_leader_changes_and_completion(mission):
     assert ref.leader_changes == 1
     assert d == pytest.approx(0.0, abs=1e-9)
     assert ref.path_length_m == pytest.approx(np.full(3, np.hypot(20, 20) + np.hypot(9.5, 10.5)))
+
+
+def test_times_each_obstacles_first_breach(mission):
+    ref = Referee(mission, min_separation_m=2.0)
+    ne = np.array([[0.0, 0.0], [0.0, 10.0], [0.0, 20.0]])
+    radii = np.array([1.0, 1.0])
+    far = np.array([[50.0, 0.0], [50.0, 20.0]])
+    second_near = np.array([[50.0, 0.0], [0.0, 22.0]])  # 1 m from the third drone's surface
+    both_near = np.array([[0.0, 2.0], [0.0, 22.0]])
+    for t, obstacles in enumerate([far, second_near, far, both_near, both_near]):
+        observe(ref, float(t), ne, obstacles, radii)
+    assert ref.first_violation_by_obstacle_s == [3.0, 1.0]
+    assert ref.first_obstacle_violation_s == 1.0

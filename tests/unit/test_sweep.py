@@ -79,3 +79,16 @@ def test_variants_tell_an_obstacle_seen_too_late_from_one_the_method_let_through
     assert variants.seen_late(run(30.0, 30.0 + reaction - 0.1), reaction)
     assert variants.seen_late(run(30.0, 29.9), reaction)  # breached before it was seen
     assert variants.seen_late(run(None, 29.9), reaction)
+
+    # Several obstacles: each breach against the first detection of the obstacle breached.
+    def several(seen, breached):
+        return {
+            "first_detection_s": min(s for s in seen if s is not None),
+            "first_obstacle_violation_s": min((b for b in breached if b is not None), default=None),
+            "first_detection_by_obstacle_s": seen, "first_violation_by_obstacle_s": breached,
+        }  # fmt: skip
+
+    # A hidden obstacle first seen just before it is breached, long after the first one.
+    assert variants.seen_late(several([10.0, 37.0], [None, 37.5]), reaction)
+    assert not variants.seen_late(several([10.0, 30.0], [None, 37.5]), reaction)
+    assert variants.seen_late(several([10.0, None], [None, 37.5]), reaction)
