@@ -145,6 +145,9 @@ def test_an_obstacle_the_swarm_cannot_pass_before_its_goal_does_not_carry_it_pas
     s = msgspec.structs.replace(
         base, swarm=swarm, mission=mission, obstacles=[obstacle]
     ).with_method("cpsr", seed=14)
+    # Three proposers, as the README advises for a swarm this size on one computer: what is
+    # tested is where plans end, not whose plan wins, and the flight takes half the time.
+    s = msgspec.structs.replace(s, method=msgspec.structs.replace(s.method, proposers=3))
     result = run_fast(s)
     m = result.metrics
     assert_safe(m, s)
