@@ -9,6 +9,7 @@ from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import FastSimOptions, run_fast
 from tests.conftest import SCENARIOS
+from tests.scenario.flights import fly
 
 
 def scenario(name, **bus):
@@ -29,7 +30,7 @@ def assert_safe(m, s):
 @pytest.mark.parametrize("name", ["paper_v3", "paper_v8"])
 def test_paper_scenarios_avoid_with_one_plan(name):
     s = scenario(name)
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert_safe(m, s)
     assert m.plan_epochs >= 1 and m.plan_disagreements == 0
     assert len(m.plan_latency_ms) >= s.swarm.size  # every vehicle proposed
@@ -42,7 +43,7 @@ def test_paper_scenarios_avoid_with_one_plan(name):
 @pytest.mark.parametrize("name", ["paper_v3", "paper_v8"])
 def test_lossy_late_bus_still_one_plan_and_safe(name):
     s = scenario(name, loss=0.2, latency_s=0.1)
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert m.messages_lost > 0
     assert_safe(m, s)
     assert m.plan_disagreements == 0
@@ -50,7 +51,7 @@ def test_lossy_late_bus_still_one_plan_and_safe(name):
 
 def test_the_others_still_avoid_when_the_proposer_is_lost():
     s = scenario("paper_v3")
-    proposer = run_fast(s).metrics.plan_proposers[0]
+    proposer = fly(s).metrics.plan_proposers[0]
     m = run_fast(s, FastSimOptions(remove_at_threat=proposer)).metrics
     assert m.collisions == 0
     assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
@@ -67,7 +68,7 @@ def test_with_the_one_proposer_lost_a_reserve_plans_half_a_second_later():
         phases = result.series.phase
         return next(result.series.t_s[i] for i in range(len(phases)) if "avoid" in phases[i])
 
-    alone = run_fast(s)
+    alone = fly(s)
     assert alone.metrics.plan_proposers == [1] and len(alone.metrics.plan_latency_ms) == 1
     lost = run_fast(s, FastSimOptions(remove_at_threat=1))
     m = lost.metrics
@@ -83,7 +84,7 @@ def test_an_obstacle_that_turns_mid_plan_triggers_a_new_plan():
     # The plan is made by about 32 s; at 34 s the obstacle turns at 3 m/s across the route,
     # into the path the swarm chose: toward the side UAV1 has taken by 40 s on the obstacle
     # that does not turn.
-    straight = run_fast(s).series
+    straight = fly(s).series
     at = int(np.searchsorted(straight.t_s, 40.0))
     side = np.sign(straight.pos_ned_m[at, 0, 0] - straight.obstacles_ne_m[at, 0, 0])
     assert side != 0.0
@@ -91,7 +92,7 @@ def test_an_obstacle_that_turns_mid_plan_triggers_a_new_plan():
         s.obstacles[0], change_at_s=34.0, velocity_after_ne_m_s=[3.0 * float(side), 0.0]
     )
     s = msgspec.structs.replace(s, obstacles=[turning])
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert m.plan_epochs >= 2
     assert m.plan_disagreements == 0
     assert_safe(m, s)
@@ -124,7 +125,7 @@ def test_a_plan_made_on_a_poor_velocity_estimate_is_replaced_in_time():
     s = msgspec.structs.replace(base, mission=mission, obstacles=[obstacle]).with_method(
         "cpsr", seed=2
     )
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert_safe(m, s)
     assert m.plan_epochs <= 3
 
@@ -148,10 +149,10 @@ def test_an_obstacle_the_swarm_cannot_pass_before_its_goal_does_not_carry_it_pas
     # Three proposers, as the README advises for a swarm this size on one computer: what is
     # tested is where plans end, not whose plan wins, and the flight takes half the time.
     s = msgspec.structs.replace(s, method=msgspec.structs.replace(s.method, proposers=3))
-    result = run_fast(s)
+    result = fly(s)
     m = result.metrics
     assert_safe(m, s)
-    undisturbed = run_fast(s.without_obstacles())
+    undisturbed = fly(s.without_obstacles())
     beyond_m = result.series.pos_ned_m[:, :, 1].max() - 140.0
     normal_m = undisturbed.series.pos_ned_m[:, :, 1].max() - 140.0
     assert beyond_m <= normal_m + 4.0
@@ -169,9 +170,9 @@ def test_an_obstacle_met_at_the_goal_is_kept_clear_of(north_m):
     )
     mission = msgspec.structs.replace(base.mission, goal_ne_m=[0.0, 100.0])
     s = msgspec.structs.replace(base, mission=mission, obstacles=[obstacle])
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert_safe(m, s)
-    assert m.mission_time_s <= run_fast(s.without_obstacles()).metrics.mission_time_s + 10.0
+    assert m.mission_time_s <= fly(s.without_obstacles()).metrics.mission_time_s + 10.0
 
 
 def test_an_obstacle_overtaking_at_the_vehicles_top_speed_is_kept_clear_of():
@@ -189,7 +190,7 @@ def test_an_obstacle_overtaking_at_the_vehicles_top_speed_is_kept_clear_of():
     s = msgspec.structs.replace(base, mission=mission, obstacles=[obstacle]).with_method(
         "cpsr", seed=2
     )
-    assert_safe(run_fast(s).metrics, s)
+    assert_safe(fly(s).metrics, s)
 
 
 @pytest.mark.parametrize("seed", [1, 2])
@@ -205,7 +206,7 @@ def test_an_obstacle_too_fast_to_clear_in_full_gets_its_best_plan_flown(seed):
         scenario("paper_v3").with_method("cpsr", seed=seed), obstacles=[obstacle]
     )
     s = apply_overrides(s, ["swarm.max_speed_m_s=2.0", "mission.goal_ne_m=[0.0, 150.0]"])
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert m.completed
     assert 1 <= m.plan_epochs <= 6
     assert m.min_obstacle_clearance_m > 1.0
@@ -220,7 +221,7 @@ def test_several_obstacles_are_planned_around_together(name):
     urgent one only, the swarm threw away 17, 24 and 57 plans here, each unsafe against
     another obstacle the moment it was made.)"""
     s = scenario(name)
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert_safe(m, s)
     assert m.highest_disturbance_s is not None
     assert 1 <= m.plan_epochs <= len(s.obstacles)

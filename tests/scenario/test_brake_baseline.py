@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from flightsw.scenario_file import load_scenario
 from sitl.encounters import Encounter, on_route
-from sitl.fastsim import run_fast
 from tests.conftest import SCENARIOS
+from tests.scenario.flights import fly
 
 
 def crossing(method: str, obstacles: bool = True):
@@ -21,13 +21,13 @@ def crossing(method: str, obstacles: bool = True):
 
 def test_brake_waits_for_a_crossing_obstacle_and_keeps_every_distance():
     s = crossing("brake")
-    m = run_fast(s).metrics
-    free = run_fast(crossing("brake", obstacles=False)).metrics
+    m = fly(s).metrics
+    free = fly(crossing("brake", obstacles=False)).metrics
     assert m.method == "brake" and m.completed and m.collisions == 0
     assert m.threat_s is not None, "the obstacle was met"
     assert m.plan_latency_ms == [] and m.leader_changes == 0, "no plan, slots kept"
     assert m.min_separation_m >= s.swarm.min_separation_m
     assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
     assert m.mission_time_s >= free.mission_time_s + 3.0, "it stopped for the obstacle"
-    cpsr = run_fast(crossing("cpsr")).metrics
+    cpsr = fly(crossing("cpsr")).metrics
     assert cpsr.completed and cpsr.mission_time_s < m.mission_time_s, "planning is faster"

@@ -11,6 +11,7 @@ from flightsw.scenario_file import load_scenario
 from flightsw.wire import CLOCK_SKEW_MAX_S
 from sitl.fastsim import FastSimOptions, run_fast
 from tests.conftest import SCENARIOS
+from tests.scenario.flights import fly
 
 
 def _phase_changes(phases: np.ndarray, t_s: np.ndarray) -> list[tuple[str, float]]:
@@ -25,7 +26,7 @@ def _phase_changes(phases: np.ndarray, t_s: np.ndarray) -> list[tuple[str, float
 @pytest.fixture(scope="module")
 def unskewed():
     scenario = load_scenario(SCENARIOS / "demo_v3.toml")
-    return scenario, run_fast(scenario)
+    return scenario, fly(scenario)
 
 
 @pytest.mark.parametrize("skew_s", [0.5, -0.5])

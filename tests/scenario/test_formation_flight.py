@@ -8,6 +8,7 @@ from flightsw.cli import main
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from tests.conftest import SCENARIOS
+from tests.scenario.flights import fly
 
 REQUIRED_KEYS = {
     "scenario", "method", "drones", "completed", "mission_time_s", "reform_time_s",
@@ -20,7 +21,7 @@ REQUIRED_KEYS = {
 @pytest.mark.parametrize("name", ["demo_v3", "paper_v3", "paper_v8"])
 def test_flies_the_formation_to_its_goal(name):
     scenario = load_scenario(SCENARIOS / f"{name}.toml").without_obstacles()
-    m = run_fast(scenario).metrics
+    m = fly(scenario).metrics
     assert m.completed
     assert m.mission_time_s == pytest.approx(m.ideal_time_s, rel=0.05)
     assert m.collisions == 0
@@ -33,7 +34,7 @@ def test_flies_the_formation_to_its_goal(name):
 
 
 def test_paper_no_obstacle_mission_takes_about_166_s():
-    m = run_fast(load_scenario(SCENARIOS / "paper_v3.toml").without_obstacles()).metrics
+    m = fly(load_scenario(SCENARIOS / "paper_v3.toml").without_obstacles()).metrics
     assert 166.0 <= m.mission_time_s <= 166.0 * 1.05
 
 
@@ -41,7 +42,7 @@ def test_same_seed_same_flight_other_seed_other_spawn():
     base = load_scenario(SCENARIOS / "demo_v3.toml").without_obstacles()
     a, b = run_fast(base).series, run_fast(base).series
     assert (a.pos_ned_m == b.pos_ned_m).all()
-    c = run_fast(base.with_method(seed=2)).series
+    c = fly(base.with_method(seed=2)).series
     assert not (a.pos_ned_m[0] == c.pos_ned_m[0]).all()
 
 
@@ -51,7 +52,7 @@ def test_lossy_late_bus_still_departs_together():
     base = load_scenario(SCENARIOS / "demo_v3.toml").without_obstacles()
     bus = msgspec.structs.replace(base.sim.bus, latency_s=0.1, loss=0.2)
     lossy = msgspec.structs.replace(base, sim=msgspec.structs.replace(base.sim, bus=bus))
-    result = run_fast(lossy)
+    result = fly(lossy)
     assert result.metrics.completed and result.metrics.collisions == 0
     assert result.metrics.messages_lost > 0
     # Every drone leaves form-up on the same tick: they agreed one departure time.
@@ -69,7 +70,7 @@ def test_referee_counts_obstacle_collisions_of_a_blind_swarm():
     blind = msgspec.structs.replace(
         base, sensor=msgspec.structs.replace(base.sensor, carried_by=[])
     )
-    m = run_fast(blind).metrics
+    m = fly(blind).metrics
     assert m.obstacle_violations >= 1
     assert m.min_obstacle_clearance_m < 0.0
 
@@ -98,7 +99,7 @@ def test_obstacle_enters_the_leaders_sensor_range_about_30_s_in(name):
     import numpy as np
 
     scenario = load_scenario(SCENARIOS / f"{name}.toml")
-    s = run_fast(scenario).series
+    s = fly(scenario).series
     leader_to_surface = (
         np.linalg.norm(s.pos_ned_m[:, 0, :2] - s.obstacles_ne_m[:, 0, :], axis=1)
         - s.obstacle_radii_m[0]

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from flightsw.scenario_file import load_scenario
-from sitl.fastsim import run_fast
 from tests.conftest import SCENARIOS
+from tests.scenario.flights import fly
 
 
 def paper_v3(**sensor):
@@ -16,7 +16,7 @@ def paper_v3(**sensor):
 
 @pytest.fixture(scope="module")
 def paper_v3_result():
-    return run_fast(paper_v3())
+    return fly(paper_v3())
 
 
 def test_every_drone_holds_the_obstacle(paper_v3_result):
@@ -49,7 +49,7 @@ def test_followers_know_the_obstacle_before_they_see_it(paper_v3_result):
 
 
 def test_drones_without_a_sensor_still_hold_it():
-    m = run_fast(paper_v3(carried_by=[1])).metrics
+    m = fly(paper_v3(carried_by=[1])).metrics
     (events,) = m.obstacle_events
     assert events.seen_by == [1]
     assert events.held_by == [1, 2, 3]
@@ -69,7 +69,7 @@ def test_picture_survives_a_lossy_late_bus():
     s = paper_v3()
     bus = msgspec.structs.replace(s.sim.bus, latency_s=0.1, loss=0.2)
     s = msgspec.structs.replace(s, sim=msgspec.structs.replace(s.sim, bus=bus))
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     (events,) = m.obstacle_events
     assert events.held_by == [1, 2, 3]
     assert m.threat_s is not None and m.false_threats == 0

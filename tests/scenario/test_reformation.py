@@ -16,6 +16,7 @@ from flightsw.scenario_file import load_scenario
 from sitl.encounters import obstacle_config, on_route
 from sitl.fastsim import FastSimOptions, run_fast
 from tests.conftest import SCENARIOS
+from tests.scenario.flights import fly
 
 CATCH_UP_OVERSHOOT_M = 2.0
 """How far a vehicle catching up with its slot may overshoot it."""
@@ -36,8 +37,8 @@ def _followers_ahead_m(result, mission):
 @pytest.mark.parametrize("name", ["paper_v3", pytest.param("paper_v8", marks=pytest.mark.slow)])
 def test_the_unique_baseline_really_waits_for_its_leader(name):
     s = scenario(name)
-    unique = run_fast(s.with_method("unique"))
-    cpsr = run_fast(s).metrics
+    unique = fly(s.with_method("unique"))
+    cpsr = fly(s).metrics
     m = unique.metrics
     assert m.completed and m.collisions == 0
     assert m.min_separation_m >= s.swarm.min_separation_m
@@ -71,7 +72,7 @@ def test_cruising_at_top_speed_the_swarm_re_forms_on_a_reference_that_gives_way(
     vehicle cannot make up, the formation is restored within a minute of the detection and
     flown on to the goal, and the swerve costs less than 3 % of the mission time."""
     s = at_top_speed(scenario("paper_v3"))
-    result = run_fast(s)
+    result = fly(s)
     m, series = result.metrics, result.series
     assert m.completed and m.collisions == 0
     assert m.min_separation_m >= s.swarm.min_separation_m
@@ -82,7 +83,7 @@ def test_cruising_at_top_speed_the_swarm_re_forms_on_a_reference_that_gives_way(
     after = series.t_s > restored
     assert not np.isin(series.phase[after], ["avoid", "reform"]).any()
     assert np.nanmax(series.d_rms_m[after]) < 1.0  # the formation, restored, stays so
-    no_obstacle = run_fast(s.without_obstacles()).metrics
+    no_obstacle = fly(s.without_obstacles()).metrics
     assert m.mission_time_s <= 1.03 * no_obstacle.mission_time_s
 
 
@@ -153,7 +154,7 @@ def test_a_leader_left_behind_by_its_swerve_hands_over_to_uav2(monkeypatch):
     s = msgspec.structs.replace(
         base, method=msgspec.structs.replace(base.method, cell_margin_m=1.0)
     )
-    result = run_fast(s)
+    result = run_fast(s)  # a patched planner: not a shared flight
     m, series = result.metrics, result.series
     assert m.completed and m.collisions == 0
     assert m.min_separation_m >= s.swarm.min_separation_m
@@ -193,7 +194,7 @@ def test_unique_does_not_wait_in_the_way_of_an_obstacle_that_follows_the_swarm()
         3, (-48.78895621075296, 28.42455357758191), (0.9838250258578166, 1.1704926848775443),
         4.168765612028679, seed=26,
     )  # fmt: skip
-    m = run_fast(s).metrics
+    m = fly(s).metrics
     assert m.completed and m.collisions == 0 and m.leader_changes == 0
     assert m.min_obstacle_clearance_m >= s.swarm.min_separation_m
     assert m.min_separation_m >= s.swarm.min_separation_m
@@ -207,13 +208,13 @@ def test_unique_leader_of_an_even_v_resumes_the_route():
         8, (69.36086204052135, 126.09581890222867), (-1.3115538839048373, -1.1830317807765944),
         2.7982344584467547, seed=3,
     )  # fmt: skip
-    result = run_fast(s)
+    result = fly(s)
     m = result.metrics
     assert m.completed and m.collisions == 0 and m.leader_changes == 0
     # The leader (vehicle 1, on the route line) swerved off it, and the swarm still arrives
     # within 20 s of the undisturbed flight (it may make up the wait on the way).
     assert np.abs(result.series.pos_ned_m[:, 0, 0]).max() > 2.0
-    no_obstacle = run_fast(s.without_obstacles()).metrics
+    no_obstacle = fly(s.without_obstacles()).metrics
     assert no_obstacle.mission_time_s <= m.mission_time_s < no_obstacle.mission_time_s + 20.0
 
 
