@@ -262,7 +262,7 @@ class AgentRuntime:
         action = self._exit_action
         try:
             if action == "hold":
-                await asyncio.wait_for(self.autopilot.hold(), 5.0)
+                await self.autopilot.hold()
                 self.stage = "hold"
             elif action == "failsafe":
                 await self._follow_failsafe()
@@ -278,9 +278,7 @@ class AgentRuntime:
     async def _land(self, how: str) -> None:
         self.stage = "landing" if how == "land" else "returning"
         self._publish_status()
-        await asyncio.wait_for(
-            self.autopilot.land() if how == "land" else self.autopilot.return_to_launch(), 5.0
-        )
+        await (self.autopilot.land() if how == "land" else self.autopilot.return_to_launch())
         landed = await self.autopilot.wait_landed(self.options.takeoff_timeout_s * 2)
         self.stage = "landed" if landed else self.stage
         self.flight_log.event("landed" if landed else "landing_timeout", how)

@@ -27,9 +27,10 @@ from flightsw.frames import VehicleFrame
 log = logging.getLogger(__name__)
 
 SETUP_ATTEMPTS = 5
-"""Tries of each set-up request (a parameter, the take-off altitude, arm, take-off) before
-the agent gives up: MAVSDK resends a command a few times itself, but over a lossy radio a
-parameter set can still time out. A refusal (``COMMAND_DENIED``) is not tried again."""
+"""Tries of each set-up request (a parameter, the take-off altitude, arm, take-off) and
+mode command (hold, land, return) before the agent gives up: MAVSDK resends a command a
+few times itself, but over a lossy radio a parameter set can still time out. A refusal
+(``COMMAND_DENIED``) is not tried again."""
 
 
 OFFBOARD_PRIMING_SETPOINTS = 5
@@ -386,6 +387,7 @@ class MavsdkAutopilot:
 
         assert self.frame is not None
         above_home_m = altitude_m + float(self.frame.home_in_swarm_ned_m[2])
+        await self._await_armable(timeout_s)
         try:
             await _attempts("take-off altitude", self._action.set_takeoff_altitude, above_home_m)
             await _attempts("arm", self._action.arm)
@@ -398,6 +400,24 @@ class MavsdkAutopilot:
             timeout_s,
             lambda t: abs(-t.pos_ned_m[2] - altitude_m) <= 0.5,
         )
+
+    async def _await_armable(self, timeout_s: float) -> None:
+        """Wait until the autopilot reports its pre-arm checks passed (SYS_STATUS's
+        ``MAV_SYS_STATUS_PREARM_CHECK``, MAVSDK's ``is_armable``; PX4 sets it from the
+        checks for the current mode, ``mavlink/streams/SYS_STATUS.hpp``). Some checks pass
+        only a while after the position is good: without RC, PX4 arms only once it has heard
+        a ground station, and over a lossy link the first heartbeats can be lost, so an
+        arm sent at once is denied."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                async for health in self._telemetry.subscribe_health():
+                    if health.is_armable:
+                        return
+        except TimeoutError:
+            raise AutopilotError(
+                f"autopilot on {self.url} not ready to arm within {timeout_s:g} s: its "
+                "pre-arm checks fail (a ground station such as QGroundControl shows which)"
+            ) from None
 
     async def start_offboard(self, timeout_s: float) -> None:
         """Stream setpoints where the vehicle is, then switch to offboard: PX4 accepts the
@@ -457,13 +477,25 @@ class MavsdkAutopilot:
             await call
 
     async def hold(self) -> None:
-        await self._action.hold()
+        await self._command("hold", self._action.hold)
 
     async def land(self) -> None:
-        await self._action.land()
+        await self._command("land", self._action.land)
 
     async def return_to_launch(self) -> None:
-        await self._action.return_to_launch()
+        await self._command("return", self._action.return_to_launch)
+
+    async def _command(self, what: str, call: Callable[[], Awaitable[Any]]) -> None:
+        """A mode command, tried as the set-up requests are: over a lossy link one land
+        can time out, and a vehicle whose agent gave up on it would hover where the
+        setpoints stopped."""
+        from mavsdk.exceptions import MavsdkError
+
+        try:
+            await _attempts(what, call)
+        except (MavsdkError, TimeoutError) as exc:
+            why = str(exc) or f"no answer within 5 s, {SETUP_ATTEMPTS} times"
+            raise AutopilotError(f"autopilot did not {what}: {why}") from None
 
     async def wait_landed(self, timeout_s: float) -> bool:
         try:

@@ -128,6 +128,19 @@ class Proc:
         return self.popen.returncode
 
 
+def _last_error(log_path: Path) -> str:
+    """The last ERROR or CRITICAL line of a process's log, else its last line of text (a
+    traceback's exception, without the frames an exception group draws round it)."""
+    try:
+        text = log_path.read_text(errors="replace")
+    except OSError as exc:
+        return f"no log ({exc.strerror})"
+    lines = [ln.strip().lstrip("|+ ").strip() for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln.strip("-+| ")]
+    errors = [ln for ln in lines if " ERROR " in ln or " CRITICAL " in ln]
+    return (errors or lines or ["(empty log)"])[-1]
+
+
 @dataclass
 class StackResult:
     exit_codes: dict[str, int | None] = field(default_factory=dict)
@@ -283,6 +296,11 @@ class Stack:
             if not p.alive() and p.popen.returncode != 0 and not p.expected_exit
         ]
 
+    def _exited_early(self, crashed: list[str]) -> str:
+        """Which processes exited early, each with the last error its log gives."""
+        whys = [f"{name}: {_last_error(self.procs[name].log_path)}" for name in crashed]
+        return f"process exited early: {'; '.join(whys)} (see {self.out}/logs/)"
+
     # ------------------------------------------------------------ the run
     def run(self, progress: Progress) -> StackResult:
         opts = self.options
@@ -345,7 +363,7 @@ class Stack:
             progress.update(None, statuses, "taking off")
             if crashed := self.crashed():
                 self._land_all(gcs, world, progress)
-                return f"process exited early: {', '.join(crashed)} (see {self.out}/logs/)"
+                return self._exited_early(crashed)
             failed = [s for s in statuses.values() if s.stage == "failed"]
             if failed:
                 self._land_all(gcs, world, progress)
@@ -423,7 +441,7 @@ class Stack:
             progress.update(world.latest(), statuses)
             if crashed := self.crashed():
                 self._land_all(gcs, world, progress)
-                return f"process exited early: {', '.join(crashed)} (see {self.out}/logs/)"
+                return self._exited_early(crashed)
             refused = [s for s in statuses.values() if s.detail.startswith("start refused")]
             if refused and t_s > START_LEAD_S:
                 # The swarm would hold in form-up for that vehicle forever.
