@@ -616,7 +616,7 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
     blocked = _blocked_straight(problem)
     # Part the swarm around the obstacle: those on its left go left, the others right.
     left_of = problem.start_cells[:, 1] < problem.primary.cells[0, 1]
-    rules = [straight]
+    rules = [straight, *_least_shift_rules(problem, left_of, max_shift)]
     for k in range(1, max_shift + 1):
         for move in (right, left):
             all_shift = straight.copy()
@@ -631,6 +631,54 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
         parted[~left_of, :k] = right
         rules.append(parted)
     return np.stack(rules)
+
+
+def _least_shifts(problem: AvoidanceProblem, max_shift: int) -> np.ndarray:
+    """``(n, 2)``: per drone, the fewest lanes a shift to the right / left at the start
+    (:func:`side_moves`, then straight on) must take it to clear every obstacle, alone;
+    0 for a drone whose straight path is clear, ``max_shift + 1`` where no shift up to
+    ``max_shift`` does."""
+    n, H = problem.n, problem.horizon
+    blocked = _blocked_straight(problem)
+    least = np.full((n, 2), max_shift + 1)
+    sides = side_moves(problem.diagonal_allowed)
+    for k in range(min(max_shift, H), 0, -1):
+        genes = np.full((2, n, H), FORWARD, dtype=np.int64)
+        genes[0, :, :k], genes[1, :, :k] = sides
+        pos = trajectories(problem, genes)  # (2, n, H+1, 2)
+        clear = np.ones((2, n), dtype=bool)
+        for obstacle in problem.obstacles:
+            d = np.linalg.norm(pos - obstacle.cells[None, None], axis=3)
+            clear &= ~(d < obstacle.inflated_radius_cells).any(axis=2)
+        least[clear.T] = k
+    least[~blocked] = 0
+    return least
+
+
+def _least_shift_rules(
+    problem: AvoidanceProblem, left_of: np.ndarray, max_shift: int
+) -> list[np.ndarray]:
+    """Candidates in which only the drones blocked on the straight path move, each by the
+    fewest lanes that clear every obstacle for it alone (:func:`_least_shifts`; ``(n, H)``
+    rules: to its nearer clear side, the swarm's parting side on a tie; all to the right;
+    all to the left). Where every drone shifts alike, the seeds above cover it; a swarm
+    whose drones need different shifts is otherwise a long search (each drone's rule
+    comes whole from one seed or another)."""
+    n, H = problem.n, problem.horizon
+    least = _least_shifts(problem, max_shift)
+    blocked = least[:, 0] > 0
+    if not blocked.any():
+        return []
+    sides = side_moves(problem.diagonal_allowed)
+    rules = []
+    nearer = np.where(least[:, 0] == least[:, 1], left_of, least[:, 1] < least[:, 0])
+    for side_of in (nearer, np.zeros(n, dtype=bool), np.ones(n, dtype=bool)):
+        rule = np.full((n, H), FORWARD, dtype=np.int64)
+        for d in np.flatnonzero(blocked):
+            side = int(side_of[d])
+            rule[d, : min(int(least[d, side]), max_shift, H)] = sides[side]
+        rules.append(rule)
+    return rules
 
 
 def _blocked_straight(problem: AvoidanceProblem) -> np.ndarray:

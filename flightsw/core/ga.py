@@ -16,14 +16,18 @@ same plan.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any, cast
 
 import numpy as np
 
 from flightsw.core.avoidance import (
+    DIAGONAL,
     FORWARD,
     MOVES,
+    TURN2,
     AvoidanceProblem,
     Evaluation,
     evaluate,
@@ -37,13 +41,21 @@ from flightsw.core.avoidance import (
 class GAParams:
     population: int = 40
     generations: int = 40
-    patience: int = 10
+    patience: int = 7
     elite: int = 4
     tournament: int = 3
     gene_mutation: float = 0.02
     """Probability of each move being replaced by a random one."""
     rule_reset: float = 0.05
     """Probability of a drone's rule being replaced by a shift-then-straight one."""
+    drone_by_drone_passes: int = 2
+    """Passes of the drone-by-drone seed (:func:`_drone_by_drone`); 0: none."""
+    drone_by_drone_visits: int = 32
+    """At most this many drones visited (each scores about a third of a generation): two
+    passes over 16 drones, one over 32."""
+    cut_crossover: float = 0.3
+    """Probability of a child's drone rule joining its parents' at a step (the rest take a
+    drone's whole rule from one parent)."""
     rescue_generations: int = 120
     """Generations beyond ``generations`` while the best candidate still has conflicts."""
     climb_steps: int = 8
@@ -73,6 +85,119 @@ def _random_rules(rng: np.random.Generator, count: int, n: int, horizon: int) ->
     noisy = rng.random((count, n, horizon)) < 0.3
     genes[noisy] = rng.integers(0, len(MOVES), int(noisy.sum()))
     return genes
+
+
+def _rows(ev: Evaluation, index: np.ndarray) -> Evaluation:
+    """The scores of the candidates ``index`` (the elite, kept unchanged: scored once)."""
+    values: dict[str, Any] = {f.name: getattr(ev, f.name) for f in fields(ev)}
+    rows = {k: None if v is None else v[index] for k, v in values.items()}
+    return Evaluation(**cast("dict[str, Any]", rows))
+
+
+def _joined(a: Evaluation, b: Evaluation) -> Evaluation:
+    """The scores of ``a``'s candidates followed by ``b``'s."""
+    pairs: dict[str, Any] = {f.name: (getattr(a, f.name), getattr(b, f.name)) for f in fields(a)}
+    joined = {k: None if x is None else np.concatenate([x, y]) for k, (x, y) in pairs.items()}
+    return Evaluation(**cast("dict[str, Any]", joined))
+
+
+def _follows(problem: AvoidanceProblem) -> np.ndarray:
+    """``(M, M)``: whether move b may follow move a, a cruise step each: within the turn
+    limit, and not diagonal where the vehicles cannot fly a diagonal step. The GA draws its
+    variations from these (:func:`evaluate` still judges every candidate, slow steps
+    included); a uniform draw over the nine moves is mostly a turn no vehicle can fly."""
+    follows = np.ones((len(MOVES), len(MOVES)), dtype=bool)
+    if math.isfinite(problem.max_turn_cells):
+        follows &= problem.max_turn_cells**2 + 1e-9 >= TURN2
+    if not problem.diagonal_allowed:
+        follows[:, DIAGONAL] = False
+    return follows
+
+
+def _mutate(
+    rng: np.random.Generator, children: np.ndarray, where: np.ndarray, follows: np.ndarray
+) -> None:
+    """Replace the moves ``where`` ``(P, n, H)`` in place, each by another drawn uniformly
+    from those that may follow the move before it (straight on before the first) and be
+    followed by the move after it; a move with no such other stays."""
+    c, d, k = np.nonzero(where)
+    if len(c) == 0:
+        return
+    H = children.shape[2]
+    before = np.where(k > 0, children[c, d, np.maximum(k - 1, 0)], FORWARD)
+    after = children[c, d, np.minimum(k + 1, H - 1)]
+    allowed = follows[before] & (follows[:, after].T | (k == H - 1)[:, None])
+    allowed[np.arange(len(c)), children[c, d, k]] = False
+    keys = rng.random(allowed.shape) * allowed
+    has = allowed.any(axis=1)
+    children[c[has], d[has], k[has]] = keys.argmax(axis=1)[has]
+
+
+def _crossover(
+    rng: np.random.Generator,
+    mother: np.ndarray,
+    father: np.ndarray,
+    follows: np.ndarray,
+    cut: float,
+) -> np.ndarray:
+    """Children ``(P, n, H)`` taking each drone's whole rule from one parent, or, with
+    probability ``cut``, the mother's moves up to a step and the father's from it: a step
+    drawn where the father's move may follow the mother's (one manoeuvre's start with the
+    other's end)."""
+    count, n, H = mother.shape
+    take_father = rng.random((count, n, 1)) < 0.5
+    children = np.where(take_father, father, mother)
+    if H < 2 or cut <= 0.0:
+        return children
+    joins = follows[mother[..., :-1], father[..., 1:]]  # (P, n, H-1): cut before step k+1
+    keys = rng.random(joins.shape) * joins
+    at = keys.argmax(axis=2) + 1  # (P, n)
+    spliced = rng.random((count, n)) < cut
+    spliced &= joins.any(axis=2)
+    later = np.arange(H)[None, None, :] >= at[..., None]
+    joined = np.where(later, father, mother)
+    return np.where(spliced[..., None], joined, children)
+
+
+def _drone_by_drone(
+    problem: AvoidanceProblem,
+    seeds: np.ndarray,
+    bank: np.ndarray,
+    params: GAParams,
+    keep_going: Callable[[int], bool] | None = None,
+) -> np.ndarray:
+    """A candidate built drone by drone from the best seed: each drone in turn, front to
+    back, takes the rule among straight on and the shifts that begin at once (from
+    ``bank``) that makes the whole candidate best, the others kept; again while another
+    drone's rule changed since, at most :attr:`GAParams.drone_by_drone_passes` times over.
+    It finds plans in which drones shift by different amounts, each as little as it
+    needs, which recombining whole seeded rules reaches only by chance. ``keep_going(0)``
+    is asked before each drone (the caller's wall budget)."""
+    ev = evaluate(problem, seeds)
+    rule: np.ndarray = seeds[int(np.argmin(ev.fitness))].copy()
+    options = bank[bank[:, 0] != FORWARD]
+    options = np.concatenate([np.full((1, problem.horizon), FORWARD), options])
+    order = np.argsort(-problem.start_cells[:, 0], kind="stable")
+    involved = (rule != FORWARD).any(axis=1)
+    for ob in problem.obstacles:
+        involved |= ob.must_pass_mask(problem.n)
+    order = order[involved[order]]
+    changes = 0  # rules changed so far; a drone needs a visit after a change it has not seen
+    seen = np.full(problem.n, -1)
+    visits = 0
+    for d in np.tile(order, params.drone_by_drone_passes):
+        if seen[d] == changes:
+            continue
+        if visits == params.drone_by_drone_visits or (keep_going is not None and not keep_going(0)):
+            break
+        visits += 1
+        trial = np.repeat(rule[None], len(options), axis=0)
+        trial[:, d] = options
+        best = trial[int(np.argmin(evaluate(problem, trial).fitness))]
+        if (best != rule).any():
+            rule, changes = best, changes + 1
+        seen[d] = changes
+    return rule
 
 
 def _shift_bank(
@@ -178,12 +303,20 @@ def evolve(
 ) -> GAResult:
     rng = np.random.default_rng(seed)
     n, H, P = problem.n, problem.horizon, params.population
-    seeds = seed_rules(problem)[:P]
+    max_shift = max(2, int(np.ceil(2 * problem.max_inflated_radius_cells)) + 2)
+    bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
+    follows = _follows(problem)
+    seeds = seed_rules(problem)
+    if params.drone_by_drone_passes > 0 and len(seeds) < P:
+        # In a free place after the seeds. Where they fill the population (a wide obstacle:
+        # many shifts) it was no better in front of them (10 encounters of 16 drones, the
+        # same plans) and costs a pass over the drones.
+        polished = _drone_by_drone(problem, seeds, bank, params, keep_going)
+        seeds = np.concatenate([seeds, polished[None]])
+    seeds = seeds[:P]
     pop = np.concatenate([seeds, _random_rules(rng, P - len(seeds), n, H)])
     ev = evaluate(problem, pop)
     history = [float(ev.fitness.min())]
-    max_shift = max(2, int(np.ceil(2 * problem.max_inflated_radius_cells)) + 2)
-    bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
     stale = 0
     gen = 0
     for gen in range(1, params.generations + params.rescue_generations + 1):
@@ -200,14 +333,12 @@ def evolve(
             ev.fitness[contenders].argmin(axis=2),
         ]  # fmt: skip
         mother, father = pop[winners[0]], pop[winners[1]]
-        take_father = rng.random((count, n, 1)) < 0.5
-        children = np.where(take_father, father, mother)
-        mutate = rng.random(children.shape) < params.gene_mutation
-        children[mutate] = rng.integers(0, len(MOVES), int(mutate.sum()))
+        children = _crossover(rng, mother, father, follows, params.cut_crossover)
+        _mutate(rng, children, rng.random(children.shape) < params.gene_mutation, follows)
         reset = rng.random((count, n)) < params.rule_reset
         children[reset] = bank[rng.integers(0, len(bank), int(reset.sum()))]
         pop = np.concatenate([elite, children])
-        ev = evaluate(problem, pop)
+        ev = _joined(_rows(ev, order[: params.elite]), evaluate(problem, children))
         best = float(ev.fitness.min())
         stale = stale + 1 if best >= history[-1] - 1e-9 else 0
         history.append(best)
