@@ -172,7 +172,12 @@ class MavsdkAutopilot:
         _route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(cfg)
-        await self._mavsdk.add_any_connection(self.url)
+        from mavsdk.exceptions import MavsdkError
+
+        try:
+            await self._mavsdk.add_any_connection(self.url)
+        except MavsdkError as exc:  # e.g. the port is another program's
+            raise AutopilotError(f"could not open {self.url}: {exc}") from None
         self._system = await self._find_system(timeout_s)
         from mavsdk.asyncio.plugins.action import ActionAsync
         from mavsdk.asyncio.plugins.offboard import OffboardAsync

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import random
 import socket
+from collections.abc import Collection
 from pathlib import Path
 
 
@@ -30,10 +31,17 @@ def _ephemeral_range() -> tuple[int, int]:
     return low, high
 
 
-def _free_block(n: int, kind: socket.SocketKind, host: str, attempts: int = 200) -> int:
+def _free_block(
+    n: int,
+    kind: socket.SocketKind,
+    host: str,
+    avoid: Collection[int] = (),
+    attempts: int = 200,
+) -> int:
     """A block outside the ephemeral range where it fits: a port inside it can be taken by
     an outgoing connection (one participant dialling another) in the moment before its own
-    listener binds it."""
+    listener binds it. No port of it is in ``avoid`` (ports taken for processes that have
+    not bound them yet)."""
     low, high = _ephemeral_range()
     spans = [(lo, hi) for lo, hi in ((10000, low - 1), (high + 1, 65535)) if hi - lo > 4 * n]
     pick = random.SystemRandom()
@@ -45,19 +53,23 @@ def _free_block(n: int, kind: socket.SocketKind, host: str, attempts: int = 200)
             with socket.socket(socket.AF_INET, kind) as s:
                 s.bind((host, 0))
                 base = s.getsockname()[1]
-        if base + n < 65535 and all(_free(base + k, kind, host) for k in range(n)):
+        block = range(base, base + n)
+        if any(port in avoid for port in block):
+            continue
+        if base + n < 65535 and all(_free(port, kind, host) for port in block):
             return base
     raise RuntimeError(f"no block of {n} free {kind.name} ports")
 
 
-def free_udp_block(n: int) -> int:
-    """First port of ``n`` consecutive UDP ports that are free now."""
-    return _free_block(n, socket.SOCK_DGRAM, "0.0.0.0")
+def free_udp_block(n: int, avoid: Collection[int] = ()) -> int:
+    """First port of ``n`` consecutive UDP ports that are free now, none in ``avoid``."""
+    return _free_block(n, socket.SOCK_DGRAM, "0.0.0.0", avoid)
 
 
-def free_tcp_block(n: int) -> int:
-    """First port of ``n`` consecutive loopback TCP ports that are free now."""
-    return _free_block(n, socket.SOCK_STREAM, "127.0.0.1")
+def free_tcp_block(n: int, avoid: Collection[int] = ()) -> int:
+    """First port of ``n`` consecutive loopback TCP ports that are free now, none in
+    ``avoid``."""
+    return _free_block(n, socket.SOCK_STREAM, "127.0.0.1", avoid)
 
 
 def free_tcp_port() -> int:

@@ -244,7 +244,9 @@ class Stack:
         peers = Participants(self.n).all
         settings = loopback_settings(vid, opts.zenoh_port, peers)
         for other in range(1, vid):
-            relay = TcpRelay(free_tcp_block(1), opts.zenoh_port + other,
+            taken = {*range(opts.zenoh_port, opts.zenoh_port + self.n + 4),
+                     *(r.port for r in self.zenoh_relays.values())}  # fmt: skip
+            relay = TcpRelay(free_tcp_block(1, avoid=taken), opts.zenoh_port + other,
                              replace(opts.zenoh_faults, seed=opts.zenoh_faults.seed * 1000
                                      + 31 * vid + other))  # fmt: skip
             relay.start()
@@ -278,7 +280,14 @@ class Stack:
                 f"MAVLink faults: the mock backend and up to {SHARED_FROM + 1} vehicles "
                 f"(got {opts.backend}, {self.n})"
             )
-        base = free_udp_block(self.n)
+        # Not the agents', the ground station's or the autopilots' own ports, which their
+        # processes bind only once started.
+        taken = {
+            *range(opts.mavlink_base_port, opts.mavlink_base_port + self.n),
+            opts.gcs_port,
+            *range(opts.mavlink_local_base_port, opts.mavlink_local_base_port + self.n),
+        }
+        base = free_udp_block(self.n, avoid=taken)
         for vid in range(1, self.n + 1):
             seeded = replace(faults, seed=faults.seed * 1000 + vid)
             relay = UdpRelay(base + vid - 1, api_port(vid - 1, opts.mavlink_base_port), seeded)

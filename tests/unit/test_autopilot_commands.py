@@ -103,3 +103,13 @@ def test_a_refused_land_is_not_sent_again():
     with pytest.raises(AutopilotError, match="COMMAND_DENIED"):
         asyncio.run(ap.land())
     assert calls == ["land"]
+
+
+def test_a_port_another_program_holds_is_a_clear_autopilot_error():
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(("0.0.0.0", 0))
+        url = f"udpin://0.0.0.0:{held.getsockname()[1]}"
+        with pytest.raises(AutopilotError, match=f"could not open {url}: .*BIND_ERROR"):
+            asyncio.run(MavsdkAutopilot(url, 1).connect(1.0))
