@@ -1,11 +1,14 @@
 """The genetic algorithm that finds each drone's rule in the avoidance grid.
 
 A candidate is a rule (move sequence) per drone, ``(n, H)`` move indices. The population
-starts from random rules and the seeded ones (straight on; shifts left / right). Each
-generation: elitism keeps the best few; the rest are children of tournament-selected
-parents, recombined drone by drone (a child takes each drone's whole rule from one parent)
-and mutated (random moves, and a drone's rule reset to a shifted-then-straight one, which
-keeps good structure). Whole populations are evaluated at once (:func:`evaluate`).
+starts from random rules, the seeded ones (straight on; shifts left / right; each blocked
+drone's fewest-lane shift) and one built drone by drone from the best seed
+(:func:`_drone_by_drone`). Each generation: elitism keeps the best few; the rest are
+children of tournament-selected parents, recombined drone by drone (a child takes each
+drone's whole rule from one parent, or joins its parents' rules at a step where the moves
+may follow each other) and mutated (a move replaced by one the vehicles can fly between its
+neighbours, and a drone's rule reset to a shifted-then-straight one, which keeps good
+structure). Whole populations are evaluated at once (:func:`evaluate`).
 
 The budget is a number of generations, with an early stop when the best score has not
 improved for ``patience`` generations; a caller that also wants a wall-time budget passes
