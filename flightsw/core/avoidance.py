@@ -90,8 +90,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import cast
+from dataclasses import dataclass, field, fields
+from typing import Any, cast
 
 import numpy as np
 
@@ -438,6 +438,23 @@ class Evaluation:
         cost: np.ndarray = self.fitness - self.tie_break
         return cost
 
+    def rows(self, index: np.ndarray | slice) -> Evaluation:
+        """The scores of the candidates ``index`` (each candidate is scored on its own, so
+        these are what scoring those candidates alone gives)."""
+        picked: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            picked[f.name] = None if value is None else value[index]
+        return Evaluation(**picked)
+
+    def then(self, other: Evaluation) -> Evaluation:
+        """These candidates' scores followed by ``other``'s."""
+        joined: dict[str, Any] = {}
+        for f in fields(self):
+            mine, theirs = getattr(self, f.name), getattr(other, f.name)
+            joined[f.name] = None if mine is None else np.concatenate([mine, theirs])
+        return Evaluation(**joined)
+
 
 def trajectories(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
     """Cell positions ``(P, n, H + 1, 2)`` of candidates ``genes`` ``(P, n, H)``."""
@@ -616,7 +633,7 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
     blocked = _blocked_straight(problem)
     # Part the swarm around the obstacle: those on its left go left, the others right.
     left_of = problem.start_cells[:, 1] < problem.primary.cells[0, 1]
-    rules = [straight, *_least_shift_rules(problem, left_of, max_shift)]
+    rules = [straight, *_least_shift_rules(problem, blocked, left_of, max_shift)]
     for k in range(1, max_shift + 1):
         for move in (right, left):
             all_shift = straight.copy()
@@ -633,42 +650,36 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
     return np.stack(rules)
 
 
-def _least_shifts(problem: AvoidanceProblem, max_shift: int) -> np.ndarray:
+def _least_shifts(problem: AvoidanceProblem, blocked: np.ndarray, max_shift: int) -> np.ndarray:
     """``(n, 2)``: per drone, the fewest lanes a shift to the right / left at the start
     (:func:`side_moves`, then straight on) must take it to clear every obstacle, alone;
-    0 for a drone whose straight path is clear, ``max_shift + 1`` where no shift up to
-    ``max_shift`` does."""
+    0 for a drone not ``blocked`` on the straight path, ``max_shift + 1`` where no shift up
+    to ``max_shift`` does."""
     n, H = problem.n, problem.horizon
-    blocked = _blocked_straight(problem)
-    least = np.full((n, 2), max_shift + 1)
-    sides = side_moves(problem.diagonal_allowed)
-    for k in range(min(max_shift, H), 0, -1):
-        genes = np.full((2, n, H), FORWARD, dtype=np.int64)
-        genes[0, :, :k], genes[1, :, :k] = sides
-        pos = trajectories(problem, genes)  # (2, n, H+1, 2)
-        clear = np.ones((2, n), dtype=bool)
-        for obstacle in problem.obstacles:
-            d = np.linalg.norm(pos - obstacle.cells[None, None], axis=3)
-            clear &= ~(d < obstacle.inflated_radius_cells).any(axis=2)
-        least[clear.T] = k
+    K = min(max_shift, H)
+    genes = np.full((K, 2, n, H), FORWARD, dtype=np.int64)  # shift k + 1 to either side
+    for k in range(K):
+        for side, move in enumerate(side_moves(problem.diagonal_allowed)):
+            genes[k, side, :, : k + 1] = move
+    clear = ~_meets_obstacle(problem, genes.reshape(2 * K, n, H)).reshape(K, 2, n)
+    least = np.where(clear.any(axis=0), clear.argmax(axis=0) + 1, max_shift + 1).T
     least[~blocked] = 0
     return least
 
 
 def _least_shift_rules(
-    problem: AvoidanceProblem, left_of: np.ndarray, max_shift: int
+    problem: AvoidanceProblem, blocked: np.ndarray, left_of: np.ndarray, max_shift: int
 ) -> list[np.ndarray]:
-    """Candidates in which only the drones blocked on the straight path move, each by the
+    """Candidates in which only the drones ``blocked`` on the straight path move, each by the
     fewest lanes that clear every obstacle for it alone (:func:`_least_shifts`; ``(n, H)``
     rules: to its nearer clear side, the swarm's parting side on a tie; all to the right;
     all to the left). Where every drone shifts alike, the seeds above cover it; a swarm
     whose drones need different shifts is otherwise a long search (each drone's rule
     comes whole from one seed or another)."""
     n, H = problem.n, problem.horizon
-    least = _least_shifts(problem, max_shift)
-    blocked = least[:, 0] > 0
     if not blocked.any():
         return []
+    least = _least_shifts(problem, blocked, max_shift)
     sides = side_moves(problem.diagonal_allowed)
     rules = []
     nearer = np.where(least[:, 0] == least[:, 1], left_of, least[:, 1] < least[:, 0])
@@ -684,12 +695,19 @@ def _least_shift_rules(
 def _blocked_straight(problem: AvoidanceProblem) -> np.ndarray:
     """``(n,)`` which drones flying straight on would meet an inflated obstacle."""
     genes = np.full((1, problem.n, problem.horizon), FORWARD, dtype=np.int64)
-    pos = trajectories(problem, genes)[0]  # (n, H+1, 2)
-    blocked = np.zeros(problem.n, dtype=bool)
-    for obstacle in problem.obstacles:
-        d = np.linalg.norm(pos - obstacle.cells[None, :, :], axis=2)
-        blocked |= (d < obstacle.inflated_radius_cells).any(axis=1)
+    blocked: np.ndarray = _meets_obstacle(problem, genes)[0]
     return blocked
+
+
+def _meets_obstacle(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
+    """``(P, n)``: which drones of candidates ``genes`` ``(P, n, H)`` come inside an inflated
+    obstacle at some step, whichever obstacle, over the whole horizon."""
+    pos = trajectories(problem, genes)  # (P, n, H+1, 2)
+    meets = np.zeros(genes.shape[:2], dtype=bool)
+    for obstacle in problem.obstacles:
+        d = np.linalg.norm(pos - obstacle.cells[None, None], axis=3)
+        meets |= (d < obstacle.inflated_radius_cells).any(axis=2)
+    return meets
 
 
 def waypoints_cells(problem: AvoidanceProblem, rule: np.ndarray, steps: int) -> np.ndarray:

@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, fields
-from typing import Any, cast
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -90,20 +89,6 @@ def _random_rules(rng: np.random.Generator, count: int, n: int, horizon: int) ->
     return genes
 
 
-def _rows(ev: Evaluation, index: np.ndarray) -> Evaluation:
-    """The scores of the candidates ``index`` (the elite, kept unchanged: scored once)."""
-    values: dict[str, Any] = {f.name: getattr(ev, f.name) for f in fields(ev)}
-    rows = {k: None if v is None else v[index] for k, v in values.items()}
-    return Evaluation(**cast("dict[str, Any]", rows))
-
-
-def _joined(a: Evaluation, b: Evaluation) -> Evaluation:
-    """The scores of ``a``'s candidates followed by ``b``'s."""
-    pairs: dict[str, Any] = {f.name: (getattr(a, f.name), getattr(b, f.name)) for f in fields(a)}
-    joined = {k: None if x is None else np.concatenate([x, y]) for k, (x, y) in pairs.items()}
-    return Evaluation(**cast("dict[str, Any]", joined))
-
-
 def _follows(problem: AvoidanceProblem) -> np.ndarray:
     """``(M, M)``: whether move b may follow move a, a cruise step each: within the turn
     limit, and not diagonal where the vehicles cannot fly a diagonal step. The GA draws its
@@ -164,20 +149,19 @@ def _crossover(
 
 def _drone_by_drone(
     problem: AvoidanceProblem,
-    seeds: np.ndarray,
+    start: np.ndarray,
     bank: np.ndarray,
     params: GAParams,
     keep_going: Callable[[int], bool] | None = None,
 ) -> np.ndarray:
-    """A candidate built drone by drone from the best seed: each drone in turn, front to
-    back, takes the rule among straight on and the shifts that begin at once (from
+    """A candidate built drone by drone from ``start`` (the best seed): each drone in turn,
+    front to back, takes the rule among straight on and the shifts that begin at once (from
     ``bank``) that makes the whole candidate best, the others kept; again while another
     drone's rule changed since, at most :attr:`GAParams.drone_by_drone_passes` times over.
     It finds plans in which drones shift by different amounts, each as little as it
     needs, which recombining whole seeded rules reaches only by chance. ``keep_going(0)``
     is asked before each drone (the caller's wall budget)."""
-    ev = evaluate(problem, seeds)
-    rule: np.ndarray = seeds[int(np.argmin(ev.fitness))].copy()
+    rule: np.ndarray = start.copy()
     options = bank[bank[:, 0] != FORWARD]
     options = np.concatenate([np.full((1, problem.horizon), FORWARD), options])
     order = np.argsort(-problem.start_cells[:, 0], kind="stable")
@@ -309,16 +293,22 @@ def evolve(
     max_shift = max(2, int(np.ceil(2 * problem.max_inflated_radius_cells)) + 2)
     bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
     follows = _follows(problem)
-    seeds = seed_rules(problem)
+    seeds = seed_rules(problem)[:P]
     if params.drone_by_drone_passes > 0 and len(seeds) < P:
         # In a free place after the seeds. Where they fill the population (a wide obstacle:
         # many shifts) it was no better in front of them (10 encounters of 16 drones, the
         # same plans) and costs a pass over the drones.
-        polished = _drone_by_drone(problem, seeds, bank, params, keep_going)
-        seeds = np.concatenate([seeds, polished[None]])
-    seeds = seeds[:P]
-    pop = np.concatenate([seeds, _random_rules(rng, P - len(seeds), n, H)])
-    ev = evaluate(problem, pop)
+        seeded = evaluate(problem, seeds)
+        best = seeds[int(np.argmin(seeded.fitness))]
+        rest = np.concatenate([
+            _drone_by_drone(problem, best, bank, params, keep_going)[None],
+            _random_rules(rng, P - len(seeds) - 1, n, H),
+        ])  # fmt: skip
+        pop = np.concatenate([seeds, rest])
+        ev = seeded.then(evaluate(problem, rest))
+    else:
+        pop = np.concatenate([seeds, _random_rules(rng, P - len(seeds), n, H)])
+        ev = evaluate(problem, pop)
     history = [float(ev.fitness.min())]
     stale = 0
     gen = 0
@@ -341,7 +331,7 @@ def evolve(
         reset = rng.random((count, n)) < params.rule_reset
         children[reset] = bank[rng.integers(0, len(bank), int(reset.sum()))]
         pop = np.concatenate([elite, children])
-        ev = _joined(_rows(ev, order[: params.elite]), evaluate(problem, children))
+        ev = ev.rows(order[: params.elite]).then(evaluate(problem, children))
         best = float(ev.fitness.min())
         stale = stale + 1 if best >= history[-1] - 1e-9 else 0
         history.append(best)
