@@ -33,18 +33,28 @@ few times itself, but over a lossy radio a parameter set can still time out. A r
 (``COMMAND_DENIED``) is not tried again."""
 
 
+ATTEMPT_TIMEOUT_S = 5.0
+"""How long one attempt of a set-up request or mode command may take."""
+
+
+def _why(exc: BaseException) -> str:
+    """A failed request's reason: MAVSDK's result, or the attempts that went unanswered."""
+    return str(exc) or f"no answer within {ATTEMPT_TIMEOUT_S:g} s, {SETUP_ATTEMPTS} times"
+
+
 OFFBOARD_PRIMING_SETPOINTS = 5
 """Setpoints streamed (20 Hz) before asking for offboard."""
 
 
 async def _attempts(what: str, call: Callable[..., Awaitable[Any]], *args: Any) -> Any:
-    """``await call(*args)`` (at most 5 s each), tried up to :data:`SETUP_ATTEMPTS` times
-    while it times out or fails on the link; the last failure is raised as it came."""
+    """``await call(*args)`` (at most :data:`ATTEMPT_TIMEOUT_S` each), tried up to
+    :data:`SETUP_ATTEMPTS` times while it times out or fails on the link; the last failure
+    is raised as it came."""
     from mavsdk.exceptions import MavsdkError
 
     for attempt in range(1, SETUP_ATTEMPTS + 1):
         try:
-            return await asyncio.wait_for(call(*args), 5.0)
+            return await asyncio.wait_for(call(*args), ATTEMPT_TIMEOUT_S)
         except (MavsdkError, TimeoutError) as exc:
             result = getattr(getattr(exc, "result", None), "name", "")
             if attempt == SETUP_ATTEMPTS or "DENIED" in str(result):
@@ -398,8 +408,7 @@ class MavsdkAutopilot:
             await _attempts("arm", self._action.arm)
             await _attempts("take-off", self._action.takeoff)
         except (ActionError, TimeoutError) as exc:
-            why = str(exc) or f"no answer within 5 s, {SETUP_ATTEMPTS} times"
-            raise AutopilotError(f"autopilot refused to take off: {why}") from None
+            raise AutopilotError(f"autopilot refused to take off: {_why(exc)}") from None
         await self._await_telemetry(
             f"take-off to {altitude_m:g} m",
             timeout_s,
@@ -499,8 +508,7 @@ class MavsdkAutopilot:
         try:
             await _attempts(what, call)
         except (MavsdkError, TimeoutError) as exc:
-            why = str(exc) or f"no answer within 5 s, {SETUP_ATTEMPTS} times"
-            raise AutopilotError(f"autopilot did not {what}: {why}") from None
+            raise AutopilotError(f"autopilot did not {what}: {_why(exc)}") from None
 
     async def wait_landed(self, timeout_s: float) -> bool:
         try:

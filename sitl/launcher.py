@@ -26,7 +26,7 @@ from flightsw.core.config import Scenario
 from flightsw.errors import UsageError
 from flightsw.log_files import agent_logs
 from flightsw.peer_bus import GroundStation
-from flightsw.px4_ports import SHARED_FROM, agent_url, api_port
+from flightsw.px4_ports import SHARED_FROM, agent_url, api_port, local_port
 from flightsw.scenario_file import write_scenario_json
 from flightsw.zenoh_config import Participants, endpoint, loopback_settings, open_session
 from sitl.faults import LinkFaults, StreamFaults, TcpRelay, UdpRelay
@@ -243,9 +243,9 @@ class Stack:
             raise UsageError("Zenoh link faults need the loopback default, not --zenoh-config")
         peers = Participants(self.n).all
         settings = loopback_settings(vid, opts.zenoh_port, peers)
+        # Not a participant's port: the agents started after this one bind theirs later.
+        taken = {opts.zenoh_port + p for p in peers}
         for other in range(1, vid):
-            taken = {*range(opts.zenoh_port, opts.zenoh_port + self.n + 4),
-                     *(r.port for r in self.zenoh_relays.values())}  # fmt: skip
             relay = TcpRelay(free_tcp_block(1, avoid=taken), opts.zenoh_port + other,
                              replace(opts.zenoh_faults, seed=opts.zenoh_faults.seed * 1000
                                      + 31 * vid + other))  # fmt: skip
@@ -282,11 +282,10 @@ class Stack:
             )
         # Not the agents', the ground station's or the autopilots' own ports, which their
         # processes bind only once started.
-        taken = {
-            *range(opts.mavlink_base_port, opts.mavlink_base_port + self.n),
-            opts.gcs_port,
-            *range(opts.mavlink_local_base_port, opts.mavlink_local_base_port + self.n),
-        }
+        taken = {opts.gcs_port}
+        for i in range(self.n):
+            taken |= {api_port(i, opts.mavlink_base_port),
+                      local_port(i, opts.mavlink_local_base_port)}  # fmt: skip
         base = free_udp_block(self.n, avoid=taken)
         for vid in range(1, self.n + 1):
             seeded = replace(faults, seed=faults.seed * 1000 + vid)
