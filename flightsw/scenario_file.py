@@ -12,12 +12,14 @@ import re
 import tomllib
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import msgspec
 
 from flightsw.core.config import Scenario, conditions_preset
 from flightsw.errors import ConfigError
+
+T = TypeVar("T")
 
 _PATH_RE = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
 _KEY_IN_MSG_RE = re.compile(r"^`(?P<key>[\w.\[\]]+)` (?P<msg>.*)$", re.S)
@@ -67,10 +69,16 @@ def scenario_from_mapping(raw: dict[str, Any], source: str = "<mapping>") -> Sce
     sim = raw.get("sim")
     if isinstance(sim, dict) and sim.get("conditions") == "field":
         raw = apply_conditions(raw, "field", overwrite=False)
+    return convert_table(raw, Scenario, source)
+
+
+def convert_table(raw: dict[str, Any], root: type[T], source: str) -> T:
+    """``raw`` (a TOML file's table) as a ``root`` config struct; a mistake raises one
+    :class:`ConfigError` line ``SOURCE: KEY: problem (allowed ...)``."""
     try:
-        return msgspec.convert(raw, Scenario)
+        return msgspec.convert(raw, root)
     except msgspec.ValidationError as exc:
-        raise ConfigError(f"{source}: {_describe(str(exc), raw)}") from None
+        raise ConfigError(f"{source}: {_describe(str(exc), raw, root)}") from None
 
 
 def apply_conditions(raw: dict[str, Any], name: str, *, overwrite: bool) -> dict[str, Any]:
@@ -91,7 +99,7 @@ def apply_conditions(raw: dict[str, Any], name: str, *, overwrite: bool) -> dict
     return raw
 
 
-def _describe(message: str, raw: dict[str, Any]) -> str:
+def _describe(message: str, raw: dict[str, Any], root: Any) -> str:
     """Rewrite a msgspec validation message as ``KEY: problem (allowed ...)``."""
     m = _PATH_RE.match(message)
     assert m is not None
@@ -106,14 +114,14 @@ def _describe(message: str, raw: dict[str, Any]) -> str:
     if field:
         key = f"{path}.{field['field']}" if path else field["field"]
         if msg.startswith("Object contains unknown field"):
-            allowed = ", ".join(_allowed_keys(path))
+            allowed = ", ".join(_allowed_keys(path, root))
             return f"{key}: unknown key (allowed here: {allowed})"
         return f"{key}: missing required key"
     got = _lookup(raw, path)
     if msg.startswith("Expected") and "got" not in msg and got is not _MISSING:
         msg = f"{msg}, got {got!r}"
     if msg.startswith("Invalid enum value"):
-        literals = _allowed_literals(path)
+        literals = _allowed_literals(path, root)
         msg = f"{msg}" + (f" (allowed: {', '.join(map(repr, literals))})" if literals else "")
     return f"{key or '(top level)'}: {_plain(msg)}"
 
@@ -142,9 +150,9 @@ def _lookup(raw: Any, path: str) -> Any:
     return node
 
 
-def _struct_at(path: str) -> Any:
-    """The config type found at ``path`` (struct, or the annotation of a field)."""
-    tp: Any = Scenario
+def _struct_at(path: str, root: Any) -> Any:
+    """The config type found at ``path`` below ``root`` (struct, or a field's annotation)."""
+    tp: Any = root
     for part in _split(path):
         if isinstance(part, int):
             args = typing.get_args(tp)
@@ -167,8 +175,8 @@ def _unwrap(info: Any) -> Any:
     return info
 
 
-def _allowed_keys(path: str) -> list[str]:
-    tp = _struct_at(path)
+def _allowed_keys(path: str, root: Any) -> list[str]:
+    tp = _struct_at(path, root)
     try:
         info = msgspec.inspect.type_info(tp)
     except TypeError:
@@ -176,9 +184,9 @@ def _allowed_keys(path: str) -> list[str]:
     return [f.encode_name for f in getattr(info, "fields", ())]
 
 
-def _allowed_literals(path: str) -> list[Any]:
+def _allowed_literals(path: str, root: Any) -> list[Any]:
     parent, _, leaf = path.rpartition(".")
-    tp = _struct_at(parent)
+    tp = _struct_at(parent, root)
     try:
         info = msgspec.inspect.type_info(tp)
     except TypeError:

@@ -1,20 +1,31 @@
-"""Encounters: a scenario's swarm on a straight route east, meeting one obstacle.
+"""Encounters: a scenario's swarm on a straight route east, meeting obstacles.
 
-An encounter is given by where and when the obstacle meets the swarm, and how it moves; its
-start is worked back from that. Every sweep (the variants, the leader-change sweep, the
-perception benchmark) and the scenario tests build their encounters here, each drawing the
-meeting in its own way.
+An encounter is given by where and when each obstacle meets the swarm, and how it moves; its
+start is worked back from that. An :class:`EncounterFamily` is the one definition of a
+sweep's random encounters: a file in ``configs/families/`` (or the tools' flags) says how
+they are drawn, its seed makes them, and encounter ``i`` is flown with method seed ``i + 1``.
+The variants, the paper table (``--family``), the leader-change sweep (``--family``) and the
+perception benchmark all draw their random encounters from a family; the leader-change grid
+and the scenario tests place single meetings with :class:`Encounter` directly.
 """
 
 from __future__ import annotations
 
+import math
+import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
 
 import msgspec
 import numpy as np
+from msgspec import Meta
 
 from flightsw.core.config import ObstacleConfig, Scenario
+from flightsw.core.formation import formation_slots_fr_m
+from flightsw.errors import ConfigError
+from flightsw.scenario_file import convert_table, load_scenario
 
 
 @dataclass(frozen=True)
@@ -71,3 +82,153 @@ def on_route(
         mission=mission,
         obstacles=list(obstacles),
     )
+
+
+SwarmSize = Annotated[int, Meta(ge=1, le=64)]
+ObstacleCount = Annotated[int, Meta(ge=1, le=16)]
+Range = Annotated[list[float], Meta(min_length=2, max_length=2)]
+"""``[low, high]``: drawn uniformly between them (not drawn at all when they are equal)."""
+
+
+def _list(*values):
+    return msgspec.field(default_factory=lambda: list(values))
+
+
+class EncounterFamily(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """Seeded random encounters on a straight route (the fields are a family file's keys).
+
+    Encounter ``i`` is a V of ``sizes[i % len(sizes)]`` drones of the ``base`` scenario flying
+    ``route_m`` east, meeting ``obstacles[0]``..``obstacles[1]`` obstacles. The first crosses
+    the reference's path ``meet_fraction`` along the route, any further one
+    ``more_meet_fraction``; each is placed so that, at constant velocity, it is ``offset_m``
+    to the right of the route just when the reference centroid passes there. Draws whose
+    obstacle would start within ``min_start_gap_m`` of a drone or move slower than
+    ``min_relative_speed_m_s`` relative to the swarm are drawn again."""
+
+    name: str = "variant"
+    """Encounter ``i`` is named ``NAME_iii``."""
+    base: str = "../scenarios/paper_v3.toml"
+    """The scenario the swarm, sensor, method and conditions come from (relative to the
+    family file)."""
+    route_m: Annotated[float, Meta(gt=0.0)] = 140.0
+    sizes: Annotated[list[SwarmSize], Meta(min_length=1)] = _list(3, 5, 8, 12, 16)
+    """Swarm sizes the encounters take in turn."""
+    obstacles: Annotated[list[ObstacleCount], Meta(min_length=2, max_length=2)] = _list(1, 1)
+    """``[low, high]`` obstacles per encounter, drawn uniformly."""
+    radius_m: Range = _list(1.0, 6.0)
+    speed_m_s: Range = _list(0.0, 3.0)
+    heading_deg: Range = _list(0.0, 360.0)
+    """Course, clockwise from north."""
+    offset_m: Range | None = None
+    """To the right of the route (m); unset: within the formation's half-width plus the
+    obstacle's radius, to either side."""
+    meet_fraction: Range = _list(0.55, 0.55)
+    more_meet_fraction: Range = _list(0.4, 0.75)
+    min_start_gap_m: Annotated[float, Meta(ge=0.0)] = 30.0
+    min_relative_speed_m_s: Annotated[float, Meta(ge=0.0)] = 0.5
+    time_margin_s: Annotated[float, Meta(gt=0.0)] = 150.0
+    """Time limit: the route at cruise plus this."""
+    seed: int = 2024
+    """Seed of the draws: the same seed, the same encounters."""
+
+    def __post_init__(self) -> None:
+        for key in ("obstacles", "radius_m", "speed_m_s", "heading_deg", "offset_m",
+                    "meet_fraction", "more_meet_fraction"):  # fmt: skip
+            pair = getattr(self, key)
+            if pair is not None and not pair[0] <= pair[1]:
+                raise ValueError(f"`{key}` must be [low, high] with low <= high, got {pair}")
+        for key in ("radius_m", "speed_m_s"):
+            if getattr(self, key)[0] < 0.0:
+                raise ValueError(f"`{key}` must not be negative")
+        for key in ("meet_fraction", "more_meet_fraction"):
+            lo, hi = getattr(self, key)
+            if not 0.0 < lo <= hi < 1.0:
+                raise ValueError(f"`{key}` must lie strictly between 0 and 1 (along the route)")
+
+
+def load_family(path: str | Path) -> EncounterFamily:
+    """Read and validate a family file; ``base`` comes back as an absolute path."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read family file: {exc.strerror}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    family = convert_table(raw, EncounterFamily, str(path))
+    base = (path.parent / family.base).resolve()
+    if not base.is_file():
+        raise ConfigError(f"{path}: base: no scenario file at {base}")
+    return msgspec.structs.replace(family, base=str(base))
+
+
+def draw_encounters(
+    family: EncounterFamily, count: int, base: Scenario | None = None
+) -> list[tuple[Scenario, dict]]:
+    """The family's first ``count`` encounters: (scenario, what was drawn). ``base``: the
+    scenario to start from (default: the family's ``base`` file)."""
+    if base is None:
+        base = load_scenario(family.base)
+    rng = np.random.default_rng(family.seed)
+    return [_draw(family, base, i, rng) for i in range(count)]
+
+
+def _uniform(rng: np.random.Generator, pair: Sequence[float]) -> float:
+    lo, hi = pair
+    return float(lo) if lo == hi else float(rng.uniform(lo, hi))
+
+
+def _draw(
+    family: EncounterFamily, base: Scenario, index: int, rng: np.random.Generator
+) -> tuple[Scenario, dict]:
+    size = family.sizes[index % len(family.sizes)]
+    swarm = msgspec.structs.replace(base.swarm, size=size, formation="v")
+    slots = formation_slots_fr_m(swarm)[:size]
+    half_width = float(np.abs(slots[:, 1]).max())
+    start = np.asarray(base.mission.start_ne_m, float)
+    spawn_ne = start + np.column_stack([-slots[:, 1], slots[:, 0]])  # forward = east
+    cruise = swarm.cruise_speed_m_s
+    heading_rad = [math.radians(h) for h in family.heading_deg]
+
+    def draw_obstacle(fraction: float) -> tuple[Encounter, dict]:
+        # The reference reaches the meeting point this long after departure (plus form-up).
+        s_meet = fraction * family.route_m
+        t_meet = 2.5 + cruise / (2.0 * swarm.max_accel_m_s2) + s_meet / cruise
+        while True:
+            radius = _uniform(rng, family.radius_m)
+            if family.offset_m is None:
+                offset = float(rng.uniform(-1.0, 1.0)) * (half_width + radius)
+            else:
+                offset = _uniform(rng, family.offset_m)
+            speed = _uniform(rng, family.speed_m_s)
+            heading = _uniform(rng, heading_rad)
+            vel = speed * np.array([math.cos(heading), math.sin(heading)])
+            meet = start + np.array([-offset, s_meet])  # offset to the right = south
+            encounter = Encounter(
+                (float(meet[0]), float(meet[1])), t_meet, (float(vel[0]), float(vel[1])), radius
+            )
+            obs0 = encounter.start_ne_m()
+            rel_speed = float(np.linalg.norm(vel - np.array([0.0, cruise])))
+            gap = float(np.linalg.norm(spawn_ne - obs0, axis=1).min()) - radius
+            if rel_speed >= family.min_relative_speed_m_s and gap >= family.min_start_gap_m:
+                return encounter, {
+                    "radius_m": radius, "offset_m": offset, "speed_m_s": speed,
+                    "heading_deg": math.degrees(heading),
+                }  # fmt: skip
+
+    first, first_draw = draw_obstacle(_uniform(rng, family.meet_fraction))
+    encounters = [first]
+    draw = {"variant": index, "drones": size, **first_draw}
+    lo, hi = family.obstacles
+    if hi > 1:
+        count = int(rng.integers(lo, hi + 1))
+        more = [draw_obstacle(_uniform(rng, family.more_meet_fraction)) for _ in range(count - 1)]
+        encounters += [e for e, _ in more]
+        draw |= {"obstacles": count, "more_obstacles": [d for _, d in more]}
+    scenario = on_route(
+        msgspec.structs.replace(base, swarm=swarm), family.route_m,
+        [e.obstacle() for e in encounters],
+        time_limit_s=family.route_m / cruise + family.time_margin_s,
+        name=f"{family.name}_{index:03d}",
+    ).with_method(seed=index + 1)  # fmt: skip
+    return scenario, draw

@@ -1,10 +1,11 @@
 """Perception benchmark: the Kalman tracker against the paper's equation (3), over many cases.
 
-    python -m tools.bench_perception [--variants 50] [--window-s 1.0] [--json FILE]
+    python -m tools.bench_perception [--variants 50] [--family FILE] [--window-s 1.0] [--json FILE]
                                      [--workers N] [--scheduler tcp://HOST:8786] [--store FILE]
 
-Cases: the paper scenarios and ``--variants`` seeded random encounters (obstacle speed 0-3 m/s
-from any direction, crossing the route where the swarm will be, up to 20 m to either side),
+Cases: the paper scenarios and the first ``--variants`` encounters of ``--family``
+(``configs/families/perception.toml``: obstacle speed 0-3 m/s from any direction, crossing
+the route where the swarm will be, up to 20 m to either side),
 each at the scenario's sensor noise and at 3x that. An obstacle "would collide" when, had the
 swarm flown its formation straight along the route (no avoidance), a drone would have come
 closer than the safety distance to its surface; the threat is missed if it was not raised
@@ -24,18 +25,19 @@ The missions are Dask tasks, kept in a store as they finish (:mod:`tools.sweep`)
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import msgspec
 import numpy as np
 
 from flightsw.core.agent import Mission
 from flightsw.core.config import Scenario
+from flightsw.errors import ConfigError
 from flightsw.scenario_file import load_scenario
-from sitl.encounters import Encounter, on_route
+from sitl.encounters import draw_encounters, load_family
 from sitl.fastsim import run_fast
 from sitl.obstacles import ObstacleWorld
 from tools.benchlib import ROOT, write_report
@@ -52,25 +54,6 @@ def with_noise(s: Scenario, factor: float, clutter: float = 0.0) -> Scenario:
         clutter_per_scan=clutter,
     )
     return replace(s, sensor=sensor)
-
-
-def random_encounter(base: Scenario, rng: np.random.Generator, route_m: float) -> Scenario:
-    """The swarm flies east from the origin; an obstacle crosses its path ``t_meet`` later,
-    up to 20 m to either side. Drawn again until the obstacle starts out of every drone's
-    sensor range (an obstacle that shadows the swarm from the start is not an encounter)."""
-    v_swarm = base.swarm.cruise_speed_m_s
-    while True:
-        t_meet = rng.uniform(35.0, 55.0)
-        meet_e = v_swarm * (t_meet - 3.0)  # about 3 s of form-up and acceleration
-        offset_n = rng.uniform(-20.0, 20.0)
-        speed = rng.uniform(0.0, 3.0)
-        heading = rng.uniform(-math.pi, math.pi)
-        vel = (speed * math.cos(heading), speed * math.sin(heading))
-        radius = float(rng.uniform(1.0, 6.0))
-        encounter = Encounter((offset_n, meet_e), t_meet, vel, radius)
-        if math.hypot(*encounter.start_ne_m()) - radius > base.sensor.range_m + 15.0:
-            break
-    return on_route(base, route_m, [encounter.obstacle()], time_limit_s=route_m / v_swarm + 60)
 
 
 def nominal_collision_s(s: Scenario, depart_s: float) -> float | None:
@@ -210,6 +193,10 @@ def print_velocity_table(results: dict, window_s: float) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", type=int, default=50)
+    parser.add_argument(
+        "--family", type=Path, default=ROOT / "configs" / "families" / "perception.toml",
+        help="how the encounters are drawn (default: configs/families/perception.toml)",
+    )  # fmt: skip
     parser.add_argument("--clutter-missions", type=int, default=12)
     parser.add_argument("--window-s", type=float, default=1.0, help="window of equation (3)")
     add_sweep_arguments(parser, "bench_perception", png=False)
@@ -227,11 +214,11 @@ def main(argv: list[str] | None = None) -> int:
         for n in ("paper_v3", "paper_v8")
     ]
     base = papers[0]
-    rng = np.random.default_rng(2026)
-    variants = [
-        replace(random_encounter(base, rng, 150.0), name=f"encounter_{i}").with_method(seed=i + 1)
-        for i in range(args.variants)
-    ]
+    try:
+        family = load_family(args.family)
+    except ConfigError as exc:
+        parser.error(str(exc))
+    variants = [s for s, _ in draw_encounters(family, args.variants, base=base)]
     results: dict[str, dict] = {}
     for factor in (1.0, 3.0):
         rows = flown(

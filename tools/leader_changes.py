@@ -4,6 +4,7 @@
         [--radii 1,3,6] [--offsets -8,-6,-4,-2,-1,0,1,2,4,6,8] [--route-m 150] [--workers N]
         [--scheduler tcp://HOST:8786] [--set KEY=VALUE] [--json FILE] [--store FILE]
     python -m tools.leader_changes --scenario configs/scenarios/handover_v3.toml [--seeds 20]
+    python -m tools.leader_changes --family configs/families/variants.toml [--variants 50]
 
 The 3-drone V of ``paper_v3`` (cpsr) meets one obstacle coming the other way along the
 route, swept over its offset across the route (north of it, -8..8 m), its radius (1, 3,
@@ -21,6 +22,9 @@ is a near-tie of the planner's scores, not a robust property of the encounter.
 
 With ``--scenario FILE`` the tool flies that scenario as it is (its own swarm and
 obstacles, ``--set`` applied) with each seed, and says in how many the apex changed hands.
+With ``--family FILE`` it flies an encounter family's first ``--variants`` encounters (the
+variants sweep's, ``configs/families/``), each with its own seed, and counts the hand-overs
+per swarm size.
 
 Flights are Dask tasks and are kept in a store as they finish (:mod:`tools.sweep`): an
 interrupted sweep started again flies only what is missing.
@@ -35,12 +39,14 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from flightsw.core.config import Scenario
+from flightsw.errors import ConfigError
 from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
-from sitl.encounters import Encounter, on_route
+from sitl.encounters import Encounter, EncounterFamily, draw_encounters, load_family, on_route
 from tools.benchlib import ROOT, write_report
 from tools.sweep import add_sweep_arguments, fly_keyed
 
@@ -126,10 +132,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--scenario", type=Path, help="fly this scenario file with each seed instead of the sweep"
     )
+    parser.add_argument(
+        "--family", type=Path,
+        help="fly this encounter family's first --variants encounters (each with its own "
+        "seed) instead of the sweep",
+    )  # fmt: skip
+    parser.add_argument("--variants", type=int, default=50, help="with --family: how many")
     add_sweep_arguments(parser, "leader_changes", png=False)
     args = parser.parse_args(argv)
     if args.scenario is not None:
         return fly_scenario(args)
+    if args.family is not None:
+        try:
+            family = load_family(args.family)
+        except ConfigError as exc:
+            parser.error(str(exc))
+        return fly_family(args, family)
     base = apply_overrides(
         load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml"), args.overrides
     )
@@ -180,6 +198,34 @@ def fly_scenario(args: argparse.Namespace) -> int:
     )
     write_report(args.json, {"scenario": str(args.scenario), "seeds": args.seeds,
                              "handed_over": handed, "runs": runs})  # fmt: skip
+    return 0
+
+
+def fly_family(args: argparse.Namespace, family: EncounterFamily) -> int:
+    """``--family``: its first ``--variants`` encounters, each with its own seed."""
+    drawn = draw_encounters(family, args.variants)
+    scenarios = {
+        f"{family.name}/{family.seed}/{i}": apply_overrides(s, args.overrides)
+        for i, (s, _) in enumerate(drawn)
+    }
+    t0 = time.perf_counter()
+    runs = list(fly_keyed(scenarios, args.workers, args.store, args.scheduler).values())
+    print(f"{'drones':>6} {'encounters':>10} {'handed over':>11} {'to':>12} {'coll':>4}")
+    by_size = []
+    for n in family.sizes:
+        mine = [r for (_, d), r in zip(drawn, runs, strict=True) if d["drones"] == n]
+        changed = [r for r in mine if r["leader_changes"] > 0]
+        takers = Counter(f"UAV{r['final_leader']}" for r in changed)
+        collisions = sum(r["collisions"] for r in mine)
+        row = {"drones": n, "encounters": len(mine), "handed_over": len(changed),
+               "takers": dict(takers), "collisions": collisions}  # fmt: skip
+        by_size.append(row)
+        to = ", ".join(f"{k} {v}" for k, v in takers.most_common()) or "—"
+        print(f"{n:>6} {len(mine):>10} {len(changed):>11} {to:>12} {row['collisions']:>4}")
+    print(f"{len(runs)} missions in {time.perf_counter() - t0:.0f} s wall")
+    write_report(args.json, {"family": msgspec.to_builtins(family), "by_size": by_size,
+                             "encounters": [{**d, "run": r} for (_, d), r in
+                                            zip(drawn, runs, strict=True)]})  # fmt: skip
     return 0
 
 

@@ -2,7 +2,7 @@
 at several speed margins, in ideal and field conditions, over seeds.
 
     python -m tools.paper_table [--margins 2.0,1.25,1.1,1.0] [--conditions ideal,field]
-                                [--seeds 10] [--sizes 3,8] [--set KEY=VALUE ...]
+                                [--seeds 10] [--sizes 3,8] [--family FILE] [--set KEY=VALUE ...]
                                 [--workers 2] [--json FILE] [--png FILE] [--store FILE]
 
 For each swarm (``paper_v3``, ``paper_v8``), speed margin (``max_speed_m_s`` = margin ×
@@ -16,7 +16,9 @@ at the goal, extra path per drone, peak speed, time above cruise, energy ratio, 
 time from ground truth beside the paper's 56 s / 85 s (and as the vehicles report it),
 clearances, collisions over all seeds and leader hand-overs. Flights are stored as they
 finish (``--store``, JSON lines): run it again and only missing flights are flown. Writes the
-rows as JSON and a bar chart with p10–p90 error bars.
+rows as JSON and a bar chart with p10–p90 error bars. With ``--family FILE`` the rows fly
+an encounter family's encounters instead (``configs/families/``; seed N is its encounter
+N - 1), so the table compares the methods over the same encounters as the variants sweep.
 """
 
 from __future__ import annotations
@@ -24,11 +26,16 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
+
 from flightsw.core.config import Scenario
+from flightsw.errors import ConfigError
 from flightsw.scenario_file import load_scenario
+from sitl.encounters import draw_encounters, load_family
 from tools.benchlib import ROOT, write_report
 from tools.sweep import add_sweep_arguments, at_margin, cost_spreads, costs, fly_keyed, fmt, spread
 
@@ -73,7 +80,8 @@ def scenario_for(base: Scenario, cell: Cell, seed: int, overrides: list[str]) ->
     return s if obstacle else s.without_obstacles()
 
 
-def summarise(cell: Cell, flights: dict[str, dict], seeds: list[int]) -> dict:
+def summarise(cell: Cell, flights: dict[str, dict], seeds: list[int], paper: bool = True) -> dict:
+    """``cell`` over ``seeds``; ``paper``: its cases are the paper's (give its numbers)."""
     free = Cell(cell.drones, cell.margin, cell.conditions, "No obstacle")
     per_seed = []
     for seed in seeds:
@@ -92,8 +100,10 @@ def summarise(cell: Cell, flights: dict[str, dict], seeds: list[int]) -> dict:
         "row": cell.row,
         "seeds": len(seeds),
         "completed": sum(r["completed"] for r in per_seed),
-        "paper_ratio": PAPER_RATIO.get(method, {}).get(cell.drones),
-        "paper_reform_s": PAPER_REFORM_S[cell.drones] if cell.row != "No obstacle" else None,
+        "paper_ratio": PAPER_RATIO.get(method, {}).get(cell.drones) if paper else None,
+        "paper_reform_s": (
+            PAPER_REFORM_S.get(cell.drones) if paper and cell.row != "No obstacle" else None
+        ),
         "mission_time_s": col("mission_time_s"),
         "ratio": col("ratio"),
         **cost_spreads(per_seed),
@@ -207,6 +217,28 @@ def plot_bars(rows: list[dict], path: Path) -> None:
     print(f"wrote {path}")
 
 
+def cases(
+    family_path: Path | None, sizes: list[int], seeds: list[int], parser: argparse.ArgumentParser
+) -> Callable[[int, int], Scenario]:
+    """(swarm size, seed) -> the scenario a row flies: the paper's, or seed N's encounter of
+    the family (its encounter N - 1, with that swarm size)."""
+    if family_path is None:
+        unknown = [n for n in sizes if n not in SCENARIOS]
+        if unknown:
+            parser.error(f"--sizes: {unknown} has no paper scenario (3 or 8; any with --family)")
+        bases = {n: load_scenario(ROOT / "configs" / "scenarios" / f"{SCENARIOS[n]}.toml")
+                 for n in sizes}  # fmt: skip
+        return lambda n, seed: bases[n]
+    try:
+        family = load_family(family_path)
+    except ConfigError as exc:
+        parser.error(str(exc))
+    drawn = {
+        n: draw_encounters(msgspec.structs.replace(family, sizes=[n]), max(seeds)) for n in sizes
+    }
+    return lambda n, seed: drawn[n][seed - 1][0]
+
+
 def _floats(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
@@ -216,7 +248,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--margins", type=_floats, default=[2.0, 1.25, 1.1, 1.0])
     parser.add_argument("--conditions", default="ideal,field")
     parser.add_argument("--seeds", type=int, default=10, help="seeds 1..N per row")
-    parser.add_argument("--sizes", default="3,8", help="swarm sizes: 3 (paper_v3), 8 (paper_v8)")
+    parser.add_argument(
+        "--sizes", default="3,8",
+        help="swarm sizes: 3 (paper_v3), 8 (paper_v8); with --family any, 1 to 64",
+    )  # fmt: skip
+    parser.add_argument(
+        "--family", type=Path,
+        help="fly the rows over this encounter family's encounters (seed N: its encounter "
+        "N - 1, a swarm of each --sizes) instead of the paper scenarios",
+    )  # fmt: skip
     parser.add_argument("--rows", default=",".join(ROWS), help="rows to fly")
     parser.add_argument(
         "--skip", default="", help="cases not to fly, e.g. 8-CPSR-TPS (comma-separated)"
@@ -227,9 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(1, args.seeds + 1))
     sizes = [int(x) for x in args.sizes.split(",")]
     rows = ["No obstacle", *(r for r in args.rows.split(",") if r and r != "No obstacle")]
-    bases = {
-        n: load_scenario(ROOT / "configs" / "scenarios" / f"{SCENARIOS[n]}.toml") for n in sizes
-    }
+    case = cases(args.family, sizes, seeds, parser)
     cells = [
         Cell(n, margin, cond, row)
         for margin in args.margins
@@ -239,21 +277,22 @@ def main(argv: list[str] | None = None) -> int:
         if f"{n}-{row}" not in args.skip.split(",")
     ]
     flights = {
-        c.key(seed): scenario_for(bases[c.drones], c, seed, args.overrides)
+        c.key(seed): scenario_for(case(c.drones, seed), c, seed, args.overrides)
         for c in cells
         for seed in seeds
     }
     wall0 = time.perf_counter()
     results = fly_keyed(flights, args.workers, args.store, args.scheduler)
     wall = time.perf_counter() - wall0
-    table = [summarise(c, results, seeds) for c in cells]
+    table = [summarise(c, results, seeds, paper=args.family is None) for c in cells]
     print_table(table)
     print(
         f"\n{len(flights)} missions ({wall:.0f} s wall for those not stored) "
         f"on {args.workers} worker(s)"
     )
     plot_bars(table, args.png)
-    report = {"rows": table, "seeds": seeds, "overrides": args.overrides, "tps_lambda": TPS_LAMBDA}
+    report = {"rows": table, "seeds": seeds, "overrides": args.overrides, "tps_lambda": TPS_LAMBDA,
+              "family": None if args.family is None else str(args.family)}  # fmt: skip
     write_report(args.json, {**report, "wall_s": wall, "workers": args.workers})
     return 0
 

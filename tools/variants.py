@@ -1,24 +1,28 @@
 """Methods compared over seeded random encounters: mission-time ratios, collisions, safety.
 
-    python -m tools.variants [--variants 50] [--seed 2024] [--route-m 140] [--json FILE]
+    python -m tools.variants [--variants 50] [--family configs/families/variants.toml]
+                             [--seed 2024] [--route-m 140] [--obstacles 1-4] [--sizes 3,5,8]
                              [--workers 2] [--margin 2.0] [--set KEY=VALUE ...] [--store FILE]
-                             [--obstacles 1-4] [--sizes 3,5,8]
+                             [--json FILE]
 
-Each variant is a V of 3, 5, 8, 12 or 16 drones (in turn, or ``--sizes``) flying a route
-shorter than the paper's, and one obstacle drawn at random (``--obstacles LO-HI``: LO to HI
-of them, the others meeting the reference 40–75 % along the route): its offset across the
-route (within the formation's half-width plus its radius), speed 0–3 m/s, heading, radius
-1–6 m. The obstacle is placed so that, moving at constant velocity, it is at that offset from
-the route just when the reference centroid passes it, about 55 % along the route; draws whose
-obstacle would start near the formation or barely move relative to the swarm are drawn
-again. Every variant flies without the obstacle, then with cpsr, unique and orca; the
+The variants are the first ``--variants`` encounters of an encounter family
+(:class:`sitl.encounters.EncounterFamily`; ``--seed``, ``--route-m``, ``--obstacles`` and
+``--sizes`` change the file's fields). The default family, ``configs/families/variants.toml``:
+a V of 3, 5, 8, 12 or 16 drones (in turn) flying a route shorter than the paper's, and one
+obstacle drawn at random (``--obstacles LO-HI``: LO to HI of them, the others meeting the
+reference 40–75 % along the route): its offset across the route (within the formation's
+half-width plus its radius), speed 0–3 m/s, heading, radius 1–6 m. The obstacle is placed
+so that, moving at constant velocity, it is at that offset from the route just when the
+reference centroid passes it, about 55 % along the route; draws whose obstacle would start
+near the formation or barely move relative to the swarm are drawn again. Every variant
+flies without the obstacle, then with cpsr, unique and orca; the
 table gives per method the distribution of mission time / no-obstacle time (median, p90,
 max), collisions, safety-filter interventions and how many missions completed, with the
 costs beside the ratio (time lost, extra path, peak speed, time above cruise, energy).
 ``--margin`` sets the speed margin (``max_speed_m_s`` = margin × cruise; at 1.0 ground lost
 is lost for good) and ``--set`` changes any scenario key in every flight (``--set
 sim.conditions=field``). Flights are stored as they finish (``--store``): run it again and
-only missing ones are flown. Variants are a pure function of ``--seed``: the same seed
+only missing ones are flown. Variants are a pure function of the family: the same seed
 gives the same variants.
 """
 
@@ -28,95 +32,35 @@ import argparse
 import math
 import sys
 import time
+from pathlib import Path
 
 import msgspec
 import numpy as np
 
 from flightsw.core.config import Scenario
-from flightsw.core.formation import formation_slots_fr_m
+from flightsw.errors import ConfigError
 from flightsw.overrides import apply_overrides
-from flightsw.scenario_file import load_scenario
-from sitl.encounters import Encounter, on_route
+from sitl.encounters import EncounterFamily, draw_encounters, load_family
 from tools.benchlib import ROOT, write_report
 from tools.sweep import add_sweep_arguments, cost_spreads, costs, fly_keyed, fmt, spread
 
 SIZES = (3, 5, 8, 12, 16)
+"""The default family's swarm sizes (``configs/families/variants.toml``)."""
 METHODS = ("cpsr", "unique", "orca")
-MEET_FRACTION = 0.55
-"""Where along the route the (first) obstacle crosses the reference's path."""
-MORE_MEET_FRACTIONS = (0.4, 0.75)
-"""Where along the route any further obstacle does, drawn uniformly."""
+FAMILY = ROOT / "configs" / "families" / "variants.toml"
 
 
-def make_variant(
-    base: Scenario,
-    index: int,
-    rng: np.random.Generator,
-    route_m: float,
-    obstacles: tuple[int, int] = (1, 1),
-    sizes: tuple[int, ...] = SIZES,
-):
-    """Variant ``index`` of ``base``: (scenario, the draw that made it). ``obstacles``: the
-    least and most obstacles it meets; one meets the reference at :data:`MEET_FRACTION`
-    along the route, the others at :data:`MORE_MEET_FRACTIONS`. Its swarm size is the next
-    of ``sizes`` in turn."""
-    size = sizes[index % len(sizes)]
-    swarm = msgspec.structs.replace(base.swarm, size=size, formation="v")
-    slots = formation_slots_fr_m(swarm)[:size]
-    half_width = float(np.abs(slots[:, 1]).max())
-    start = np.asarray(base.mission.start_ne_m, float)
-    spawn_ne = start + np.column_stack([-slots[:, 1], slots[:, 0]])  # forward = east
-
-    def draw_obstacle(fraction: float) -> tuple[Encounter, dict]:
-        cruise = swarm.cruise_speed_m_s
-        # The reference reaches the meeting point this long after departure (plus form-up).
-        s_meet = fraction * route_m
-        t_meet = 2.5 + cruise / (2.0 * swarm.max_accel_m_s2) + s_meet / cruise
-        while True:
-            radius = float(rng.uniform(1.0, 6.0))
-            offset = float(rng.uniform(-1.0, 1.0)) * (half_width + radius)
-            speed = float(rng.uniform(0.0, 3.0))
-            heading = float(rng.uniform(0.0, 2.0 * math.pi))
-            vel = speed * np.array([math.cos(heading), math.sin(heading)])
-            meet = start + np.array([-offset, s_meet])  # offset to the right = south
-            encounter = Encounter(
-                (float(meet[0]), float(meet[1])), t_meet, (float(vel[0]), float(vel[1])), radius
-            )
-            obs0 = encounter.start_ne_m()
-            rel_speed = float(np.linalg.norm(vel - np.array([0.0, cruise])))
-            gap = float(np.linalg.norm(spawn_ne - obs0, axis=1).min()) - radius
-            if rel_speed >= 0.5 and gap >= 30.0:
-                return encounter, {
-                    "radius_m": radius, "offset_m": offset, "speed_m_s": speed,
-                    "heading_deg": math.degrees(heading),
-                }  # fmt: skip
-
-    first, first_draw = draw_obstacle(MEET_FRACTION)
-    encounters = [first]
-    draw = {"variant": index, "drones": size, **first_draw}
-    lo, hi = obstacles
-    if hi > 1:
-        count = int(rng.integers(lo, hi + 1))
-        more = [draw_obstacle(float(rng.uniform(*MORE_MEET_FRACTIONS))) for _ in range(count - 1)]
-        encounters += [e for e, _ in more]
-        draw |= {"obstacles": count, "more_obstacles": [d for _, d in more]}
-    scenario = on_route(
-        msgspec.structs.replace(base, swarm=swarm), route_m, [e.obstacle() for e in encounters],
-        time_limit_s=route_m / swarm.cruise_speed_m_s + 150.0, name=f"variant_{index:03d}",
-    ).with_method(seed=index + 1)  # fmt: skip
-    return scenario, draw
-
-
-def make_variants(
-    n: int,
-    seed: int,
-    route_m: float,
-    obstacles: tuple[int, int] = (1, 1),
-    sizes: tuple[int, ...] = SIZES,
-) -> list[tuple[Scenario, dict]]:
-    base = load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml")
-    rng = np.random.default_rng(seed)
-    return [make_variant(base, i, rng, route_m, obstacles, sizes) for i in range(n)]
+def with_fields(
+    family: EncounterFamily,
+    seed: int | None = None,
+    route_m: float | None = None,
+    obstacles: tuple[int, int] | None = None,
+    sizes: tuple[int, ...] | None = None,
+) -> EncounterFamily:
+    """``family`` with the fields the command line gives (``None``: the file's)."""
+    changed: dict = {"seed": seed, "route_m": route_m, "sizes": sizes and list(sizes)}
+    changed["obstacles"] = obstacles and list(obstacles)
+    return msgspec.structs.replace(family, **{k: v for k, v in changed.items() if v is not None})
 
 
 def swarm_sizes(text: str) -> tuple[int, ...]:
@@ -241,33 +185,42 @@ def print_summary(summary: dict, n: int, reaction: float) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", type=int, default=50)
-    parser.add_argument("--seed", type=int, default=2024, help="seed of the variant draws")
-    parser.add_argument("--route-m", type=float, default=140.0, help="route length (m)")
+    parser.add_argument(
+        "--family", type=Path, default=FAMILY,
+        help="how the encounters are drawn (a file in configs/families/; default: variants.toml)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, help="seed of the draws (default: the family's)")
+    parser.add_argument("--route-m", type=float, help="route length (m; default: the family's)")
     parser.add_argument(
         "--margin", type=float, default=None, help="speed margin (max speed / cruise)"
     )
     parser.add_argument(
-        "--obstacles", type=obstacle_range, default=(1, 1), metavar="N|LO-HI",
-        help="obstacles per variant, drawn uniformly from LO to HI (default 1)",
+        "--obstacles", type=obstacle_range, metavar="N|LO-HI",
+        help="obstacles per variant, drawn uniformly from LO to HI (default: the family's)",
     )  # fmt: skip
     parser.add_argument(
-        "--sizes", type=swarm_sizes, default=SIZES, metavar="N,N,...",
-        help="swarm sizes the variants take in turn (default 3,5,8,12,16)",
+        "--sizes", type=swarm_sizes, metavar="N,N,...",
+        help="swarm sizes the variants take in turn (default: the family's)",
     )  # fmt: skip
     add_sweep_arguments(parser, "variants", png=False)
     parser.set_defaults(store=None)  # kept only when asked for (--store FILE)
     args = parser.parse_args(argv)
 
-    made = make_variants(args.variants, args.seed, args.route_m, args.obstacles, args.sizes)
+    try:
+        family = load_family(args.family)
+    except ConfigError as exc:
+        parser.error(str(exc))
+    family = with_fields(family, args.seed, args.route_m, args.obstacles, args.sizes)
+    made = draw_encounters(family, args.variants)
     overrides = list(args.overrides)
     if args.margin is not None:
         speed = args.margin * made[0][0].swarm.cruise_speed_m_s
         overrides.insert(0, f"swarm.max_speed_m_s={speed!r}")
-    tag = f"{args.seed}/{args.route_m:g}/{'|'.join(overrides)}"
-    if args.obstacles != (1, 1):
-        tag += "/obstacles={}-{}".format(*args.obstacles)
-    if args.sizes != SIZES:
-        tag += "/sizes=" + ",".join(map(str, args.sizes))
+    tag = f"{family.seed}/{family.route_m:g}/{'|'.join(overrides)}"
+    if family.obstacles != [1, 1]:
+        tag += "/obstacles={}-{}".format(*family.obstacles)
+    if tuple(family.sizes) != SIZES:
+        tag += "/sizes=" + ",".join(map(str, family.sizes))
     flights = {}
     reaction = math.inf
     for i, (scenario, _) in enumerate(made):
@@ -291,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarise(variants, reaction)
     print_summary(summary, len(variants), reaction)
     by_size = {}
-    for size in args.sizes:
+    for size in family.sizes:
         rows = [v for v in variants if v["drones"] == size]
         by_size[size] = {
             "variants": len(rows),
@@ -303,8 +256,9 @@ def main(argv: list[str] | None = None) -> int:
         + ", ".join(f"{n}: {b['wall_s']:.0f} s" for n, b in by_size.items())
     )
     report = {
-        "seed": args.seed, "route_m": args.route_m, "workers": args.workers, "wall_s": wall,
-        "overrides": overrides, "obstacles": list(args.obstacles), "reaction_s": reaction,
+        "family": msgspec.to_builtins(family), "seed": family.seed, "route_m": family.route_m,
+        "workers": args.workers, "wall_s": wall, "overrides": overrides,
+        "obstacles": family.obstacles, "reaction_s": reaction,
         "summary": summary, "by_size": by_size, "variants": variants,
     }  # fmt: skip
     write_report(args.json, report)

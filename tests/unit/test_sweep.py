@@ -65,9 +65,10 @@ def test_spread_reports_mean_percentiles_and_the_worst_of_the_known_values():
 
 
 def test_variants_tell_an_obstacle_seen_too_late_from_one_the_method_let_through():
+    from sitl.encounters import draw_encounters, load_family
     from tools import variants
 
-    scenario = variants.make_variants(1, 2024, 140.0)[0][0]
+    scenario = draw_encounters(load_family(variants.FAMILY), 1)[0][0]
     reaction = variants.reaction_s(scenario)
     assert reaction == pytest.approx((2 * 2.0 / 2.0) ** 0.5)  # 2 m at 2 m/s²
 
