@@ -2,7 +2,8 @@
 compared at equal safety.
 
     python -m tools.clearance_curve [--margins 1.0,2.0] [--conditions field] [--seeds 5]
-                                    [--sizes 3,8] [--workers 2] [--json FILE] [--png FILE]
+                                    [--sizes 3,8] [--family FILE] [--workers 2] [--json FILE]
+                                    [--png FILE]
                                     [--store FILE] [--set KEY=VALUE ...]
 
 A method that passes an obstacle closer can be faster, so one mission-time figure per
@@ -11,8 +12,9 @@ cpsr (and unique, which plans the same way) with the grid's tracking margin
 (``method.cell_margin_m``: cell = √2 (``min_separation_m`` + it)) and the danger zone's width
 in standard deviations of the track (``method.danger_k_sigma``) raised together; orca with
 its radius margin (``method.orca_margin_m``) and time horizon
-(``method.orca_time_horizon_s``). Each setting flies ``paper_v3`` and ``paper_v8`` over
-seeds, at each speed margin, against its no-obstacle twin. Each point of the plot is one
+(``method.orca_time_horizon_s``). Each setting flies ``paper_v3`` and ``paper_v8`` (or, with
+``--family``, an encounter family's encounters) over seeds, at each speed margin, against
+its no-obstacle twin. Each point of the plot is one
 setting: mean mission-time ratio against the mean of the per-flight minimum obstacle
 clearance (whiskers: p10–p90 of each), one panel per swarm and speed margin; the JSON also
 has the worst clearance, the closest pair and the collisions of every setting.
@@ -26,11 +28,18 @@ import time
 from pathlib import Path
 
 from flightsw.core.config import Scenario
-from flightsw.scenario_file import load_scenario
-from tools.benchlib import ROOT, write_report
-from tools.sweep import add_sweep_arguments, at_margin, costs, fly_keyed, fmt, spread
+from tools.benchlib import write_report
+from tools.sweep import (
+    add_family_argument,
+    add_sweep_arguments,
+    at_margin,
+    costs,
+    flown_cases,
+    fly_keyed,
+    fmt,
+    spread,
+)  # fmt: skip
 
-SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
 SETTINGS: dict[str, list[dict[str, float]]] = {
     "cpsr": [
         {"cell_margin_m": 0.25, "danger_k_sigma": 0.5},
@@ -63,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=5, help="seeds 1..N per setting")
     parser.add_argument("--sizes", default="3,8")
     parser.add_argument("--methods", default="cpsr,orca")
+    add_family_argument(parser, "the settings")
     add_sweep_arguments(parser, "clearance_curve")
     args = parser.parse_args(argv)
 
@@ -71,9 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [int(x) for x in args.sizes.split(",")]
     methods = args.methods.split(",")
     seeds = list(range(1, args.seeds + 1))
-    bases = {
-        n: load_scenario(ROOT / "configs" / "scenarios" / f"{SCENARIOS[n]}.toml") for n in sizes
-    }
+    case = flown_cases(args.family, sizes, seeds, parser)
 
     flights: dict[str, Scenario] = {}
     groups = []
@@ -82,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             for cond in conds:
                 group = f"{n}/{margin:g}/{cond}"
                 for seed in seeds:
-                    free = at_margin(bases[n], margin, cond, seed, args.overrides)
+                    free = at_margin(case(n, seed), margin, cond, seed, args.overrides)
                     flights[f"{group}/none/{seed}"] = free.without_obstacles()
                 for method in methods:
                     for setting in SETTINGS[method]:
@@ -91,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
                         for seed in seeds:
                             key = f"{group}/{method}/{setting_label(setting)}/{seed}"
                             flights[key] = at_margin(
-                                bases[n], margin, cond, seed, [*extra, *args.overrides]
+                                case(n, seed), margin, cond, seed, [*extra, *args.overrides]
                             )
                         groups.append((n, margin, cond, method, setting))
     wall0 = time.perf_counter()

@@ -26,18 +26,22 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import msgspec
-
 from flightsw.core.config import Scenario
-from flightsw.errors import ConfigError
-from flightsw.scenario_file import load_scenario
-from sitl.encounters import draw_encounters, load_family
-from tools.benchlib import ROOT, write_report
-from tools.sweep import add_sweep_arguments, at_margin, cost_spreads, costs, fly_keyed, fmt, spread
+from tools.benchlib import write_report
+from tools.sweep import (
+    add_family_argument,
+    add_sweep_arguments,
+    at_margin,
+    cost_spreads,
+    costs,
+    flown_cases,
+    fly_keyed,
+    fmt,
+    spread,
+)  # fmt: skip
 
 PAPER_RATIO = {"CPSR": {3: 181.0 / 166.0, 8: 198.0 / 166.0}, "Unique": {3: 213.0 / 166.0}}
 """The paper's mission times over its no-obstacle 166 s (its "Unique" is the 3-drone swarm)."""
@@ -53,7 +57,6 @@ ROWS = {
     "ORCA": ("orca", 0.0, True),
 }
 """Row label: (method, λ, obstacle)."""
-SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
 
 
 @dataclass(frozen=True)
@@ -217,28 +220,6 @@ def plot_bars(rows: list[dict], path: Path) -> None:
     print(f"wrote {path}")
 
 
-def cases(
-    family_path: Path | None, sizes: list[int], seeds: list[int], parser: argparse.ArgumentParser
-) -> Callable[[int, int], Scenario]:
-    """(swarm size, seed) -> the scenario a row flies: the paper's, or seed N's encounter of
-    the family (its encounter N - 1, with that swarm size)."""
-    if family_path is None:
-        unknown = [n for n in sizes if n not in SCENARIOS]
-        if unknown:
-            parser.error(f"--sizes: {unknown} has no paper scenario (3 or 8; any with --family)")
-        bases = {n: load_scenario(ROOT / "configs" / "scenarios" / f"{SCENARIOS[n]}.toml")
-                 for n in sizes}  # fmt: skip
-        return lambda n, seed: bases[n]
-    try:
-        family = load_family(family_path)
-    except ConfigError as exc:
-        parser.error(str(exc))
-    drawn = {
-        n: draw_encounters(msgspec.structs.replace(family, sizes=[n]), max(seeds)) for n in sizes
-    }
-    return lambda n, seed: drawn[n][seed - 1][0]
-
-
 def _floats(text: str) -> list[float]:
     return [float(x) for x in text.split(",") if x.strip()]
 
@@ -252,11 +233,7 @@ def main(argv: list[str] | None = None) -> int:
         "--sizes", default="3,8",
         help="swarm sizes: 3 (paper_v3), 8 (paper_v8); with --family any, 1 to 64",
     )  # fmt: skip
-    parser.add_argument(
-        "--family", type=Path,
-        help="fly the rows over this encounter family's encounters (seed N: its encounter "
-        "N - 1, a swarm of each --sizes) instead of the paper scenarios",
-    )  # fmt: skip
+    add_family_argument(parser, "the rows")
     parser.add_argument("--rows", default=",".join(ROWS), help="rows to fly")
     parser.add_argument(
         "--skip", default="", help="cases not to fly, e.g. 8-CPSR-TPS (comma-separated)"
@@ -267,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(1, args.seeds + 1))
     sizes = [int(x) for x in args.sizes.split(",")]
     rows = ["No obstacle", *(r for r in args.rows.split(",") if r and r != "No obstacle")]
-    case = cases(args.family, sizes, seeds, parser)
+    case = flown_cases(args.family, sizes, seeds, parser)
     cells = [
         Cell(n, margin, cond, row)
         for margin in args.margins

@@ -33,7 +33,10 @@ import numpy as np
 from rich.progress import MofNCompleteColumn, Progress
 
 from flightsw.core.config import Scenario
+from flightsw.errors import ConfigError
 from flightsw.overrides import add_set_argument, apply_overrides
+from flightsw.scenario_file import load_scenario
+from sitl.encounters import draw_encounters, load_family
 from sitl.fastsim import run_fast
 from tools.benchlib import ROOT
 
@@ -226,6 +229,41 @@ COST_COLUMNS = (
 def cost_spreads(runs: list[dict]) -> dict:
     """:func:`spread` of every cost column over ``runs`` (flights with :func:`costs` merged)."""
     return {name: spread(r[name] for r in runs) for name in COST_COLUMNS}
+
+
+PAPER_SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
+"""The paper's scenarios, by swarm size."""
+
+
+def add_family_argument(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument(
+        "--family", type=Path,
+        help=f"fly {what} over this encounter family's encounters (seed N: its encounter "
+        "N - 1, a swarm of each --sizes) instead of the paper scenarios",
+    )  # fmt: skip
+
+
+def flown_cases(
+    family_path: Path | None, sizes: list[int], seeds: list[int], parser: argparse.ArgumentParser
+) -> Callable[[int, int], Scenario]:
+    """(swarm size, seed) -> the scenario a case flies: the paper's (``paper_v3``,
+    ``paper_v8``), or seed N's encounter of the family (its encounter N - 1, with that swarm
+    size)."""
+    if family_path is None:
+        unknown = [n for n in sizes if n not in PAPER_SCENARIOS]
+        if unknown:
+            parser.error(f"--sizes: {unknown} has no paper scenario (3 or 8; any with --family)")
+        bases = {n: load_scenario(ROOT / "configs" / "scenarios" / f"{PAPER_SCENARIOS[n]}.toml")
+                 for n in sizes}  # fmt: skip
+        return lambda n, seed: bases[n]
+    try:
+        family = load_family(family_path)
+    except ConfigError as exc:
+        parser.error(str(exc))
+    drawn = {
+        n: draw_encounters(msgspec.structs.replace(family, sizes=[n]), max(seeds)) for n in sizes
+    }
+    return lambda n, seed: drawn[n][seed - 1][0]
 
 
 def at_margin(

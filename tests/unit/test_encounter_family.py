@@ -89,3 +89,20 @@ def test_a_mistake_in_a_family_file_names_the_file_and_the_key(tmp_path, text, m
 def test_the_code_defaults_are_the_variants_file():
     shipped = load_family(FAMILIES / "variants.toml")
     assert msgspec.structs.replace(shipped, base=EncounterFamily().base) == EncounterFamily()
+
+
+def test_the_table_tools_fly_seed_n_as_the_family_encounter_n_minus_1():
+    import argparse
+
+    from tools.sweep import flown_cases
+
+    parser = argparse.ArgumentParser()
+    path = FAMILIES / "multi_obstacle.toml"
+    case = flown_cases(path, [5], [1, 2, 3], parser)
+    family = msgspec.structs.replace(load_family(path), sizes=[5])
+    third = draw_encounters(family, 3)[2][0]
+    assert msgspec.json.encode(case(5, 3)) == msgspec.json.encode(third)
+    assert case(5, 3).swarm.size == 5 and case(5, 3).method.seed == 3
+    assert flown_cases(None, [8], [1], parser)(8, 1).name == "paper_v8"
+    with pytest.raises(SystemExit):
+        flown_cases(None, [5], [1], parser)  # no paper scenario of 5 drones
