@@ -128,7 +128,7 @@ def convergence(cases: int) -> dict:
         curves = []
         for i in range(cases):
             problem = _problem(random_request(n, rng, i))
-            fixed = GAParams(patience=10**6)  # every generation, to draw the curve
+            fixed = GAParams(patience=10**6, patience_many=10**6)  # every generation: the curve
             hist = evolve(problem, fixed, i).best_fitness
             curves.append(np.asarray(hist) / hist[-1])
         out[n] = np.mean(curves, axis=0).tolist()
@@ -169,7 +169,7 @@ def optimality_gap(cases: int) -> dict:
             "optimal_share": float(np.mean(np.asarray(gaps) < 1e-9))}  # fmt: skip
 
 
-LONG_RUN = GAParams(population=200, generations=150, patience=40)
+LONG_RUN = GAParams(population=200, generations=150, patience=40, patience_many=40)
 """The reference for larger swarms, where the exact solver cannot go: the best of two long
 GA runs and the runs measured."""
 

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from types import ModuleType
 
@@ -71,6 +72,8 @@ def quality(gas: dict[str, ModuleType], cases: int, seeds: int) -> list[dict]:
                 runs = [float(ga.evolve(problem, ga.GAParams(), s).evaluation.cost[0])
                         for s in range(seeds)]  # fmt: skip
                 long = ga.GAParams(**LONG_BUDGET)
+                if hasattr(long, "patience_many"):  # as patient with any swarm
+                    long = replace(long, patience_many=long.patience)
                 known += [float(ga.evolve(problem, long, 100 + s).evaluation.cost[0])
                           for s in (0, 1)]  # fmt: skip
                 costs[name] += runs

@@ -44,6 +44,14 @@ class GAParams:
     population: int = 40
     generations: int = 40
     patience: int = 7
+    """Generations without a better candidate before the search stops (one that still has
+    conflicts is rescued instead)."""
+    patience_many: int = 4
+    """The same from :attr:`many_drones` drones: a generation there costs 4 to 8 times one
+    of 8 drones, and the seeds (the drone-by-drone one) give the plan. Over 10 encounters
+    each of 12 and 16 drones (5 seeds) 4 found every plan 7 found; at 8 drones it lost
+    (mean gap 2.1 % to 3.1 %)."""
+    many_drones: int = 12
     elite: int = 4
     tournament: int = 3
     gene_mutation: float = 0.02
@@ -290,6 +298,7 @@ def evolve(
 ) -> GAResult:
     rng = np.random.default_rng(seed)
     n, H, P = problem.n, problem.horizon, params.population
+    patience = params.patience_many if n >= params.many_drones else params.patience
     max_shift = max(2, int(np.ceil(2 * problem.max_inflated_radius_cells)) + 2)
     bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
     follows = _follows(problem)
@@ -335,12 +344,12 @@ def evolve(
         best = float(ev.fitness.min())
         stale = stale + 1 if best >= history[-1] - 1e-9 else 0
         history.append(best)
-        if stale < params.patience and gen < params.generations:
+        if stale < patience and gen < params.generations:
             continue
         i = int(np.argmin(ev.fitness))
         if ev.conflicts[i] == 0:
             break
-        if stale >= params.patience:
+        if stale >= patience:
             # Stalled on a plan with conflicts: climb from it; with nothing better near it,
             # keep the elite and draw the rest afresh.
             more = None if keep_going is None else (lambda g=gen: keep_going(g))

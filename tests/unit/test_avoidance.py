@@ -751,3 +751,22 @@ def test_the_exact_solver_and_the_ga_agree_on_two_obstacles(seed):
     ga = evolve(problem, GAParams(), seed)
     assert exact.fitness <= ga.evaluation.cost[0] + 1e-9
     assert ga.evaluation.cost[0] <= 1.05 * exact.fitness
+
+
+@pytest.mark.parametrize(("drones", "patience"), [(8, GAParams().patience), (12, 4)])
+def test_a_large_swarm_stops_searching_sooner_once_nothing_improves(drones, patience):
+    """From ``many_drones`` on a generation costs several of a small swarm's and the seeds
+    give the plan: the search stops after ``patience_many`` generations without a better
+    candidate instead of ``patience``."""
+    assert GAParams().many_drones == 12 and GAParams().patience_many == 4
+    slots = v2_slots_fr_m(drones, 8.0)
+    cell = cell_size_m(MIN_SEP)
+    frame = GridFrame(np.zeros(2), 0.0, cell, cell / 2.0, 0.0)
+    ahead = fr_to_ne(np.array([slots[:, 0].max() + 25.0, 0.0]), 0.0)  # 3 m, on the route
+    problem = problem_for(fr_to_ne(slots, 0.0), ahead, frame, obstacle_radius_m=3.0)
+    assert problem.obstacles[0].must_pass_mask(drones).any()  # in the way
+    res = evolve(problem, GAParams(), 1)
+    assert res.evaluation.conflicts[0] == 0
+    h = res.best_fitness
+    last_better = max((g for g in range(1, len(h)) if h[g] < h[g - 1] - 1e-9), default=0)
+    assert res.generations == last_better + patience
