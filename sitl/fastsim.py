@@ -165,6 +165,7 @@ def _run(
                 t_s=t + skew_s[i],
                 own=VehicleState(measured[i], measured_vel[i]),
                 messages=ends[i].drain().messages,
+                messages_checked=True,  # made by the agents above, never off a network
                 detections=tuple(own_detections[i]),
                 own_plan=ready_plans.pop(i, None),
             )

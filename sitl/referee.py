@@ -12,7 +12,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial.distance import pdist
 
 from flightsw.core.agent import Mission
 from flightsw.core.metrics import d_rms_from_radii_m, slot_errors_m
@@ -61,6 +60,7 @@ class Referee:
         self.path_length_m = np.zeros(n)
         self.energy_j = np.zeros(n)
         self.time_above_cruise_s = np.zeros(n)
+        self._rows, self._cols = np.triu_indices(n, k=1)  # every pair once, in pdist's order
 
     def observe(
         self,
@@ -135,9 +135,10 @@ class Referee:
         ne = pos[:, :2]
         n = self.mission.size
         if n >= 2:
-            dists = pdist(pos)
+            rows, cols = self._rows, self._cols
+            diff = pos[rows] - pos[cols]
+            dists = np.sqrt((diff * diff).sum(axis=1))
             if not act.all():
-                rows, cols = np.triu_indices(n, k=1)
                 to_lost = np.where(act[rows] != act[cols], dists, np.inf)
                 self.min_separation_to_lost_m = min(
                     self.min_separation_to_lost_m, float(to_lost.min())

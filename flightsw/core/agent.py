@@ -246,6 +246,9 @@ class StepInputs:
     own: VehicleState
     messages: tuple[object, ...] = ()
     """Peer messages received since the previous step, in arrival order, not yet checked."""
+    messages_checked: bool = False
+    """The messages are this software's own, made by its vehicles in this process (the fast
+    simulator's bus): they are not checked again. Anything from a network is."""
     detections: tuple[DetectionMsg, ...] = ()
     """This vehicle's own sensor returns since the previous step."""
     own_plan: PlanMsg | None = None
@@ -343,16 +346,16 @@ def initial_state(mission: Mission, vehicle_id: int) -> AgentState:
 
 
 def _receive(
-    state: AgentState, messages: tuple[object, ...]
+    state: AgentState, messages: tuple[object, ...], checked: bool = False
 ) -> tuple[dict[int, StateMsg], list[DetectionMsg], list[PlanMsg], Mapping[str, int]]:
-    """Check every received message; keep the newest state of each peer, the detections
-    and the plans."""
+    """Check every received message (unless ``checked``); keep the newest state of each
+    peer, the detections and the plans."""
     peers = dict(state.peers)
     detections: list[DetectionMsg] = []
     plans: list[PlanMsg] = []
     dropped = state.dropped
     for msg in messages:
-        reason = check_message(msg, state.mission.size, state.vehicle_id)
+        reason = None if checked else check_message(msg, state.mission.size, state.vehicle_id)
         if reason is not None:
             dropped = {**dropped, reason: dropped.get(reason, 0) + 1}
         elif isinstance(msg, DetectionMsg):
@@ -491,7 +494,9 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     """Advance one vehicle's decisions by one tick. Pure: same inputs, same outputs."""
     mission = state.mission
     t = inputs.t_s
-    peers, peer_detections, peer_plans, dropped = _receive(state, inputs.messages)
+    peers, peer_detections, peer_plans, dropped = _receive(
+        state, inputs.messages, inputs.messages_checked
+    )
     live = {i: m for i, m in peers.items() if t - m.t_s <= mission.peer_timeout_s}
     pos = tuple(inputs.own.pos_ned_m.tolist())
     vel = tuple(inputs.own.vel_ned_m_s.tolist())

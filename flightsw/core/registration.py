@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -95,9 +96,9 @@ class Assignment:
     challenger: np.ndarray | None = None
     challenger_since_s: float = math.nan
 
-    @property
+    @cached_property
     def leader(self) -> int | None:
-        """The drone on the apex slot."""
+        """The drone on the apex slot (asked every tick: found once)."""
         return leader_after_assignment(self.slot_of_drone)
 
 
