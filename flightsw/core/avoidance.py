@@ -464,6 +464,22 @@ def trajectories(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
     return np.concatenate([np.broadcast_to(start, (*pos.shape[:2], 1, 2)), start + pos], axis=2)
 
 
+def closest_in_step_d2(rel_start: np.ndarray, rel_end: np.ndarray) -> np.ndarray:
+    """Squared least distance ``(...)`` during a step between a drone and an obstacle whose
+    offsets (drone minus obstacle, ``(..., 2)``) are ``rel_start`` and ``rel_end`` at its
+    ends. Both move at constant velocity within a step, so the offset moves on a straight
+    line and its closest point is exact; a check at the step's ends and middle alone misses
+    a fast obstacle's pass between them (it moves several metres a step)."""
+    a = rel_end - rel_start
+    aa = a[..., 0] ** 2 + a[..., 1] ** 2
+    along = -(rel_start[..., 0] * a[..., 0] + rel_start[..., 1] * a[..., 1])
+    tau = np.clip(along / np.where(aa > 0.0, aa, 1.0), 0.0, 1.0)
+    cn = rel_start[..., 0] + tau * a[..., 0]
+    ce = rel_start[..., 1] + tau * a[..., 1]
+    d2: np.ndarray = cn**2 + ce**2
+    return d2
+
+
 def _duplicates(keys: np.ndarray) -> np.ndarray:
     """Count, along axis 1, entries equal to another entry: ``keys`` ``(P, n, T)``."""
     s = np.sort(keys, axis=1)
@@ -530,8 +546,7 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
         r2 = obstacle.inflated_radius_cells**2
         rel = pos - obs[:, None, :, :]
         d2_obs = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (P, n, H+1)
-        rel_mid = 0.5 * (rel[:, :, 1:, :] + rel[:, :, :-1, :])  # both move linearly in a step
-        d2_mid = rel_mid[..., 0] ** 2 + rel_mid[..., 1] ** 2  # (P, n, H)
+        d2_mid = closest_in_step_d2(rel[:, :, :-1, :], rel[:, :, 1:, :])  # (P, n, H)
         conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
         conflicts += ((d2_mid < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
         closest2 = np.minimum(

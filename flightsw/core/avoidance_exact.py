@@ -31,6 +31,7 @@ from flightsw.core.avoidance import (
     TURN2,
     AvoidanceProblem,
     GridObstacle,
+    closest_in_step_d2,
     done_at,
 )
 
@@ -110,17 +111,17 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
         ok = np.ones(nxt.shape[:2], dtype=bool)
         for obstacle in problem.obstacles:
             if slow:
+                obs_now = obstacle.at(elapsed)[:, None, None, :]  # (S, 1, 1, 2)
                 after = elapsed[:, None] + jd[None, :]  # (S, J)
                 obs_next = obstacle.at(after)[:, :, None, :]
-                obs_mid = obstacle.at(elapsed[:, None] + 0.5 * jd[None, :])[:, :, None, :]
             else:
                 obs = obstacle.cells
-                obs_next, obs_mid = obs[k + 1], 0.5 * (obs[k] + obs[k + 1])
+                obs_now, obs_next = obs[k], obs[k + 1]
             r2 = obstacle.inflated_radius_cells**2
             rel = nxt - obs_next
             ok &= ((rel**2).sum(axis=3) >= r2).all(axis=2)
-            mid = 0.5 * (nxt + states[:, None]) - obs_mid
-            ok &= ((mid**2).sum(axis=3) >= r2).all(axis=2)
+            during = closest_in_step_d2(states[:, None] - obs_now, rel)  # (S, J, n)
+            ok &= (during >= r2).all(axis=2)
         ok &= (np.abs(nxt[..., 1]) <= problem.half_width_cells).all(axis=2)
         if slow:
             d_last = np.where(DIAGONAL[last].any(axis=1), problem.slow_factor, 1.0)  # (S,)

@@ -19,6 +19,7 @@ from flightsw.core.avoidance import (
     GridFrame,
     build_problem,
     cell_size_m,
+    closest_in_step_d2,
     done_at,
     evaluate,
     pass_direction,
@@ -770,3 +771,19 @@ def test_a_large_swarm_stops_searching_sooner_once_nothing_improves(drones, pati
     h = res.best_fitness
     last_better = max((g for g in range(1, len(h)) if h[g] < h[g - 1] - 1e-9), default=0)
     assert res.generations == last_better + patience
+
+
+def test_a_fast_obstacle_passing_between_a_steps_ends_and_middle_is_a_conflict():
+    """Drone and obstacle both move straight within a step: the offset between them moves on
+    a line, and its closest point counts, not only the ends and the middle (an obstacle at
+    3 m/s moves 5 m in a step of the 3.5 m grid)."""
+    start, end = np.array([-2.0, 1.0]), np.array([6.0, 1.0])  # closest at a quarter: (0, 1)
+    samples = [start, 0.5 * (start + end), end]
+    assert min(float(s @ s) for s in samples) == 5.0  # ends and middle: clear of 1.5 m
+    assert closest_in_step_d2(start, end) == pytest.approx(1.0)  # inside 1.5 m
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(0, 5, (200, 2)), rng.normal(0, 5, (200, 2))
+    tau = np.linspace(0.0, 1.0, 2001)[:, None, None]
+    sampled = (((1 - tau) * a + tau * b) ** 2).sum(axis=2).min(axis=0)
+    exact = closest_in_step_d2(a, b)
+    assert (exact <= sampled + 1e-12).all() and np.allclose(exact, sampled, atol=1e-3)
