@@ -172,7 +172,9 @@ def test_an_obstacle_met_at_the_goal_is_kept_clear_of(north_m):
     s = msgspec.structs.replace(base, mission=mission, obstacles=[obstacle])
     m = fly(s).metrics
     assert_safe(m, s)
-    assert m.mission_time_s <= fly(s.without_obstacles()).metrics.mission_time_s + 10.0
+    # The obstacle takes 10 s to go through a goal slot (3 m radius and 2 m separation each
+    # side, at 1 m/s): the swarm waits for it at most that and 2 s.
+    assert m.mission_time_s <= fly(s.without_obstacles()).metrics.mission_time_s + 12.0
 
 
 def test_an_obstacle_overtaking_at_the_vehicles_top_speed_is_kept_clear_of():
