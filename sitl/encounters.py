@@ -126,6 +126,11 @@ class EncounterFamily(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     more_meet_fraction: Range = _list(0.4, 0.75)
     min_start_gap_m: Annotated[float, Meta(ge=0.0)] = 30.0
     min_relative_speed_m_s: Annotated[float, Meta(ge=0.0)] = 0.5
+    min_obstacle_gap_m: Annotated[float, Meta(ge=0.0)] | None = None
+    """Solid obstacles: a further obstacle that would come closer than this to another's
+    surface while the swarm is on its route (the route at cruise and 10 s) is drawn again
+    (unset: obstacles may pass through one another, which no tracker of solid obstacles
+    expects)."""
     time_margin_s: Annotated[float, Meta(gt=0.0)] = 150.0
     """Time limit: the route at cruise plus this."""
     seed: int = 2024
@@ -190,11 +195,30 @@ def _draw(
     cruise = swarm.cruise_speed_m_s
     heading_rad = [math.radians(h) for h in family.heading_deg]
 
-    def draw_obstacle(fraction: float) -> tuple[Encounter, dict]:
-        # The reference reaches the meeting point this long after departure (plus form-up).
-        s_meet = fraction * family.route_m
-        t_meet = 2.5 + cruise / (2.0 * swarm.max_accel_m_s2) + s_meet / cruise
+    time_limit_s = family.route_m / cruise + family.time_margin_s
+    placed: list[Encounter] = []
+    flown_s = np.arange(0.0, family.route_m / cruise + 10.0, 0.1)[:, None]
+    """While the swarm is on its route: where it could see two obstacles meet."""
+
+    def apart(encounter: Encounter) -> bool:
+        if family.min_obstacle_gap_m is None:
+            return True
+        t = flown_s
+        at = encounter.start_ne_m() + t * np.asarray(encounter.velocity_ne_m_s)
+        for other in placed:
+            there = other.start_ne_m() + t * np.asarray(other.velocity_ne_m_s)
+            gap = np.linalg.norm(at - there, axis=1) - encounter.radius_m - other.radius_m
+            if gap.min() < family.min_obstacle_gap_m:
+                return False
+        return True
+
+    def draw_obstacle(fractions: Sequence[float]) -> tuple[Encounter, dict]:
+        fraction = _uniform(rng, fractions)
         while True:
+            # The reference reaches the meeting point this long after departure (plus
+            # form-up).
+            s_meet = fraction * family.route_m
+            t_meet = 2.5 + cruise / (2.0 * swarm.max_accel_m_s2) + s_meet / cruise
             radius = _uniform(rng, family.radius_m)
             if family.offset_m is None:
                 offset = float(rng.uniform(-1.0, 1.0)) * (half_width + radius)
@@ -210,25 +234,30 @@ def _draw(
             obs0 = encounter.start_ne_m()
             rel_speed = float(np.linalg.norm(vel - np.array([0.0, cruise])))
             gap = float(np.linalg.norm(spawn_ne - obs0, axis=1).min()) - radius
-            if rel_speed >= family.min_relative_speed_m_s and gap >= family.min_start_gap_m:
-                return encounter, {
-                    "radius_m": radius, "offset_m": offset, "speed_m_s": speed,
-                    "heading_deg": math.degrees(heading),
-                }  # fmt: skip
+            if rel_speed < family.min_relative_speed_m_s or gap < family.min_start_gap_m:
+                continue
+            if not apart(encounter):
+                fraction = _uniform(rng, fractions)  # the meeting place may be taken
+                continue
+            placed.append(encounter)
+            return encounter, {
+                "radius_m": radius, "offset_m": offset, "speed_m_s": speed,
+                "heading_deg": math.degrees(heading),
+            }  # fmt: skip
 
-    first, first_draw = draw_obstacle(_uniform(rng, family.meet_fraction))
+    first, first_draw = draw_obstacle(family.meet_fraction)
     encounters = [first]
     draw = {"variant": index, "drones": size, **first_draw}
     lo, hi = family.obstacles
     if hi > 1:
         count = int(rng.integers(lo, hi + 1))
-        more = [draw_obstacle(_uniform(rng, family.more_meet_fraction)) for _ in range(count - 1)]
+        more = [draw_obstacle(family.more_meet_fraction) for _ in range(count - 1)]
         encounters += [e for e, _ in more]
         draw |= {"obstacles": count, "more_obstacles": [d for _, d in more]}
     scenario = on_route(
         msgspec.structs.replace(base, swarm=swarm), family.route_m,
         [e.obstacle() for e in encounters],
-        time_limit_s=family.route_m / cruise + family.time_margin_s,
+        time_limit_s=time_limit_s,
         name=f"{family.name}_{index:03d}",
     ).with_method(seed=index + 1)  # fmt: skip
     return scenario, draw

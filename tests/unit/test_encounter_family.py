@@ -106,3 +106,25 @@ def test_the_table_tools_fly_seed_n_as_the_family_encounter_n_minus_1():
     assert flown_cases(None, [8], [1], parser)(8, 1).name == "paper_v8"
     with pytest.raises(SystemExit):
         flown_cases(None, [5], [1], parser)  # no paper scenario of 5 drones
+
+
+def _closest_surfaces_m(s, route_s: float) -> float:
+    t = np.arange(0.0, route_s, 0.1)[:, None]
+    obs = s.obstacles
+    worst = math.inf
+    for i, a in enumerate(obs):
+        for b in obs[i + 1 :]:
+            pa = np.asarray(a.start_ne_m) + t * np.asarray(a.velocity_ne_m_s)
+            pb = np.asarray(b.start_ne_m) + t * np.asarray(b.velocity_ne_m_s)
+            gap = np.linalg.norm(pa - pb, axis=1) - a.radius_m - b.radius_m
+            worst = min(worst, float(gap.min()))
+    return worst
+
+
+def test_solid_obstacles_of_a_family_never_pass_through_one_another():
+    family = msgspec.structs.replace(load_family(FAMILIES / "multi_obstacle.toml"), sizes=[3])
+    route_s = family.route_m / 2.0 + 10.0  # at cruise, and 10 s
+    loose = msgspec.structs.replace(family, min_obstacle_gap_m=None)
+    assert any(_closest_surfaces_m(s, route_s) < 0.0 for s, _ in draw_encounters(loose, 20))
+    for s, _ in draw_encounters(msgspec.structs.replace(family, min_obstacle_gap_m=2.0), 20):
+        assert _closest_surfaces_m(s, route_s) >= 2.0 - 1e-9
