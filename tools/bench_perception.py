@@ -28,20 +28,18 @@ import argparse
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import msgspec
 import numpy as np
 
 from flightsw.core.agent import Mission
 from flightsw.core.config import Scenario
-from flightsw.errors import ConfigError
 from flightsw.scenario_file import load_scenario
-from sitl.encounters import draw_encounters, load_family
+from sitl.encounters import draw_encounters
 from sitl.fastsim import run_fast
 from sitl.obstacles import ObstacleWorld
 from tools.benchlib import ROOT, write_report
-from tools.sweep import add_sweep_arguments, fly_keyed
+from tools.sweep import add_sweep_arguments, family_file, fly_keyed
 
 replace = msgspec.structs.replace
 
@@ -194,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", type=int, default=50)
     parser.add_argument(
-        "--family", type=Path, default=ROOT / "configs" / "families" / "perception.toml",
+        "--family", type=family_file, metavar="FILE",
+        default=str(ROOT / "configs" / "families" / "perception.toml"),
         help="how the encounters are drawn (default: configs/families/perception.toml)",
     )  # fmt: skip
     parser.add_argument("--clutter-missions", type=int, default=12)
@@ -214,11 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         for n in ("paper_v3", "paper_v8")
     ]
     base = papers[0]
-    try:
-        family = load_family(args.family)
-    except ConfigError as exc:
-        parser.error(str(exc))
-    variants = [s for s, _ in draw_encounters(family, args.variants, base=base)]
+    variants = [s for s, _ in draw_encounters(args.family, args.variants, base=base)]
     results: dict[str, dict] = {}
     for factor in (1.0, 3.0):
         rows = flown(

@@ -43,12 +43,11 @@ import msgspec
 import numpy as np
 
 from flightsw.core.config import Scenario
-from flightsw.errors import ConfigError
 from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
-from sitl.encounters import Encounter, EncounterFamily, draw_encounters, load_family, on_route
+from sitl.encounters import Encounter, EncounterFamily, draw_encounters, on_route
 from tools.benchlib import ROOT, write_report
-from tools.sweep import add_sweep_arguments, fly_keyed
+from tools.sweep import add_sweep_arguments, family_file, fly_keyed
 
 OFFSETS_M = (-8.0, -6.0, -4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0, 6.0, 8.0)
 RADII_M = (1.0, 3.0, 6.0)
@@ -133,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         "--scenario", type=Path, help="fly this scenario file with each seed instead of the sweep"
     )
     parser.add_argument(
-        "--family", type=Path,
+        "--family", type=family_file, metavar="FILE",
         help="fly this encounter family's first --variants encounters (each with its own "
         "seed) instead of the sweep",
     )  # fmt: skip
@@ -143,11 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenario is not None:
         return fly_scenario(args)
     if args.family is not None:
-        try:
-            family = load_family(args.family)
-        except ConfigError as exc:
-            parser.error(str(exc))
-        return fly_family(args, family)
+        return fly_family(args, args.family)
     base = apply_overrides(
         load_scenario(ROOT / "configs" / "scenarios" / "paper_v3.toml"), args.overrides
     )

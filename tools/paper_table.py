@@ -29,6 +29,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import msgspec
+
 from flightsw.core.config import Scenario
 from tools.benchlib import write_report
 from tools.sweep import (
@@ -269,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     plot_bars(table, args.png)
     report = {"rows": table, "seeds": seeds, "overrides": args.overrides, "tps_lambda": TPS_LAMBDA,
-              "family": None if args.family is None else str(args.family)}  # fmt: skip
+              "family": msgspec.to_builtins(args.family)}  # fmt: skip
     write_report(args.json, {**report, "wall_s": wall, "workers": args.workers})
     return 0
 

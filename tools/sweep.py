@@ -36,7 +36,7 @@ from flightsw.core.config import Scenario
 from flightsw.errors import ConfigError
 from flightsw.overrides import add_set_argument, apply_overrides
 from flightsw.scenario_file import load_scenario
-from sitl.encounters import draw_encounters, load_family
+from sitl.encounters import EncounterFamily, draw_encounters, load_family
 from sitl.fastsim import run_fast
 from tools.benchlib import ROOT
 
@@ -235,31 +235,38 @@ PAPER_SCENARIOS = {3: "paper_v3", 8: "paper_v8"}
 """The paper's scenarios, by swarm size."""
 
 
+def family_file(text: str) -> EncounterFamily:
+    """``--family FILE``: the family file read and checked (a mistake is the flag's error)."""
+    try:
+        return load_family(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def add_family_argument(parser: argparse.ArgumentParser, what: str) -> None:
     parser.add_argument(
-        "--family", type=Path,
+        "--family", type=family_file, metavar="FILE",
         help=f"fly {what} over this encounter family's encounters (seed N: its encounter "
         "N - 1, a swarm of each --sizes) instead of the paper scenarios",
     )  # fmt: skip
 
 
 def flown_cases(
-    family_path: Path | None, sizes: list[int], seeds: list[int], parser: argparse.ArgumentParser
+    family: EncounterFamily | None,
+    sizes: list[int],
+    seeds: list[int],
+    parser: argparse.ArgumentParser,
 ) -> Callable[[int, int], Scenario]:
     """(swarm size, seed) -> the scenario a case flies: the paper's (``paper_v3``,
     ``paper_v8``), or seed N's encounter of the family (its encounter N - 1, with that swarm
     size)."""
-    if family_path is None:
+    if family is None:
         unknown = [n for n in sizes if n not in PAPER_SCENARIOS]
         if unknown:
             parser.error(f"--sizes: {unknown} has no paper scenario (3 or 8; any with --family)")
         bases = {n: load_scenario(ROOT / "configs" / "scenarios" / f"{PAPER_SCENARIOS[n]}.toml")
                  for n in sizes}  # fmt: skip
         return lambda n, seed: bases[n]
-    try:
-        family = load_family(family_path)
-    except ConfigError as exc:
-        parser.error(str(exc))
     drawn = {
         n: draw_encounters(msgspec.structs.replace(family, sizes=[n]), max(seeds)) for n in sizes
     }

@@ -32,17 +32,23 @@ import argparse
 import math
 import sys
 import time
-from pathlib import Path
 
 import msgspec
 import numpy as np
 
 from flightsw.core.config import Scenario
-from flightsw.errors import ConfigError
 from flightsw.overrides import apply_overrides
-from sitl.encounters import EncounterFamily, draw_encounters, load_family
+from sitl.encounters import EncounterFamily, draw_encounters
 from tools.benchlib import ROOT, write_report
-from tools.sweep import add_sweep_arguments, cost_spreads, costs, fly_keyed, fmt, spread
+from tools.sweep import (
+    add_sweep_arguments,
+    cost_spreads,
+    costs,
+    family_file,
+    fly_keyed,
+    fmt,
+    spread,
+)  # fmt: skip
 
 SIZES = (3, 5, 8, 12, 16)
 """The default family's swarm sizes (``configs/families/variants.toml``)."""
@@ -186,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--variants", type=int, default=50)
     parser.add_argument(
-        "--family", type=Path, default=FAMILY,
+        "--family", type=family_file, default=str(FAMILY), metavar="FILE",
         help="how the encounters are drawn (a file in configs/families/; default: variants.toml)",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, help="seed of the draws (default: the family's)")
@@ -206,11 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.set_defaults(store=None)  # kept only when asked for (--store FILE)
     args = parser.parse_args(argv)
 
-    try:
-        family = load_family(args.family)
-    except ConfigError as exc:
-        parser.error(str(exc))
-    family = with_fields(family, args.seed, args.route_m, args.obstacles, args.sizes)
+    family = with_fields(args.family, args.seed, args.route_m, args.obstacles, args.sizes)
     made = draw_encounters(family, args.variants)
     overrides = list(args.overrides)
     if args.margin is not None:

@@ -98,7 +98,7 @@ def test_the_table_tools_fly_seed_n_as_the_family_encounter_n_minus_1():
 
     parser = argparse.ArgumentParser()
     path = FAMILIES / "multi_obstacle.toml"
-    case = flown_cases(path, [5], [1, 2, 3], parser)
+    case = flown_cases(load_family(path), [5], [1, 2, 3], parser)
     family = msgspec.structs.replace(load_family(path), sizes=[5])
     third = draw_encounters(family, 3)[2][0]
     assert msgspec.json.encode(case(5, 3)) == msgspec.json.encode(third)
