@@ -546,12 +546,12 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
         r2 = obstacle.inflated_radius_cells**2
         rel = pos - obs[:, None, :, :]
         d2_obs = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (P, n, H+1)
-        d2_mid = closest_in_step_d2(rel[:, :, :-1, :], rel[:, :, 1:, :])  # (P, n, H)
+        d2_during = closest_in_step_d2(rel[:, :, :-1, :], rel[:, :, 1:, :])  # (P, n, H)
         conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
-        conflicts += ((d2_mid < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
+        conflicts += ((d2_during < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
         closest2 = np.minimum(
             np.where(active_steps[:, None, :], d2_obs, np.inf).min(axis=2),
-            np.where(active_moves[:, None, :], d2_mid, np.inf).min(axis=2),
+            np.where(active_moves[:, None, :], d2_during, np.inf).min(axis=2),
         )  # (P, n)
         clear = np.clip(
             np.sqrt(closest2) - obstacle.inflated_radius_cells, 0.0, w.clearance_cap_cells

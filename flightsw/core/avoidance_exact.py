@@ -117,11 +117,9 @@ def solve_exact(problem: AvoidanceProblem, upper_bound: float = math.inf) -> Exa
             else:
                 obs = obstacle.cells
                 obs_now, obs_next = obs[k], obs[k + 1]
-            r2 = obstacle.inflated_radius_cells**2
-            rel = nxt - obs_next
-            ok &= ((rel**2).sum(axis=3) >= r2).all(axis=2)
-            during = closest_in_step_d2(states[:, None] - obs_now, rel)  # (S, J, n)
-            ok &= (during >= r2).all(axis=2)
+            # The closest point of the step, its end included.
+            during = closest_in_step_d2(states[:, None] - obs_now, nxt - obs_next)  # (S, J, n)
+            ok &= (during >= obstacle.inflated_radius_cells**2).all(axis=2)
         ok &= (np.abs(nxt[..., 1]) <= problem.half_width_cells).all(axis=2)
         if slow:
             d_last = np.where(DIAGONAL[last].any(axis=1), problem.slow_factor, 1.0)  # (S,)
