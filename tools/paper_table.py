@@ -211,8 +211,14 @@ def plot_bars(rows: list[dict], path: Path) -> None:
         ax.grid(True, axis="y", alpha=0.3)
     for ax in axes[:, 0]:
         ax.set_ylabel("mission time / no obstacle")
+    # Room above the tallest bar for its rotated value label.
+    tops = [r["ratio"][k] for r in rows for k in ("mean", "p90") if r["ratio"][k] is not None]
+    tops += [r["paper_ratio"] for r in rows if r["paper_ratio"] is not None]
+    if tops:
+        axes[0][0].set_ylim(top=1.0 + 1.15 * (max(tops) - 1.0) + 0.03)
+    paper = "; dashed: the paper" if any(r["paper_ratio"] is not None for r in rows) else ""
     fig.suptitle(
-        "Time for mission completion\nbars: mean over seeds, whiskers p10–p90; dashed: the paper"
+        f"Time for mission completion\nbars: mean over seeds, whiskers p10–p90{paper}"
         "\nred: collisions over the seeds",
         fontsize=9,
     )
