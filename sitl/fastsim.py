@@ -142,7 +142,7 @@ def _run(
         if sensor.due(t):
             scan = sensor.scan(
                 t, measured[:, :2], measured_vel[:, :2], headings,
-                obstacles_now, world.radii_m, truth.pos_ned_m[:, :2],
+                obstacles_now, world.radii_m, truth.pos_ned_m[:, :2], world.bands_m,
             )  # fmt: skip
             own_detections = scan.detections
             for i in range(n):

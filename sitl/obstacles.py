@@ -1,5 +1,5 @@
 """The true obstacles: discs moving at constant velocity in the swarm frame, each possibly
-changing its velocity once."""
+changing its velocity once; vertical cylinders when they span only some altitudes."""
 
 from __future__ import annotations
 
@@ -18,6 +18,9 @@ class ObstacleWorld:
     radii_m: np.ndarray  # (k,)
     change_at_s: np.ndarray  # (k,) inf when the velocity never changes
     velocity_after_ne_m_s: np.ndarray  # (k, 2)
+    bands_m: np.ndarray | None = None
+    """``(k, 2)``: the altitudes each spans, bottom and top (m up); ±inf for one that spans
+    every altitude. None: all do."""
 
     @classmethod
     def from_config(cls, obstacles: Sequence[ObstacleConfig]) -> ObstacleWorld:
@@ -31,6 +34,11 @@ class ObstacleWorld:
                 [np.inf if o.change_at_s is None else o.change_at_s for o in obstacles], float
             ),
             np.asarray(after, dtype=float).reshape(-1, 2),
+            np.asarray(
+                [o.altitude_band_m or [-np.inf, np.inf] for o in obstacles], dtype=float
+            ).reshape(-1, 2)
+            if any(o.altitude_band_m is not None for o in obstacles)
+            else None,
         )
 
     def __len__(self) -> int:

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightsw.core.agent import Mission
+from flightsw.core.energy import RotorcraftPowerModel
 from flightsw.core.metrics import d_rms_from_radii_m, slot_errors_m
-from sitl.energy import RotorcraftPowerModel
 
 ABOVE_CRUISE_FACTOR = 1.05
 """A vehicle flies "above cruise" faster than this times the cruise speed (the margin keeps
@@ -27,6 +27,9 @@ class Referee:
     mission: Mission
     min_separation_m: float
     power_model: RotorcraftPowerModel = field(default_factory=RotorcraftPowerModel)
+    obstacle_bands_m: np.ndarray | None = None
+    """``(k, 2)``: the altitudes each obstacle spans (±inf: every one); None: all do. A
+    vehicle above or below one is as far from it as from the nearest point of its cylinder."""
 
     t_s: float | None = None
     completed_s: float | None = None
@@ -157,6 +160,13 @@ class Referee:
         if len(obstacles_ne_m):
             centre = np.linalg.norm(ne[:, None, :] - obstacles_ne_m[None, :, :], axis=2)
             clearance = centre - np.asarray(obstacle_radii_m)[None, :]
+            if self.obstacle_bands_m is not None:
+                alt = -pos[:, 2:3]
+                bands = self.obstacle_bands_m
+                gap = np.maximum(0.0, np.maximum(bands[None, :, 0] - alt, alt - bands[None, :, 1]))
+                clearance = np.where(
+                    gap > 0.0, np.hypot(np.maximum(clearance, 0.0), gap), clearance
+                )
             clearance = np.where(act[:, None], clearance, np.inf)
             self.min_obstacle_clearance_m = min(
                 self.min_obstacle_clearance_m, float(clearance.min())

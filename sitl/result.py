@@ -200,7 +200,8 @@ class SimResult:
         path.write_text(json.dumps(self.metrics.to_json_dict(), indent=2) + "\n")
 
     def plot_trajectories(self, path: str | Path) -> None:
-        """Top view of every drone's trace and the obstacles' motion, east right, north up."""
+        """Top view of every drone's trace and the obstacles' motion, east right, north up;
+        below it each drone's altitude over east when a 3-D plan changed it."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -208,7 +209,19 @@ class SimResult:
         from matplotlib.patches import Circle
 
         s, m = self.series, self.metrics
-        fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
+        alt = -s.pos_ned_m[:, :, 2]
+        climbed = alt.size > 0 and float(np.ptp(alt[len(alt) // 10 :])) > 1.0
+        if climbed:
+            fig, (ax, side) = plt.subplots(
+                2, 1, figsize=(11, 7), layout="constrained", height_ratios=(4.5, 2.5)
+            )
+            for i in range(alt.shape[1]):
+                side.plot(s.pos_ned_m[:, i, 1], alt[:, i], lw=1.2)
+            side.set_xlabel("east (m)")
+            side.set_ylabel("altitude (m)")
+            side.grid(True, alpha=0.3)
+        else:
+            fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
         for i in range(s.pos_ned_m.shape[1]):
             ax.plot(s.pos_ned_m[:, i, 1], s.pos_ned_m[:, i, 0], lw=1.2, label=f"UAV{i + 1}")
             ax.plot(s.pos_ned_m[0, i, 1], s.pos_ned_m[0, i, 0], "o", ms=4, color="k")

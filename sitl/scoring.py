@@ -107,7 +107,9 @@ class MissionScorer:
         self.mission = mission
         self.world = world
         self.n = scenario.swarm.size
-        self.referee = Referee(mission, scenario.swarm.min_separation_m)
+        self.referee = Referee(
+            mission, scenario.swarm.min_separation_m, obstacle_bands_m=world.bands_m
+        )
         self.perception = PerceptionReferee(self.n, len(world))
         self.reform_watch = ReformWatch(mission)
         self.highest_disturbance_s: float | None = None

@@ -71,9 +71,13 @@ class SensorEmulator:
         obstacles_ne_m: np.ndarray,
         radii_m: np.ndarray,
         true_ne_m: np.ndarray | None = None,
+        bands_m: np.ndarray | None = None,
     ) -> Scan:
         """One scan at ``t_s``. ``observer_ne_m`` is where each vehicle believes it is (the
-        return is reported from there); ``true_ne_m`` where it really is (geometry)."""
+        return is reported from there); ``true_ne_m`` where it really is (geometry).
+        ``bands_m`` ``(k, 2)``: the altitudes each obstacle spans (infinite: every one),
+        measured from the returns' elevations with the bearing noise at that range (ADS-B
+        carries no size: none)."""
         self._next_scan_s = t_s + 1.0 / self.config.rate_hz
         if self.config.source == "adsb":  # no size on ADS-B: the one the agents assume
             radii_m = np.full(len(radii_m), self.config.adsb_radius_m)
@@ -88,8 +92,11 @@ class SensorEmulator:
             ):
                 if self.config.dropout and self._rng.random() < self.config.dropout:
                     continue
+                band = None
+                if bands_m is not None and self.config.source != "adsb":
+                    band = self._band(bands_m[j], rng_m)
                 dets[i].append(self._detection(i, t_s, observer_ne_m[i], observer_vel_ne_m_s[i],
-                                               rng_m, bearing, half))  # fmt: skip
+                                               rng_m, bearing, half, band))  # fmt: skip
                 labels[i].append(j)
             for rng_m, bearing, half in self._clutter(float(heading_rad[i])):
                 dets[i].append(self._detection(i, t_s, observer_ne_m[i], observer_vel_ne_m_s[i],
@@ -136,10 +143,22 @@ class SensorEmulator:
             out.append((d, bearing, half))
         return out
 
+    def _band(self, band_m: np.ndarray, range_m: float) -> tuple[float, float] | None:
+        """An obstacle's altitudes as a return measures them: each end off by the bearing
+        noise at ``range_m``; None for one spanning every altitude."""
+        if not np.isfinite(band_m).all():
+            return None
+        sigma = self.config.bearing_noise_rad * range_m
+        bottom = float(band_m[0]) + self._noise(sigma)
+        top = max(bottom + 0.1, float(band_m[1]) + self._noise(sigma))
+        return (bottom, top)
+
     def _noise(self, sigma: float) -> float:
         return float(self._rng.normal(0.0, sigma)) if sigma > 0.0 else 0.0
 
-    def _detection(self, i, t_s, observer_ne, observer_vel, d, bearing, half) -> DetectionMsg:
+    def _detection(
+        self, i, t_s, observer_ne, observer_vel, d, bearing, half, band=None
+    ) -> DetectionMsg:
         sigma_b = self.config.bearing_noise_rad
         wrap = 2.0 * math.pi
         self._seq[i] += 1
@@ -153,4 +172,5 @@ class SensorEmulator:
             bearing_rad=math.remainder(bearing + self._noise(sigma_b), wrap),
             left_edge_rad=math.remainder(bearing - half + self._noise(sigma_b), wrap),
             right_edge_rad=math.remainder(bearing + half + self._noise(sigma_b), wrap),
+            altitude_band_m=band,
         )

@@ -183,7 +183,7 @@ class WorldModel:
             obstacles_now = self.obstacles.positions_ne_m(t_s)
             scan = self.sensor.scan(
                 t_s, pos[:, :2], vel[:, :2], self._headings, obstacles_now,
-                self.obstacles.radii_m, pos[:, :2],
+                self.obstacles.radii_m, pos[:, :2], self.obstacles.bands_m,
             )  # fmt: skip
             for i in range(self.n):
                 self.scorer.saw(t_s, i, scan.labels[i])

@@ -41,6 +41,7 @@ from typing import TypedDict, cast
 
 import numpy as np
 
+from flightsw.core.avoidance import climb_energy_per_cell
 from flightsw.core.config import Scenario
 from flightsw.core.coordination import (
     PlanningState,
@@ -54,6 +55,7 @@ from flightsw.core.coordination import (
     reserve_due,
     to_broadcast,
 )
+from flightsw.core.energy import RotorcraftPowerModel
 from flightsw.core.formation import formation_slots_fr_m
 from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg, plan_obstacles, state_ne_at
 from flightsw.core.methods import FormationMethod, method_from_config
@@ -64,9 +66,11 @@ from flightsw.core.paper_estimate import Motion, filter_motion
 from flightsw.core.phase import Phase as Phase  # re-exported: every shell names phases
 from flightsw.core.phase import PhaseInputs, next_phase
 from flightsw.core.planner import (
+    LayeredGrid,
     PlannerParams,
     PlanRequest,
     goal_steps,
+    plan_altitude,
     plan_clearance_m,
     plan_request,
     plan_setpoint,
@@ -133,6 +137,26 @@ def _tracker_params(scenario: Scenario, route_heading_rad: float) -> TrackerPara
     )
 
 
+def _layered_grid(scenario: Scenario) -> LayeredGrid | None:
+    """The scenario's 3-D grid, if it asks for one: its band, the vehicles' climb and
+    descent rates, and a climb's work in the grid's energy unit for the power model's
+    vehicle at cruise."""
+    if scenario.method.grid != "3d":
+        return None
+    swarm = scenario.swarm
+    power = RotorcraftPowerModel()
+    cruise_w = float(power.level_power_w(np.asarray(swarm.cruise_speed_m_s)))
+    low, high = scenario.method.altitude_band_m
+    return LayeredGrid(
+        band_m=(low, high),
+        max_climb_m_s=swarm.max_climb_m_s,
+        max_descent_m_s=swarm.max_descent_m_s,
+        climb_energy_per_cell=climb_energy_per_cell(
+            power.mass_kg, swarm.cruise_speed_m_s, cruise_w
+        ),
+    )
+
+
 @dataclass(frozen=True)
 class Mission:
     """What every vehicle knows of the mission, derived once from the scenario."""
@@ -170,6 +194,8 @@ class Mission:
     """How far ahead the departure time is set, so every peer hears it first."""
     sensor_carriers: frozenset[int] | None = None
     """Vehicle ids that carry the obstacle sensor (None: every vehicle)."""
+    layered: LayeredGrid | None = None
+    """Plans on a 3-D grid (``method.grid = "3d"``); None: on the level one."""
 
     @classmethod
     def from_scenario(cls, scenario: Scenario) -> Mission:
@@ -200,6 +226,7 @@ class Mission:
             sensor_carriers=None
             if scenario.sensor.carried_by is None
             else frozenset(scenario.sensor.carried_by),
+            layered=_layered_grid(scenario),
         )
 
     def tshape(self, reference_ne_m: np.ndarray) -> TShape:
@@ -617,13 +644,18 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
     planning, outgoing = _outgoing_plans(planning, inputs.own_plan, t, state)
     target_ne, target_vel_ne = method.steer(tick, target_ne, target_vel_ne)
     target_ne, target_vel_ne, safety_active = _safety_filter(
-        state, own_ne, vel, target_ne, target_vel_ne, live, confirmed, t
+        state, own_ne, vel, target_ne, target_vel_ne, live,
+        _at_own_altitude(confirmed, -pos[2], mission.min_separation_m), t,
     )  # fmt: skip
     interventions = state.safety_interventions + (safety_active and not state.safety_active)
-    down_m = -mission.altitude_m
+    down_m, down_vel = -mission.altitude_m, 0.0
+    if phase is Phase.AVOID and flown is not None:
+        on_plan = plan_altitude(flown, state.vehicle_id, t)
+        if on_plan is not None:
+            down_m, down_vel = -on_plan[0], -on_plan[1]
     setpoint = Setpoint(
         pos_ned_m=np.array([target_ne[0], target_ne[1], down_m]),
-        vel_ned_m_s=np.array([target_vel_ne[0], target_vel_ne[1], 0.0]),
+        vel_ned_m_s=np.array([target_vel_ne[0], target_vel_ne[1], down_vel]),
         yaw_rad=mission.heading_rad,
     )
     msg = StateMsg(
@@ -724,6 +756,20 @@ def _route_done(
     return t - go_time - lag_s >= state.mission.route.duration_s
 
 
+def _at_own_altitude(
+    tracks: list[Track], altitude_m: float, min_separation_m: float
+) -> list[Track]:
+    """The tracks whose obstacles reach within ``min_separation_m`` of ``altitude_m``: a
+    vehicle that a 3-D plan took over or under an obstacle is clear of it, whatever their
+    distance over the ground."""
+    kept = []
+    for track in tracks:
+        band = track.altitude_band_m
+        if band is None or band[0] - min_separation_m < altitude_m < band[1] + min_separation_m:
+            kept.append(track)
+    return kept
+
+
 def _safety_filter(
     state: AgentState,
     own_ne: tuple[float, ...],
@@ -803,8 +849,10 @@ def _plan_request(
     else:
         ref0 = np.asarray(mission.route.start_ne_m, float)
     predicted = {state.vehicle_id: (pos[0] + vel[0] * (t0 - t), pos[1] + vel[1] * (t0 - t))}
+    altitudes = {state.vehicle_id: -(pos[2] + vel[2] * (t0 - t))}
     for pid, m in live.items():
         predicted[pid] = state_ne_at(m, t0)
+        altitudes[pid] = -(m.pos_ned_m[2] + m.vel_ned_m_s[2] * (t0 - m.t_s))
     by_id = {tr.track_id: tr for tr in tracker.tracks}
     others = [
         (predict_track(by_id[th.track_id], t0, mission.tracker), th)
@@ -825,6 +873,9 @@ def _plan_request(
         max_speed_m_s=mission.max_speed_m_s,
         cell_margin_m=mission.cell_margin_m,
         mission_seed=mission.seed,
+        layered=mission.layered,
+        formation_alt_m=mission.altitude_m,
+        vehicles_alt_m=altitudes,
     )
 
 
@@ -894,6 +945,7 @@ def _plan_still_safe(
             obstacle_ne_m=at_now,
             obstacle_vel_ne_m_s=np.asarray(obstacle.vel_ne_m_s),
             obstacle_radius_m=obstacle.radius_m,
+            obstacle_altitude_band_m=obstacle.altitude_band_m,
         )
         own.append((at_now, obstacle.radius_m, planned))
     for track in confirmed:
@@ -918,6 +970,7 @@ def _plan_still_safe(
                 obstacle_ne_m=track.x[:2],
                 obstacle_vel_ne_m_s=track.x[2:],
                 obstacle_radius_m=track.radius_m,
+                obstacle_altitude_band_m=track.altitude_band_m,
             )
             if clearance < made_for[1] - PLAN_WORSE_TOLERANCE_M:
                 return False
@@ -932,6 +985,7 @@ def _plan_still_safe(
             obstacle_cov=track.P,
             k_sigma=0.5 * threat.k_sigma,
             uncertainty_horizon_s=threat.uncertainty_horizon_s,
+            obstacle_altitude_band_m=track.altitude_band_m,
         )
         if clearance < state.mission.min_separation_m:
             return False

@@ -13,7 +13,7 @@ sideways step or a hover (falling a cell behind) 1 + the lane change, a step bac
 (:data:`MOVE_ENERGY`, the L1 length of the move relative to the formation's). Counted on the
 fixed grid instead, a hover would be free and the GA would park every drone whose timing does
 not set the plan's time; yet a hovering multicopter draws more power than one cruising (168 W
-against 163 W at 2 m/s in ``sitl/energy.py``'s model) and has the lost cell to catch up.
+against 163 W at 2 m/s in ``flightsw/core/energy.py``'s model) and has the lost cell to catch up.
 A candidate solution is a rule (move sequence) per drone.
 It is scored by the paper's time — steps until the *highest formation disturbance*, when
 every drone has passed the line through the obstacle's centre perpendicular to the swarm's
@@ -91,24 +91,37 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 from typing import Any, cast
 
 import numpy as np
 
+from flightsw.core.energy import GRAVITY_M_S2
 from flightsw.core.messages import ObstacleEstimate
 
 # Moves in (forward, right) cells: stay, then clockwise from straight on.
 MOVES = np.array(
     [[0, 0], [1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=np.int64
 )
-MOVE_ENERGY = np.abs(MOVES - MOVES[1]).sum(axis=1)
+MOVE_ENERGY: np.ndarray = np.abs(MOVES - MOVES[1]).sum(axis=1)
 """Per move, the L1 length of the move relative to the formation's (one cell straight on):
 stay 1, straight on 0, forward diagonal 1, sideways 2, back diagonal 3, back 2."""
 STAY, FORWARD, FORWARD_RIGHT, RIGHT, LEFT, FORWARD_LEFT = 0, 1, 2, 3, 7, 8
 DIAGONAL = np.abs(MOVES).sum(axis=1) == 2
 """The inter-cardinal moves (√2 cells a step)."""
-TURN2 = ((MOVES[:, None, :] - MOVES[None, :, :]) ** 2).sum(axis=2)
+TURN2: np.ndarray = ((MOVES[:, None, :] - MOVES[None, :, :]) ** 2).sum(axis=2)
 """``TURN2[a, b]``: squared change of velocity (cells per step) from move a to move b."""
+
+MOVES_3D = np.concatenate([
+    np.column_stack([MOVES, np.zeros(len(MOVES), dtype=np.int64)]),
+    np.array([[1, 0, 1], [1, 0, -1], [0, 0, 1], [0, 0, -1]], dtype=np.int64),
+])  # fmt: skip
+"""The 3-D grid's moves in (forward, right, up) cells: the nine level ones (same indices as
+:data:`MOVES`), then climb and descend one layer while keeping up with the formation
+(:data:`CLIMB`, :data:`DESCEND`) or while falling a cell behind it (straight up, down)."""
+CLIMB, DESCEND = 9, 10
+HORIZONTAL_3D = np.array([*range(len(MOVES)), FORWARD, FORWARD, STAY, STAY], dtype=np.int64)
+"""Per 3-D move, the level move (index into :data:`MOVES`) it makes over the ground."""
 
 
 @dataclass(frozen=True)
@@ -150,6 +163,10 @@ class GridObstacle:
     """``(n,)`` bool: the drones the obstacle would meet flying straight on (see
     :func:`in_the_way`); the others count as past while in their formation cell. None: all.
     None of them: the obstacle is only kept clear of (it is in no drone's way)."""
+    band_cells: tuple[float, float] | None = None
+    """On a 3-D grid, the layers (cells up from the formation's altitude) the inflated
+    obstacle spans, bottom and top, exclusive: a drone above or below them is clear of it.
+    None: it spans every altitude (the 2-D grid's obstacle)."""
 
     def at(self, elapsed_steps: float | np.ndarray) -> np.ndarray:
         """The centre ``(..., 2)`` at ``elapsed_steps`` (any shape, cruise steps from the
@@ -201,6 +218,79 @@ class AvoidanceProblem:
     """Ground (cells) the formation can still make up after the plan before its goal, flying
     faster than cruise; any more the reference gives up (scored by
     ``FitnessWeights.lost_ground``). Infinite: none is ever lost."""
+    layers: tuple[int, int] = (0, 0)
+    """On a 3-D grid (``start_cells`` ``(n, 3)``), the lowest and the highest layer a drone
+    may fly in, in cells up from the formation's altitude; a drone outside is a conflict,
+    as one leaving the grid sideways is."""
+    move_steps: np.ndarray | None = None
+    """On a 3-D grid, per move (:data:`MOVES_3D`), the cruise steps it takes at the vehicles'
+    limits (horizontal speed, climb and descent rate; ``math.inf``: it cannot be flown in
+    two). None on the 2-D grid: :attr:`slow_factor` for a diagonal move, else one."""
+    climb_energy_per_cell: float = 0.0
+    """The work against gravity of climbing one layer, in the grid's unit of energy (one
+    cell flown at cruise): ``m g v / P(v)`` at cruise speed v (:func:`climb_energy_per_cell`)."""
+
+    @property
+    def dims(self) -> int:
+        """2 for the level grid, 3 with altitude layers."""
+        return int(self.start_cells.shape[1])
+
+    @cached_property
+    def moves(self) -> np.ndarray:
+        """``(M, dims)``: the moves a gene indexes."""
+        return MOVES if self.dims == 2 else MOVES_3D
+
+    @cached_property
+    def horizontal_moves(self) -> np.ndarray:
+        """``(M,)``: per move, the level move (index into :data:`MOVES`) it makes."""
+        return np.arange(len(MOVES)) if self.dims == 2 else HORIZONTAL_3D
+
+    @cached_property
+    def move_energy(self) -> np.ndarray:
+        """``(M,)``: the paper's energy of each move, counted in the formation (its L1
+        length relative to one cell straight on), a climb adding the work against gravity
+        (a descent recovers none)."""
+        if self.dims == 2:
+            return MOVE_ENERGY
+        relative = np.abs(MOVES_3D - MOVES_3D[FORWARD]).sum(axis=1).astype(float)
+        energy: np.ndarray = relative + self.climb_energy_per_cell * np.maximum(MOVES_3D[:, 2], 0)
+        return energy
+
+    @cached_property
+    def steps_of_move(self) -> np.ndarray:
+        """``(M,)``: cruise steps each move takes (``math.inf``: it cannot be flown)."""
+        if self.move_steps is not None:
+            return np.asarray(self.move_steps, dtype=float)
+        diagonal = self.slow_factor if self.diagonal_allowed else math.inf
+        steps: np.ndarray = np.where(DIAGONAL, diagonal, 1.0)
+        return steps
+
+    @cached_property
+    def move_duration(self) -> np.ndarray:
+        """``(M,)``: :attr:`steps_of_move`, a move that cannot be flown counted as one step
+        (it is a conflict anyway)."""
+        steps = self.steps_of_move
+        duration: np.ndarray = np.where(np.isfinite(steps), steps, 1.0)
+        return duration
+
+    @cached_property
+    def forbidden_moves(self) -> np.ndarray:
+        """``(M,)`` bool: moves the vehicles cannot fly within two cruise steps."""
+        forbidden: np.ndarray = ~np.isfinite(self.steps_of_move)
+        return forbidden
+
+    @cached_property
+    def has_slow_steps(self) -> bool:
+        """Whether some move takes longer than a cruise step."""
+        return bool((self.move_duration != 1.0).any())
+
+    @cached_property
+    def turn2(self) -> np.ndarray:
+        """``(M, M)``: squared change of velocity (cells per step) from move a to move b."""
+        if self.dims == 2:
+            return TURN2
+        turn2: np.ndarray = ((MOVES_3D[:, None, :] - MOVES_3D[None, :, :]) ** 2).sum(axis=2)
+        return turn2
 
     @property
     def primary(self) -> GridObstacle:
@@ -220,6 +310,35 @@ class AvoidanceProblem:
         must_pass`)."""
         pairs = [(ob, ob.must_pass_mask(self.n)) for ob in self.obstacles]
         return [(ob, mask) for ob, mask in pairs if mask.any()]
+
+
+@dataclass(frozen=True)
+class VerticalGrid:
+    """What a 3-D grid needs besides the level one: where the drones are in height, the
+    altitude band the plan may use, and the vehicles' vertical limits."""
+
+    formation_alt_m: float
+    """The formation's altitude (layer 0), metres up in the swarm frame."""
+    drones_up_m: tuple[float, ...]
+    """Each drone's height above the formation's altitude at the plan's start."""
+    band_m: tuple[float, float]
+    """The lowest and highest altitude (m up) a drone may fly at during a plan."""
+    max_climb_m_s: float = 3.0
+    """PX4's ``MPC_Z_VEL_MAX_UP`` default."""
+    max_descent_m_s: float = 1.5
+    """PX4's ``MPC_Z_VEL_MAX_DN`` default."""
+    climb_energy_per_cell: float = 0.0
+    margin_m: float = 1.0
+    """Room above and below an obstacle's measured altitudes besides the separation: the
+    vehicles' height-keeping error (the grid's ``cell_margin_m``). The horizontal margin of
+    the track's uncertainty does not apply: the altitudes are measured, not predicted."""
+
+    def layers(self, cell_m: float) -> tuple[int, int]:
+        """The lowest and the highest whole layer within :attr:`band_m` (never above or below
+        layer 0: the formation's own altitude is always allowed)."""
+        low = math.ceil((self.band_m[0] - self.formation_alt_m) / cell_m - 1e-9)
+        high = math.floor((self.band_m[1] - self.formation_alt_m) / cell_m + 1e-9)
+        return (min(0, low), max(0, high))
 
 
 @dataclass(frozen=True)
@@ -264,18 +383,50 @@ def diagonal_slow_factor(step_speed_m_s: float, max_speed_m_s: float) -> float:
     """Cruise steps a step with a diagonal move lasts, for cells crossed at
     ``step_speed_m_s`` (cruise): 1 if the diagonal (√2 × that) is within ``max_speed_m_s``,
     else the least multiple of 1/4 that brings it within; ``math.inf`` beyond 2 (no diagonal)."""
-    diagonal = math.sqrt(2.0) * step_speed_m_s
-    if diagonal <= max_speed_m_s + 1e-9:
+    return slow_factor(math.sqrt(2.0) * step_speed_m_s, max_speed_m_s)
+
+
+def slow_factor(speed_m_s: float, limit_m_s: float) -> float:
+    """Cruise steps a move needing ``speed_m_s`` in one takes with ``limit_m_s``: 1 within
+    the limit, else the least multiple of 1/4 that brings it within; ``math.inf`` beyond 2."""
+    if speed_m_s <= limit_m_s + 1e-9:
         return 1.0
-    factor = math.ceil(4.0 * diagonal / max_speed_m_s - 1e-9) / 4.0
+    factor = math.ceil(4.0 * speed_m_s / limit_m_s - 1e-9) / 4.0
     return factor if factor <= 2.0 else math.inf
+
+
+def move_steps_3d(
+    step_speed_m_s: float, max_speed_m_s: float, max_climb_m_s: float, max_descent_m_s: float
+) -> np.ndarray:
+    """``(M,)``: cruise steps each 3-D move (:data:`MOVES_3D`) takes, for cells crossed at
+    ``step_speed_m_s`` (cruise): as long as its horizontal speed, its climb rate or its
+    descent rate needs (PX4 limits them apart: ``MPC_XY_VEL_MAX``, ``MPC_Z_VEL_MAX_UP``,
+    ``MPC_Z_VEL_MAX_DN``)."""
+    steps = []
+    for forward, right, up in MOVES_3D:
+        horizontal = math.hypot(forward, right) * step_speed_m_s
+        steps.append(max(
+            slow_factor(horizontal, max_speed_m_s),
+            slow_factor(max(up, 0) * step_speed_m_s, max_climb_m_s),
+            slow_factor(max(-up, 0) * step_speed_m_s, max_descent_m_s),
+        ))  # fmt: skip
+    return np.asarray(steps, dtype=float)
+
+
+def climb_energy_per_cell(mass_kg: float, cruise_speed_m_s: float, cruise_power_w: float) -> float:
+    """The work against gravity of climbing one cell, in the grid's energy unit (one cell
+    flown at cruise, ``cruise_power_w`` for ``cell / cruise_speed_m_s``): ``m g v / P(v)``,
+    the same for any cell size. About 0.25 for the 20 N vehicle of
+    :class:`flightsw.core.energy.RotorcraftPowerModel` at 2 m/s."""
+    return mass_kg * GRAVITY_M_S2 * cruise_speed_m_s / cruise_power_w
 
 
 def step_durations(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
     """``(P, H)``: how many cruise steps each step of candidates ``genes`` ``(P, n, H)``
-    lasts (:attr:`AvoidanceProblem.slow_factor` where some drone moves diagonally)."""
-    slow = DIAGONAL[genes].any(axis=1)
-    return np.where(slow, problem.slow_factor, 1.0)
+    lasts: as long as its slowest drone's move takes (:attr:`AvoidanceProblem.slow_factor`
+    where some drone moves diagonally on the 2-D grid)."""
+    durations: np.ndarray = problem.move_duration[genes].max(axis=1)
+    return durations
 
 
 def in_the_way(
@@ -284,26 +435,44 @@ def in_the_way(
     obstacle_vel_cells_per_step: np.ndarray,
     inflated_radius_cells: float,
     all_if_none: bool = True,
+    band_cells: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """``(n,)`` which drones, flying straight on at one cell a step from ``start_cells``
     forever, come within ``inflated_radius_cells`` of the obstacle moving at constant velocity
     from ``obstacle_cells`` (closest approach in closed form, over all future time). All of
     them when none is and ``all_if_none``: the threat was raised for the formation, so someone
-    has to pass."""
-    rel = np.asarray(start_cells, dtype=float) - np.asarray(obstacle_cells, dtype=float)
+    has to pass. ``start_cells`` ``(n, 3)`` with ``band_cells``: only drones within the
+    obstacle's inflated layers meet it (they fly straight on level)."""
+    start = np.asarray(start_cells, dtype=float)
+    rel = start[:, :2] - np.asarray(obstacle_cells, dtype=float)
     w = MOVES[FORWARD] - np.asarray(obstacle_vel_cells_per_step, dtype=float)
     ww = float(w @ w)
     t = np.zeros(len(rel)) if ww < 1e-12 else np.maximum(0.0, -(rel @ w) / ww)
     miss = np.linalg.norm(rel + t[:, None] * w, axis=1)
     meets = miss < inflated_radius_cells
+    if band_cells is not None and start.shape[1] == 3:
+        meets &= (start[:, 2] > band_cells[0]) & (start[:, 2] < band_cells[1])
     return meets if meets.any() or not all_if_none else np.ones(len(rel), dtype=bool)
 
 
 def nominal_cells(problem: AvoidanceProblem, steps: np.ndarray) -> np.ndarray:
-    """``(n, T, 2)``: each drone's formation cell (straight on from its start) at ``steps``."""
+    """``(n, T, dims)``: each drone's formation cell (straight on from its start, at the
+    formation's altitude) at ``steps``."""
     k = np.asarray(steps)
-    cells: np.ndarray = problem.start_cells[:, None, :] + np.stack([k, np.zeros_like(k)], axis=-1)
+    start = formation_start(problem)
+    forward = np.zeros((len(k), problem.dims), dtype=k.dtype)
+    forward[:, 0] = k
+    cells: np.ndarray = start[:, None, :] + forward[None]
     return cells
+
+
+def formation_start(problem: AvoidanceProblem) -> np.ndarray:
+    """``(n, dims)``: the start cells, at the formation's altitude (layer 0) on a 3-D grid."""
+    if problem.dims == 2:
+        return problem.start_cells
+    start = problem.start_cells.copy()
+    start[:, 2] = 0
+    return start
 
 
 def done_at(
@@ -320,7 +489,7 @@ def done_at(
     done: np.ndarray | None = None
     in_cell = None
     for obstacle, must in problem.to_pass():
-        along = pos @ np.asarray(obstacle.pass_direction)  # (..., n, T)
+        along = pos[..., :2] @ np.asarray(obstacle.pass_direction)  # (..., n, T)
         lines = obstacle.lines()[steps] if elapsed_steps is None else obstacle.lines(elapsed_steps)
         past = along > lines
         if not must.all():
@@ -351,6 +520,7 @@ def build_problem(
     weights: FitnessWeights | None = None,
     max_accel_m_s2: float = math.inf,
     recoverable_m: float = math.inf,
+    vertical: VerticalGrid | None = None,
 ) -> AvoidanceProblem:
     """Lay the grid for one threat: ``obstacles``, the most urgent first, as estimated at the
     plan's start (swarm frame), each with its track's margin of uncertainty. Positions are
@@ -359,8 +529,14 @@ def build_problem(
 
     Every drone has to get past the obstacles in its way; the first obstacle is in someone's
     way even when the grid's rounding leaves it in no one's (the threat was raised for it),
-    the others only when they are. The horizon is the longest any of them needs."""
+    the others only when they are. The horizon is the longest any of them needs.
+
+    ``vertical``: a 3-D grid, with altitude layers one cell apart (see :class:`VerticalGrid`);
+    an obstacle's ``altitude_band_m`` then bounds it in height."""
     start = np.rint(frame.to_cells(drones_ne_m)).astype(np.int64)
+    if vertical is not None:
+        up = np.asarray(vertical.drones_up_m, dtype=float) / frame.cell_m
+        start = np.column_stack([start, np.rint(up).astype(np.int64)])
     spread = int(np.abs(start[:, 1]).max()) if len(start) else 0
     grid_obstacles, needed, half_width = [], 0, spread + 2
     for k, estimate in enumerate(obstacles):
@@ -373,23 +549,44 @@ def build_problem(
         inflated = (
             estimate.radius_m + min_separation_m + estimate.uncertainty_margin_m
         ) / frame.cell_m
+        band = None
+        if vertical is not None and estimate.altitude_band_m is not None:
+            reach_m = min_separation_m + vertical.margin_m
+            bottom_m, top_m = estimate.altitude_band_m
+            band = (
+                (bottom_m - reach_m - vertical.formation_alt_m) / frame.cell_m,
+                (top_m + reach_m - vertical.formation_alt_m) / frame.cell_m,
+            )
         # The drones sit on rounded cells: widen by the rounding (up to √2/2 cell) so that a
         # drone the continuous threat assessment sees in the way is in the way here too.
         must_pass = in_the_way(
-            start, obs0, vel_steps, inflated + math.sqrt(0.5), all_if_none=k == 0
-        )
+            start, obs0, vel_steps, inflated + math.sqrt(0.5), all_if_none=k == 0,
+            band_cells=band,
+        )  # fmt: skip
         if must_pass.any():
             # Steps until the rearmost drone in the way, flying straight on, is past the line.
             closing = float((MOVES[FORWARD] - vel_steps) @ d)
-            gap = float(obs0 @ d + pass_margin - (start[must_pass] @ d).min())
+            gap = float(obs0 @ d + pass_margin - (start[must_pass, :2] @ d).min())
             needed = max(
                 needed, math.ceil(max(gap, 0.0) / closing) if closing > 1e-6 else max_horizon
             )
         half_width = max(half_width, spread + math.ceil(2.0 * inflated + abs(obs0[1])) + 2)
-        grid_obstacles.append((obs0, vel_steps, inflated, pass_margin, direction, must_pass))
+        grid_obstacles.append((obs0, vel_steps, inflated, pass_margin, direction, must_pass, band))
     horizon = int(min(max_horizon, max(needed + slack_steps, 2)))
     steps = np.arange(horizon + 1)[:, None]
     slow = diagonal_slow_factor(frame.cell_m / frame.step_s, max_speed_m_s)
+    layered: dict[str, Any] = {}
+    if vertical is not None:
+        layered = {
+            "layers": vertical.layers(frame.cell_m),
+            "move_steps": move_steps_3d(
+                frame.cell_m / frame.step_s,
+                max_speed_m_s,
+                vertical.max_climb_m_s,
+                vertical.max_descent_m_s,
+            ),
+            "climb_energy_per_cell": vertical.climb_energy_per_cell,
+        }
     return AvoidanceProblem(
         start_cells=start,
         obstacles=tuple(
@@ -399,8 +596,9 @@ def build_problem(
                 pass_margin_cells=pass_margin,
                 pass_direction=direction,
                 must_pass=must_pass,
+                band_cells=band,
             )
-            for obs0, vel_steps, inflated, pass_margin, direction, must_pass in grid_obstacles
+            for obs0, vel_steps, inflated, pass_margin, direction, must_pass, band in grid_obstacles
         ),
         horizon=horizon,
         half_width_cells=half_width,
@@ -409,6 +607,7 @@ def build_problem(
         weights=weights or FitnessWeights(),
         slow_factor=slow if math.isfinite(slow) else 1.0,
         recoverable_cells=recoverable_m / frame.cell_m,
+        **layered,
     )
 
 
@@ -457,11 +656,12 @@ class Evaluation:
 
 
 def trajectories(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
-    """Cell positions ``(P, n, H + 1, 2)`` of candidates ``genes`` ``(P, n, H)``."""
-    steps = MOVES[genes]  # (P, n, H, 2)
+    """Cell positions ``(P, n, H + 1, dims)`` of candidates ``genes`` ``(P, n, H)``."""
+    steps = problem.moves[genes]  # (P, n, H, dims)
     pos = np.cumsum(steps, axis=2)
     start = problem.start_cells[None, :, None, :]
-    return np.concatenate([np.broadcast_to(start, (*pos.shape[:2], 1, 2)), start + pos], axis=2)
+    first = np.broadcast_to(start, (*pos.shape[:2], 1, problem.dims))
+    return np.concatenate([first, start + pos], axis=2)
 
 
 def closest_in_step_d2(rel_start: np.ndarray, rel_end: np.ndarray) -> np.ndarray:
@@ -478,6 +678,32 @@ def closest_in_step_d2(rel_start: np.ndarray, rel_end: np.ndarray) -> np.ndarray
     ce = rel_start[..., 1] + tau * a[..., 1]
     d2: np.ndarray = cn**2 + ce**2
     return d2
+
+
+def _vertical_gaps(
+    z_cells: np.ndarray, band_cells: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """How far (cells) drones at layers ``z_cells`` ``(..., T)`` are above or below an
+    obstacle's inflated ``band_cells``, at each step ``(..., T)`` and, least over either
+    end, during each step ``(..., T - 1)`` (a drone moves straight between layers); 0 within."""
+    low, high = band_cells
+    gap = np.maximum(0.0, np.maximum(low - z_cells, z_cells - high))
+    z0, z1 = z_cells[..., :-1], z_cells[..., 1:]
+    during = np.maximum(
+        0.0, np.maximum(low - np.maximum(z0, z1), np.minimum(z0, z1) - high)
+    )  # fmt: skip
+    return gap, during
+
+
+def _cylinder_clearance(d2_cells: np.ndarray, gap_cells: np.ndarray, r_cells: float) -> np.ndarray:
+    """Distance (cells) to an inflated obstacle of radius ``r_cells`` from points whose
+    squared distance over the ground from its axis is ``d2_cells`` and whose vertical gap to
+    its band is ``gap_cells`` (negative: inside over the ground, within the band)."""
+    over_ground = np.sqrt(d2_cells) - r_cells
+    clearance: np.ndarray = np.where(
+        gap_cells > 0.0, np.hypot(np.maximum(over_ground, 0.0), gap_cells), over_ground
+    )
+    return clearance
 
 
 def _duplicates(keys: np.ndarray) -> np.ndarray:
@@ -513,8 +739,9 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     P = genes.shape[0]
     H = problem.horizon
     w = problem.weights
-    pos = trajectories(problem, genes)  # (P, n, H+1, 2)
-    slow = problem.slow_factor != 1.0
+    pos = trajectories(problem, genes)  # (P, n, H+1, dims)
+    level = pos[..., :2] if problem.dims == 3 else pos  # over the ground
+    slow = problem.has_slow_steps
     durations = step_durations(problem, genes) if slow else np.ones((P, H))  # (P, H)
     elapsed = np.concatenate([np.zeros((P, 1)), np.cumsum(durations, axis=1)], axis=1)
 
@@ -526,9 +753,11 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
     active_moves = active_steps[:, 1:]  # move k leads into step k+1
     elapsed_k = elapsed[np.arange(P), K]  # (P,) cruise steps
 
-    energy = (MOVE_ENERGY[genes] * active_moves[:, None, :]).sum(axis=(1, 2))
-    nominal = problem.start_cells[None, :, :] + np.stack([K, np.zeros_like(K)], 1)[:, None, :]
-    at_k = pos[np.arange(P), :, K, :]  # (P, n, 2)
+    energy = (problem.move_energy[genes] * active_moves[:, None, :]).sum(axis=(1, 2))
+    forward_k = np.zeros((P, problem.dims), dtype=K.dtype)
+    forward_k[:, 0] = K
+    nominal = formation_start(problem)[None, :, :] + forward_k[:, None, :]
+    at_k = pos[np.arange(P), :, K, :]  # (P, n, dims)
     deviation = np.linalg.norm(at_k - nominal, axis=2).sum(axis=1)
     # Behind the formation on the reference (one cell a cruise step from the start cells),
     # the drones matched to its depths front to front: the least ground the rearmost one can
@@ -544,42 +773,63 @@ def evaluate(problem: AvoidanceProblem, genes: np.ndarray) -> Evaluation:
         # The obstacle at each step's time: the same for every candidate unless steps slow.
         obs = obstacle.at(elapsed) if slow else obstacle.cells[None]  # (P|1, H+1, 2)
         r2 = obstacle.inflated_radius_cells**2
-        rel = pos - obs[:, None, :, :]
+        rel = level - obs[:, None, :, :]
         d2_obs = rel[..., 0] ** 2 + rel[..., 1] ** 2  # (P, n, H+1)
         d2_during = closest_in_step_d2(rel[:, :, :-1, :], rel[:, :, 1:, :])  # (P, n, H)
-        conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
-        conflicts += ((d2_during < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
-        closest2 = np.minimum(
-            np.where(active_steps[:, None, :], d2_obs, np.inf).min(axis=2),
-            np.where(active_moves[:, None, :], d2_during, np.inf).min(axis=2),
-        )  # (P, n)
-        clear = np.clip(
-            np.sqrt(closest2) - obstacle.inflated_radius_cells, 0.0, w.clearance_cap_cells
-        )
+        if obstacle.band_cells is None or problem.dims == 2:
+            conflicts += ((d2_obs < r2) & active_steps[:, None, :]).sum(axis=(1, 2))
+            conflicts += ((d2_during < r2) & active_moves[:, None, :]).sum(axis=(1, 2))
+            closest2 = np.minimum(
+                np.where(active_steps[:, None, :], d2_obs, np.inf).min(axis=2),
+                np.where(active_moves[:, None, :], d2_during, np.inf).min(axis=2),
+            )  # (P, n)
+            clear = np.clip(
+                np.sqrt(closest2) - obstacle.inflated_radius_cells, 0.0, w.clearance_cap_cells
+            )
+        else:
+            gap_obs, gap_during = _vertical_gaps(pos[..., 2], obstacle.band_cells)
+            inside = (d2_obs < r2) & (gap_obs == 0.0)
+            inside_during = (d2_during < r2) & (gap_during == 0.0)
+            conflicts += (inside & active_steps[:, None, :]).sum(axis=(1, 2))
+            conflicts += (inside_during & active_moves[:, None, :]).sum(axis=(1, 2))
+            r = obstacle.inflated_radius_cells
+            room_obs = _cylinder_clearance(d2_obs, gap_obs, r)
+            room_during = _cylinder_clearance(d2_during, gap_during, r)
+            closest = np.minimum(
+                np.where(active_steps[:, None, :], room_obs, np.inf).min(axis=2),
+                np.where(active_moves[:, None, :], room_during, np.inf).min(axis=2),
+            )  # (P, n)
+            clear = np.clip(closest, 0.0, w.clearance_cap_cells)
         room = clear if room is None else np.minimum(room, clear)
     assert room is not None  # a problem has an obstacle
     cramped = (1.0 - room / w.clearance_cap_cells).mean(axis=1)  # (P,) in [0, 1]
     if problem.n > 1:
+        # Between drones, over the ground: on a 3-D grid too no two share a column, so the
+        # separations the level grid guarantees (see the module's notes) hold at any layers.
+        level_genes = genes if problem.dims == 2 else problem.horizontal_moves[genes]
         big = 4 * (problem.half_width_cells + 2 * H + 8)
-        cell_key = pos[..., 0] * big + pos[..., 1]  # (P, n, H+1)
+        cell_key = level[..., 0] * big + level[..., 1]  # (P, n, H+1)
         conflicts += (_duplicates(cell_key) * active_steps).sum(axis=1)
-        twice_mid = pos[:, :, 1:, :] + pos[:, :, :-1, :]  # midpoints, in half cells
+        twice_mid = level[:, :, 1:, :] + level[:, :, :-1, :]  # midpoints, in half cells
         mid_key = twice_mid[..., 0] * (2 * big) + twice_mid[..., 1]
-        moving = genes != STAY
+        moving = level_genes != STAY
         # A stationary drone's "midpoint" is its cell, already covered above.
         mid_key = np.where(moving, mid_key, -np.arange(problem.n)[None, :, None] - 1 - 10**12)
         conflicts += (_duplicates(mid_key) * active_moves).sum(axis=1)
-        conflicts += (_into_vacated(cell_key, genes) * active_moves).sum(axis=1)
+        conflicts += (_into_vacated(cell_key, level_genes) * active_moves).sum(axis=1)
     outside = np.abs(pos[..., 1]) > problem.half_width_cells
+    if problem.dims == 3:
+        low, high = problem.layers
+        outside |= (pos[..., 2] < low) | (pos[..., 2] > high)
     conflicts += (outside & active_steps[:, None, :]).sum(axis=(1, 2))
-    if not problem.diagonal_allowed:
-        conflicts += (DIAGONAL[genes] & active_moves[:, None, :]).sum(axis=(1, 2))
+    if problem.forbidden_moves.any():
+        conflicts += (problem.forbidden_moves[genes] & active_moves[:, None, :]).sum(axis=(1, 2))
     if math.isfinite(problem.max_turn_cells):
         before = np.concatenate([np.full_like(genes[:, :, :1], FORWARD), genes[:, :, :-1]], 2)
         if slow:
             sharp = _sharp_turns(problem, before, genes, durations)
         else:
-            sharp = TURN2[before, genes] > problem.max_turn_cells**2 + 1e-9
+            sharp = problem.turn2[before, genes] > problem.max_turn_cells**2 + 1e-9
         conflicts += (sharp & active_moves[:, None, :]).sum(axis=(1, 2))
 
     fitness = (
@@ -611,8 +861,8 @@ def _sharp_turns(
     ``durations`` ``(P, H)`` cruise steps (the first move counted from cruise): the change of
     velocity within the shorter of the two steps."""
     d_before = np.concatenate([np.ones_like(durations[:, :1]), durations[:, :-1]], axis=1)
-    v_before = MOVES[before] / d_before[:, None, :, None]
-    v_now = MOVES[genes] / durations[:, None, :, None]
+    v_before = problem.moves[before] / d_before[:, None, :, None]
+    v_now = problem.moves[genes] / durations[:, None, :, None]
     change2 = ((v_now - v_before) ** 2).sum(axis=-1)
     limit = problem.max_turn_cells * np.minimum(durations, d_before)[:, None, :]
     sharp: np.ndarray = change2 > limit**2 + 1e-9
@@ -640,7 +890,7 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
     """The seeded candidates: straight on, and every shift left / right by k cells (made by
     :func:`side_moves` at the start) then straight on — for the whole swarm, for only the
     drones whose straight path meets an obstacle, and parting the swarm around the most
-    urgent one. ``(S, n, H)``."""
+    urgent one; on a 3-D grid, every climb and descent by k layers too. ``(S, n, H)``."""
     n, H = problem.n, problem.horizon
     right, left = side_moves(problem.diagonal_allowed)
     max_shift = max_shift or min(H, math.ceil(2 * problem.max_inflated_radius_cells) + 2)
@@ -662,6 +912,15 @@ def seed_rules(problem: AvoidanceProblem, max_shift: int | None = None) -> np.nd
         parted[left_of, :k] = left
         parted[~left_of, :k] = right
         rules.append(parted)
+    if problem.dims == 3:
+        # Over or under: the whole swarm, or only the drones in the way, k layers at once.
+        for move, reach in ((CLIMB, problem.layers[1]), (DESCEND, -problem.layers[0])):
+            for k in range(1, min(reach, H) + 1):
+                for who in (np.ones(n, dtype=bool), blocked):
+                    if who.any():
+                        rule = straight.copy()
+                        rule[who, :k] = move
+                        rules.append(rule)
     return np.stack(rules)
 
 
@@ -717,11 +976,14 @@ def _blocked_straight(problem: AvoidanceProblem) -> np.ndarray:
 def _meets_obstacle(problem: AvoidanceProblem, genes: np.ndarray) -> np.ndarray:
     """``(P, n)``: which drones of candidates ``genes`` ``(P, n, H)`` come inside an inflated
     obstacle at some step, whichever obstacle, over the whole horizon."""
-    pos = trajectories(problem, genes)  # (P, n, H+1, 2)
+    pos = trajectories(problem, genes)  # (P, n, H+1, dims)
     meets = np.zeros(genes.shape[:2], dtype=bool)
     for obstacle in problem.obstacles:
-        d = np.linalg.norm(pos - obstacle.cells[None, None], axis=3)
-        meets |= (d < obstacle.inflated_radius_cells).any(axis=2)
+        d = np.linalg.norm(pos[..., :2] - obstacle.cells[None, None], axis=3)
+        inside = d < obstacle.inflated_radius_cells
+        if obstacle.band_cells is not None and problem.dims == 3:
+            inside &= _vertical_gaps(pos[..., 2], obstacle.band_cells)[0] == 0.0
+        meets |= inside.any(axis=2)
     return meets
 
 

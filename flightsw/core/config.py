@@ -21,6 +21,7 @@ Pair = Annotated[list[float], Meta(min_length=2, max_length=2)]
 
 FormationName = Literal["v", "v2", "line", "column", "grid"]
 MethodName = Literal["cpsr", "unique", "orca", "brake"]
+GridName = Literal["2d", "3d"]
 ArrivalAction = Literal["land", "hold", "return"]
 OffboardLossAction = Literal["hold", "land", "return", "unchanged"]
 SensorSource = Literal["emulated", "adsb"]
@@ -50,6 +51,10 @@ class SwarmConfig(_Section, frozen=True):
     cruise_speed_m_s: PositiveFloat = 2.0
     max_speed_m_s: PositiveFloat = 4.0
     max_accel_m_s2: PositiveFloat = 2.0
+    max_climb_m_s: PositiveFloat = 3.0
+    """Fastest climb (PX4 ``MPC_Z_VEL_MAX_UP``): how fast a 3-D plan may change layers up."""
+    max_descent_m_s: PositiveFloat = 1.5
+    """Fastest descent (PX4 ``MPC_Z_VEL_MAX_DN``)."""
     position_sigma_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.0
     """How far off each vehicle's own position estimate may be (1 sigma per horizontal
     axis, as its autopilot states it): the safety filter keeps 2 sigma of the difference of
@@ -153,9 +158,17 @@ class ObstacleConfig(_Section, frozen=True):
     radius_m: PositiveFloat = 3.0
     change_at_s: NonNegativeFloat | None = None
     velocity_after_ne_m_s: Pair | None = None
+    altitude_band_m: Pair | None = None
+    """The altitudes it spans, [bottom, top] in metres up from the mission's origin; unset:
+    every altitude (a disc in the plane). The emulated sensor measures them; only a 3-D
+    grid (``method.grid = "3d"``) plans over or under."""
 
     def __post_init__(self) -> None:
         _check_finite("obstacles", start_ne_m=self.start_ne_m, velocity_ne_m_s=self.velocity_ne_m_s)
+        if self.altitude_band_m is not None:
+            _check_finite("obstacles", altitude_band_m=self.altitude_band_m)
+            if self.altitude_band_m[0] >= self.altitude_band_m[1]:
+                raise ValueError("`obstacles.altitude_band_m` must be [bottom, top], bottom < top")
         if (self.change_at_s is None) != (self.velocity_after_ne_m_s is None):
             raise ValueError(
                 "`obstacles.change_at_s` needs obstacles.velocity_after_ne_m_s (both or neither)"
@@ -192,6 +205,19 @@ class MethodConfig(_Section, frozen=True):
     """orca: added to half the separation for each vehicle's radius and to an obstacle's."""
     orca_time_horizon_s: Annotated[float, Meta(gt=0.0, le=60.0)] = 5.0
     """orca: how far ahead a conflict with a peer or an obstacle is avoided."""
+    grid: GridName = "2d"
+    """cpsr, unique: ``2d``, the paper's level grid; ``3d`` adds altitude layers one cell
+    apart within ``altitude_band_m``, with climbs and descents (at the vehicles' climb and
+    descent rates, a climb costing its work against gravity), to pass over or under
+    obstacles whose ``altitude_band_m`` leaves room."""
+    altitude_band_m: Pair = msgspec.field(default_factory=lambda: [5.0, 30.0])
+    """3-D grid: the lowest and highest altitude (m up from the origin) a plan may use; it
+    must hold ``mission.altitude_m``."""
+
+    def __post_init__(self) -> None:
+        _check_finite("method", altitude_band_m=self.altitude_band_m)
+        if self.altitude_band_m[0] >= self.altitude_band_m[1]:
+            raise ValueError("`method.altitude_band_m` must be [lowest, highest], lowest < highest")
 
 
 class BusConfig(_Section, frozen=True):
@@ -285,6 +311,12 @@ class Scenario(_Section, frozen=True):
         slots = formation_slots_fr_m(self.swarm)
         if min_pairwise_distance_m(slots[: self.swarm.size]) < self.swarm.min_separation_m:
             raise ValueError("`swarm.slots_fr_m` has slots closer than swarm.min_separation_m")
+        low, high = self.method.altitude_band_m
+        if self.method.grid == "3d" and not low <= self.mission.altitude_m <= high:
+            raise ValueError(
+                f"`method.altitude_band_m` [{low}, {high}] must hold mission.altitude_m "
+                f"({self.mission.altitude_m}) for the 3-D grid"
+            )
 
     def without_obstacles(self) -> Scenario:
         return msgspec.structs.replace(self, obstacles=[])

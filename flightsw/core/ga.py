@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from flightsw.core.avoidance import (
-    DIAGONAL,
+    CLIMB,
+    DESCEND,
     FORWARD,
     MOVES,
-    TURN2,
     AvoidanceProblem,
     Evaluation,
     evaluate,
@@ -89,11 +89,13 @@ class GAResult:
     generations: int
 
 
-def _random_rules(rng: np.random.Generator, count: int, n: int, horizon: int) -> np.ndarray:
+def _random_rules(
+    rng: np.random.Generator, count: int, n: int, horizon: int, moves: int = len(MOVES)
+) -> np.ndarray:
     # Mostly straight on, as good rules are: a uniform draw over 9 moves is nearly all noise.
     genes = np.full((count, n, horizon), FORWARD, dtype=np.int64)
     noisy = rng.random((count, n, horizon)) < 0.3
-    genes[noisy] = rng.integers(0, len(MOVES), int(noisy.sum()))
+    genes[noisy] = rng.integers(0, moves, int(noisy.sum()))
     return genes
 
 
@@ -102,11 +104,11 @@ def _follows(problem: AvoidanceProblem) -> np.ndarray:
     limit, and not diagonal where the vehicles cannot fly a diagonal step. The GA draws its
     variations from these (:func:`evaluate` still judges every candidate, slow steps
     included); a uniform draw over the nine moves is mostly a turn no vehicle can fly."""
-    follows = np.ones((len(MOVES), len(MOVES)), dtype=bool)
+    M = len(problem.moves)
+    follows = np.ones((M, M), dtype=bool)
     if math.isfinite(problem.max_turn_cells):
-        follows &= problem.max_turn_cells**2 + 1e-9 >= TURN2
-    if not problem.diagonal_allowed:
-        follows[:, DIAGONAL] = False
+        follows &= problem.max_turn_cells**2 + 1e-9 >= problem.turn2
+    follows[:, problem.forbidden_moves] = False
     return follows
 
 
@@ -210,22 +212,35 @@ def _shift_bank(
     return np.stack(bank)
 
 
-def _neighbourhood_moves(rule: np.ndarray, bank: np.ndarray) -> int:
+def _layer_bank(horizon: int, layers: tuple[int, int]) -> np.ndarray:
+    """Every single-drone rule "straight, climb (or descend) k layers, straight" within
+    ``layers``, ``(B, H)``, on a 3-D grid: the vertical counterpart of :func:`_shift_bank`."""
+    bank = []
+    for move, reach in ((CLIMB, layers[1]), (DESCEND, -layers[0])):
+        for k in range(1, reach + 1):
+            for start in range(max(1, horizon - k)):
+                rule = np.full(horizon, FORWARD, dtype=np.int64)
+                rule[start : start + k] = move
+                bank.append(rule)
+    return np.stack(bank) if bank else np.empty((0, horizon), dtype=np.int64)
+
+
+def _neighbourhood_moves(rule: np.ndarray, bank: np.ndarray, M: int = len(MOVES)) -> int:
     """Moves (candidates × drones × steps) in :func:`_neighbours` of ``rule``."""
     n, H = rule.shape
-    return int((n * H * len(MOVES) + n * len(bank)) * n * H)
+    return int((n * H * M + n * len(bank)) * n * H)
 
 
 def _neighbours(
     rule: np.ndarray,
     bank: np.ndarray,
     sample: tuple[np.random.Generator, int] | None = None,
+    M: int = len(MOVES),
 ) -> np.ndarray:
-    """Every candidate that differs from ``rule`` ``(n, H)`` in one move, or in one drone's
-    rule taken from ``bank`` ``(B, H)``; with ``sample = (rng, count)``, ``count`` of them
-    drawn with ``rng``."""
+    """Every candidate that differs from ``rule`` ``(n, H)`` in one of the ``M`` moves, or
+    in one drone's rule taken from ``bank`` ``(B, H)``; with ``sample = (rng, count)``,
+    ``count`` of them drawn with ``rng``."""
     n, H = rule.shape
-    M = len(MOVES)
     single, banked_count = n * H * M, n * len(bank)
     if sample is not None:
         rng, count = sample
@@ -264,12 +279,13 @@ def _rescue(
     i = int(np.argmin(ev.fitness))
     rule, fit = pop[i], float(ev.fitness[i])
     n, H = rule.shape
-    sampled = _neighbourhood_moves(rule, bank) > params.climb_genes
+    M = len(problem.moves)
+    sampled = _neighbourhood_moves(rule, bank, M) > params.climb_genes
     sample = (rng, max(1, params.climb_genes // (n * H))) if sampled else None
     for _ in range(params.climb_steps):
         if keep_going is not None and not keep_going():
             break
-        near = _neighbours(rule, bank, sample)
+        near = _neighbours(rule, bank, sample, M)
         near_ev = evaluate(problem, near)
         j = int(np.argmin(near_ev.fitness))
         if near_ev.fitness[j] >= fit - 1e-9:
@@ -283,7 +299,7 @@ def _rescue(
         pop[int(np.argmax(ev.fitness))] = rule
     else:
         keep = pop[np.argsort(ev.fitness, kind="stable")[: params.elite]]
-        fresh = _random_rules(rng, P - params.elite, n, H)
+        fresh = _random_rules(rng, P - params.elite, n, H, M)
         pick = rng.random((P - params.elite, n)) < 0.5
         fresh[pick] = bank[rng.integers(0, len(bank), int(pick.sum()))]
         pop = np.concatenate([keep, fresh])
@@ -301,6 +317,9 @@ def evolve(
     patience = params.patience_many if n >= params.many_drones else params.patience
     max_shift = max(2, int(np.ceil(2 * problem.max_inflated_radius_cells)) + 2)
     bank = _shift_bank(H, max_shift, problem.diagonal_allowed, lane_moves(problem))
+    if problem.dims == 3:
+        bank = np.concatenate([bank, _layer_bank(H, problem.layers)])
+    M = len(problem.moves)
     follows = _follows(problem)
     seeds = seed_rules(problem)[:P]
     if params.drone_by_drone_passes > 0 and len(seeds) < P:
@@ -311,12 +330,12 @@ def evolve(
         best = seeds[int(np.argmin(seeded.fitness))]
         rest = np.concatenate([
             _drone_by_drone(problem, best, bank, params, keep_going)[None],
-            _random_rules(rng, P - len(seeds) - 1, n, H),
+            _random_rules(rng, P - len(seeds) - 1, n, H, M),
         ])  # fmt: skip
         pop = np.concatenate([seeds, rest])
         ev = seeded.then(evaluate(problem, rest))
     else:
-        pop = np.concatenate([seeds, _random_rules(rng, P - len(seeds), n, H)])
+        pop = np.concatenate([seeds, _random_rules(rng, P - len(seeds), n, H, M)])
         ev = evaluate(problem, pop)
     history = [float(ev.fitness.min())]
     stale = 0

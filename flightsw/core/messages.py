@@ -42,6 +42,10 @@ class DetectionMsg(msgspec.Struct, frozen=True, kw_only=True, tag="detection"):
     bearing_rad: float
     left_edge_rad: float
     right_edge_rad: float
+    altitude_band_m: tuple[float, float] | None = None
+    """The altitudes (m up in the swarm frame) the obstacle spans, bottom and top, when the
+    sensor measures them (from its returns' elevations); None: not measured, taken as every
+    altitude. Senders that predate it omit it."""
 
 
 class ObstacleEstimate(msgspec.Struct, frozen=True, kw_only=True):
@@ -52,6 +56,9 @@ class ObstacleEstimate(msgspec.Struct, frozen=True, kw_only=True):
     vel_ne_m_s: tuple[float, float]
     radius_m: float
     uncertainty_margin_m: float = 0.0
+    altitude_band_m: tuple[float, float] | None = None
+    """The altitudes (m up in the swarm frame) the obstacle spans, bottom and top; None:
+    every altitude. Only a 3-D plan uses it."""
 
 
 class PlanMsg(msgspec.Struct, frozen=True, kw_only=True, tag="plan"):
@@ -81,6 +88,11 @@ class PlanMsg(msgspec.Struct, frozen=True, kw_only=True, tag="plan"):
     more_obstacles: tuple[ObstacleEstimate, ...] = ()
     """Further obstacles the plan keeps clear of, when several threaten at once (the most
     urgent is ``obstacle_*``). Senders that predate it omit it: none."""
+    altitudes_m: tuple[tuple[float, ...], ...] = ()
+    """A 3-D plan's altitude (m up in the swarm frame) at each waypoint, per vehicle; empty:
+    a level plan, flown at the mission's altitude."""
+    obstacle_altitude_band_m: tuple[float, float] | None = None
+    """The altitudes the most urgent obstacle spans (see :class:`ObstacleEstimate`)."""
 
 
 def plan_obstacles(plan: PlanMsg) -> list[ObstacleEstimate]:
@@ -89,6 +101,7 @@ def plan_obstacles(plan: PlanMsg) -> list[ObstacleEstimate]:
         ne_m=plan.obstacle_ne_m,
         vel_ne_m_s=plan.obstacle_vel_ne_m_s,
         radius_m=plan.obstacle_radius_m,
+        altitude_band_m=plan.obstacle_altitude_band_m,
     )
     return [first, *plan.more_obstacles]
 

@@ -18,6 +18,7 @@ import numpy as np
 from flightsw.core.avoidance import (
     AvoidanceProblem,
     GridFrame,
+    VerticalGrid,
     build_problem,
     cell_size_m,
     step_durations,
@@ -28,6 +29,17 @@ from flightsw.core.messages import ObstacleEstimate, PlanMsg
 from flightsw.core.route import RouteProfile
 from flightsw.core.threat import Threat
 from flightsw.core.tracking import Track, predicted_position_std_m
+
+
+@dataclass(frozen=True)
+class LayeredGrid:
+    """A mission's 3-D grid: the altitudes its plans may use and the vehicles' vertical
+    limits (``method.grid = "3d"``)."""
+
+    band_m: tuple[float, float]
+    max_climb_m_s: float
+    max_descent_m_s: float
+    climb_energy_per_cell: float
 
 
 @dataclass(frozen=True)
@@ -61,6 +73,14 @@ class PlanRequest:
     more_obstacles: tuple[ObstacleEstimate, ...] = ()
     """Further obstacles to keep clear of, as predicted for ``t0_s``: the other tracks that
     threaten or pass near the formation (see :func:`plan_request`)."""
+    layered: LayeredGrid | None = None
+    """A 3-D grid; None: the level one."""
+    formation_alt_m: float = 0.0
+    """The formation's altitude (m up): the 3-D grid's layer 0."""
+    vehicles_alt_m: tuple[float, ...] = ()
+    """Each vehicle's altitude (m up) expected at ``t0_s``, for a 3-D grid."""
+    obstacle_altitude_band_m: tuple[float, float] | None = None
+    """The altitudes the obstacle spans (None: every altitude)."""
 
     def obstacles(self) -> list[ObstacleEstimate]:
         """Every obstacle of the plan, the one the threat was raised for first."""
@@ -69,8 +89,24 @@ class PlanRequest:
             vel_ne_m_s=self.obstacle_vel_ne_m_s,
             radius_m=self.obstacle_radius_m,
             uncertainty_margin_m=self.uncertainty_margin_m,
+            altitude_band_m=self.obstacle_altitude_band_m,
         )
         return [first, *self.more_obstacles]
+
+    def vertical(self) -> VerticalGrid | None:
+        """The 3-D grid's vertical part for this plan, or None on the level grid."""
+        if self.layered is None:
+            return None
+        up = tuple(alt - self.formation_alt_m for alt in self.vehicles_alt_m)
+        return VerticalGrid(
+            formation_alt_m=self.formation_alt_m,
+            drones_up_m=up if up else (0.0,) * len(self.vehicle_ids),
+            band_m=self.layered.band_m,
+            max_climb_m_s=self.layered.max_climb_m_s,
+            max_descent_m_s=self.layered.max_descent_m_s,
+            climb_energy_per_cell=self.layered.climb_energy_per_cell,
+            margin_m=self.cell_margin_m,
+        )
 
 
 def plan_request(
@@ -89,6 +125,9 @@ def plan_request(
     cell_margin_m: float,
     mission_seed: int,
     others: Sequence[tuple[Track, Threat]] = (),
+    layered: LayeredGrid | None = None,
+    formation_alt_m: float = 0.0,
+    vehicles_alt_m: Mapping[int, float] | None = None,
 ) -> PlanRequest:
     """The request for a plan starting at ``t0_s``: the reference and the vehicles (by id)
     expected there then, the obstacle's track predicted to then, and the threat's margin of
@@ -96,7 +135,8 @@ def plan_request(
     of ``others``, the further tracks the plan keeps clear of, with their assessments. The
     seed is a
     function of the mission's seed, the epoch and the proposer, so that proposers differ and
-    a replay plans the same."""
+    a replay plans the same. ``layered``: plan on a 3-D grid about ``formation_alt_m``, the
+    vehicles (by id) at ``vehicles_alt_m`` then."""
     ids = sorted(vehicles_ne_m)
 
     def margin_m(assessment: Threat) -> float:
@@ -131,9 +171,17 @@ def plan_request(
                 vel_ne_m_s=(float(track.x[2]), float(track.x[3])),
                 radius_m=assessment.obstacle_radius_m,
                 uncertainty_margin_m=margin_m(assessment),
+                altitude_band_m=track.altitude_band_m,
             )
             for track, assessment in others
         ),
+        layered=layered,
+        # The level grid uses neither: its requests stay as they were.
+        formation_alt_m=formation_alt_m if layered is not None else 0.0,
+        vehicles_alt_m=tuple((vehicles_alt_m or {}).get(i, formation_alt_m) for i in ids)
+        if layered is not None
+        else (),
+        obstacle_altitude_band_m=obstacle.altitude_band_m,
     )
 
 
@@ -230,12 +278,17 @@ def make_plan(
             request.cruise_speed_m_s,
             request.route_remaining_m - horizon * cell,
         ),
+        vertical=request.vertical(),
     )
     result = evolve(problem, params.ga, request.seed, keep_going)
     steps = int(result.evaluation.steps[0])
     cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))
     cells, step_s = timed_waypoints_cells(problem, result.rule, cells, frame.step_s)
-    ne = frame.to_ne_m(cells)  # (n, K+1, 2)
+    ne = frame.to_ne_m(cells[..., :2])  # (n, K+1, 2)
+    altitudes: tuple[tuple[float, ...], ...] = ()
+    if problem.dims == 3:
+        alts = request.formation_alt_m + cells[..., 2] * cell  # (n, K+1)
+        altitudes = tuple(tuple(float(a) for a in row) for row in alts)
     return PlanMsg(
         sender_id=request.proposer_id,
         proposer_id=request.proposer_id,
@@ -250,30 +303,32 @@ def make_plan(
         obstacle_radius_m=request.obstacle_radius_m,
         generations=result.generations,
         more_obstacles=request.more_obstacles,
+        altitudes_m=altitudes,
+        obstacle_altitude_band_m=request.obstacle_altitude_band_m,
     )
 
 
 def timed_waypoints_cells(
     problem: AvoidanceProblem, rule: np.ndarray, cells: np.ndarray, step_s: float
 ) -> tuple[np.ndarray, float]:
-    """The plan's cells ``(n, K + 1, 2)`` at equal intervals, and the interval (s).
+    """The plan's cells ``(n, K + 1, dims)`` at equal intervals, and the interval (s).
 
-    Steps all last ``step_s`` unless some are slow (:attr:`AvoidanceProblem.slow_factor`,
-    a multiple of 1/4): the path is then sampled every ``step_s / q`` (``q`` the least that
-    makes every step a whole number of samples), straight between the grid's cells, so that
-    a plan stays waypoints at one interval."""
+    Steps all last ``step_s`` unless some are slow (:attr:`AvoidanceProblem.slow_factor`
+    for a diagonal, or a climb or descent faster than the vehicles' rate: multiples of 1/4):
+    the path is then sampled every ``step_s / q`` (``q`` the least that makes every step a
+    whole number of samples), straight between the grid's cells, so that a plan stays
+    waypoints at one interval."""
     k = cells.shape[1] - 1
-    factor = problem.slow_factor
-    if factor == 1.0 or k == 0:
+    if not problem.has_slow_steps or k == 0:
         return cells, step_s
     durations = step_durations(problem, rule[None, :, :k])[0]  # (K,) cruise steps
-    q = next(q for q in (1, 2, 4) if abs(factor * q - round(factor * q)) < 1e-9)
     if (durations == 1.0).all():
         return cells, step_s
+    q = next(q for q in (1, 2, 4) if np.allclose(durations * q, np.round(durations * q)))
     at = np.concatenate([[0.0], np.cumsum(durations)]) * q  # each cell's sample index
     samples = np.arange(round(at[-1]) + 1, dtype=float)
     fine = np.stack(
-        [np.stack([np.interp(samples, at, c[:, 0]), np.interp(samples, at, c[:, 1])], axis=-1)
+        [np.stack([np.interp(samples, at, c[:, j]) for j in range(c.shape[1])], axis=-1)
          for c in cells]
     )  # fmt: skip
     return fine, step_s / q
@@ -303,6 +358,21 @@ def plan_setpoint(
     return a + frac * (b - a), vel
 
 
+def plan_altitude(plan: PlanMsg, vehicle_id: int, t_s: float) -> tuple[float, float] | None:
+    """Altitude (m up) and climb rate (m/s) on a 3-D plan at ``t_s``, or None if the plan is
+    level or the vehicle is not in it. Linear between waypoints; held at the ends."""
+    if not plan.altitudes_m or vehicle_id not in plan.vehicle_ids:
+        return None
+    alts = plan.altitudes_m[plan.vehicle_ids.index(vehicle_id)]
+    x = (t_s - plan.t0_s) / plan.step_s
+    if x <= 0.0 or len(alts) == 1:
+        return (alts[0] if x <= 0.0 else alts[-1]), 0.0
+    j = min(math.floor(x), len(alts) - 2)
+    frac = min(1.0, x - j)
+    rate = (alts[j + 1] - alts[j]) / plan.step_s if x < len(alts) - 1 else 0.0
+    return alts[j] + frac * (alts[j + 1] - alts[j]), rate
+
+
 def plan_rank(plan: PlanMsg) -> tuple[int, float, int]:
     """Sort key of competing plans: higher epoch first, then lower score, then lower id."""
     return (-plan.epoch, plan.score, plan.proposer_id)
@@ -319,6 +389,7 @@ def plan_clearance_m(
     obstacle_cov: np.ndarray | None = None,
     k_sigma: float = 0.0,
     uncertainty_horizon_s: float = math.inf,
+    obstacle_altitude_band_m: tuple[float, float] | None = None,
 ) -> float:
     """Smallest predicted distance from the vehicle's remaining plan to the obstacle's
     surface, the obstacle as estimated now (at ``t_s``) moving at constant velocity.
@@ -327,7 +398,10 @@ def plan_clearance_m(
     point's distance is short of ``k_sigma`` standard deviations of the predicted obstacle
     position then (the error carried forward at most ``uncertainty_horizon_s``), the same
     margin a danger zone gets: a plan is seen to become unsafe while there is still time to
-    replace it, not only once the obstacle's mean is within the safety distance."""
+    replace it, not only once the obstacle's mean is within the safety distance.
+
+    A 3-D plan passing over or under an obstacle of ``obstacle_altitude_band_m`` is as far
+    from it as from the nearest point of that cylinder."""
     if vehicle_id not in plan.vehicle_ids:
         return math.inf
     wps = np.asarray(plan.waypoints_ne_m[plan.vehicle_ids.index(vehicle_id)], dtype=float)
@@ -345,4 +419,10 @@ def plan_clearance_m(
     clearance = np.linalg.norm(all_p[future] - obs, axis=1) - obstacle_radius_m
     if obstacle_cov is not None and k_sigma > 0.0:
         clearance -= k_sigma * predicted_position_std_m(obstacle_cov, dt, uncertainty_horizon_s)
+    if plan.altitudes_m and obstacle_altitude_band_m is not None:
+        alts = np.asarray(plan.altitudes_m[plan.vehicle_ids.index(vehicle_id)], dtype=float)
+        all_alt = np.concatenate([alts, 0.5 * (alts[1:] + alts[:-1])])[future]
+        bottom, top = obstacle_altitude_band_m
+        gap = np.maximum(0.0, np.maximum(bottom - all_alt, all_alt - top))
+        clearance = np.where(gap > 0.0, np.hypot(np.maximum(clearance, 0.0), gap), clearance)
     return float(clearance.min())

@@ -43,6 +43,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from functools import cache
+from typing import Any
 
 import numpy as np
 from filterpy.kalman import predict as kf_predict
@@ -135,10 +136,21 @@ class Track:
     """Time since the last return during which the track was in some sensor's view."""
     checked_s: float = -math.inf
     """Up to when ``missed_s`` is counted (the tracker's processed time)."""
+    band_sum_m: tuple[float, float] = (0.0, 0.0)
+    """Sums of the bottoms and tops of the returns that measured the obstacle's altitudes."""
+    band_n: int = 0
 
     @property
     def radius_m(self) -> float:
         return self.radius_sum_m / max(1, self.radius_n)
+
+    @property
+    def altitude_band_m(self) -> tuple[float, float] | None:
+        """The altitudes the obstacle spans, averaged over the returns that measured them;
+        None when none did (it is taken to span every altitude)."""
+        if self.band_n == 0:
+            return None
+        return (self.band_sum_m[0] / self.band_n, self.band_sum_m[1] / self.band_n)
 
     @property
     def pos_ne_m(self) -> np.ndarray:
@@ -206,7 +218,7 @@ def predict_track(track: Track, t_s: float, params: TrackerParams) -> Track:
     return Track(
         track.track_id, x, 0.5 * (P + P.T), t_s, track.first_s, track.last_hit_s, track.hits,
         track.confirmed, track.radius_sum_m, track.radius_n, track.paper, track.observer_hits,
-        track.missed_s, track.checked_s,
+        track.missed_s, track.checked_s, track.band_sum_m, track.band_n,
     )  # fmt: skip
 
 
@@ -287,7 +299,21 @@ def _new_track(det: DetectionMsg, track_id: int, params: TrackerParams) -> Track
         radius_n=1,
         paper={det.sender_id: paper_estimate(None, det)},
         observer_hits={det.sender_id: 1},
+        **_with_bands((0.0, 0.0), 0, [det]),
     )
+
+
+def _with_bands(
+    band_sum_m: tuple[float, float], band_n: int, dets: list[DetectionMsg]
+) -> dict[str, Any]:
+    """A track's altitude-band sums with ``dets``' measured bands added."""
+    bottom, top = band_sum_m
+    for det in dets:
+        if det.altitude_band_m is not None:
+            bottom += det.altitude_band_m[0]
+            top += det.altitude_band_m[1]
+            band_n += 1
+    return {"band_sum_m": (bottom, top), "band_n": band_n}
 
 
 def _update(
@@ -335,6 +361,7 @@ def _update(
         paper=paper,
         observer_hits=observer_hits,
         checked_s=t,
+        **_with_bands(track.band_sum_m, track.band_n, dets),
     )
 
 

@@ -80,6 +80,17 @@ def check_message(msg: object, swarm_size: int, own_id: int) -> str | None:
     angles = (msg.bearing_rad, msg.left_edge_rad, msg.right_edge_rad)
     if max(abs(a) for a in angles) > MAX_ABS_ANGLE_RAD:
         return "out_of_range"
+    return _check_band(msg.altitude_band_m)
+
+
+def _check_band(band: tuple[float, float] | None) -> str | None:
+    """An obstacle's altitude band: finite, within the swarm's space, bottom below top."""
+    if band is None:
+        return None
+    if not _finite(*band):
+        return "non_finite"
+    if max(map(abs, band)) > MAX_ABS_POSITION_M or band[0] >= band[1]:
+        return "out_of_range"
     return None
 
 
@@ -122,6 +133,17 @@ def _check_plan(msg: PlanMsg, swarm_size: int) -> str | None:
         return "non_finite"
     if np.abs(wps).max() > MAX_ABS_POSITION_M:
         return "out_of_range"
+    if msg.altitudes_m:
+        try:
+            alts = np.asarray(msg.altitudes_m, dtype=float)
+        except (ValueError, TypeError):
+            return "bad_plan"
+        if alts.shape != wps.shape[:2]:
+            return "bad_plan"
+        if not np.isfinite(alts).all():
+            return "non_finite"
+        if np.abs(alts).max() > MAX_ABS_POSITION_M:
+            return "out_of_range"
     return None
 
 
@@ -139,4 +161,4 @@ def _check_obstacle(obstacle: ObstacleEstimate) -> str | None:
         return "out_of_range"
     if not 0.0 <= obstacle.uncertainty_margin_m <= MAX_RANGE_M:
         return "out_of_range"
-    return None
+    return _check_band(obstacle.altitude_band_m)

@@ -42,7 +42,8 @@ class RotorcraftPowerModel:
             np.sqrt(1.0 + v**4 / (4.0 * self.v0_m_s**4)) - v**2 / (2.0 * self.v0_m_s**2)
         )
         parasite = 0.5 * self.d0 * self.rho_kg_m3 * self.s * self.A_m2 * v**3
-        return blade + induced + parasite
+        power: np.ndarray = blade + induced + parasite
+        return power
 
     def power_w(self, vel_ned_m_s: np.ndarray, acc_ned_m_s2: np.ndarray) -> np.ndarray:
         """Electrical-equivalent power of each vehicle, ``(n,)`` from ``(n, 3)`` arrays."""
@@ -51,7 +52,8 @@ class RotorcraftPowerModel:
         speed_h = np.hypot(vel[:, 0], vel[:, 1])
         accel_work = self.mass_kg * np.maximum(0.0, (acc[:, :2] * vel[:, :2]).sum(axis=1))
         climb_work = self.mass_kg * GRAVITY_M_S2 * np.maximum(0.0, -vel[:, 2])
-        return self.level_power_w(speed_h) + accel_work + climb_work
+        power: np.ndarray = self.level_power_w(speed_h) + accel_work + climb_work
+        return power
 
     def describe(self) -> str:
         return (
