@@ -11,6 +11,7 @@ and the scenario tests place single meetings with :class:`Encounter` directly.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Sequence
@@ -38,6 +39,8 @@ class Encounter:
     """Mission time of the meeting."""
     velocity_ne_m_s: tuple[float, float]
     radius_m: float
+    altitude_band_m: tuple[float, float] | None = None
+    """The altitudes it spans (m up); None: every altitude."""
 
     def start_ne_m(self) -> np.ndarray:
         """Where the obstacle starts (mission time 0), moving at constant velocity."""
@@ -45,16 +48,20 @@ class Encounter:
 
     def obstacle(self) -> ObstacleConfig:
         start = self.start_ne_m()
-        return obstacle_config(start, self.velocity_ne_m_s, self.radius_m)
+        return obstacle_config(start, self.velocity_ne_m_s, self.radius_m, self.altitude_band_m)
 
 
 def obstacle_config(
-    start_ne_m: Sequence[float] | np.ndarray, velocity_ne_m_s: Sequence[float], radius_m: float
+    start_ne_m: Sequence[float] | np.ndarray,
+    velocity_ne_m_s: Sequence[float],
+    radius_m: float,
+    altitude_band_m: Sequence[float] | None = None,
 ) -> ObstacleConfig:
     return ObstacleConfig(
         start_ne_m=[float(start_ne_m[0]), float(start_ne_m[1])],
         velocity_ne_m_s=[float(velocity_ne_m_s[0]), float(velocity_ne_m_s[1])],
         radius_m=float(radius_m),
+        altitude_band_m=None if altitude_band_m is None else [float(a) for a in altitude_band_m],
     )
 
 
@@ -131,6 +138,11 @@ class EncounterFamily(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
     surface while the swarm is on its route (the route at cruise and 10 s) is drawn again
     (unset: obstacles may pass through one another, which no tracker of solid obstacles
     expects)."""
+    bottom_m: Range | None = None
+    """The altitude (m up) each obstacle's underside is at, drawn from this range; with
+    ``top_m``. Unset: the obstacles span every altitude."""
+    top_m: Range | None = None
+    """The altitude (m up) each obstacle's top is at, drawn from this range."""
     time_margin_s: Annotated[float, Meta(gt=0.0)] = 150.0
     """Time limit: the route at cruise plus this."""
     seed: int = 2024
@@ -138,7 +150,7 @@ class EncounterFamily(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
 
     def __post_init__(self) -> None:
         for key in ("obstacles", "radius_m", "speed_m_s", "heading_deg", "offset_m",
-                    "meet_fraction", "more_meet_fraction"):  # fmt: skip
+                    "meet_fraction", "more_meet_fraction", "bottom_m", "top_m"):  # fmt: skip
             pair = getattr(self, key)
             if pair is not None and not pair[0] <= pair[1]:
                 raise ValueError(f"`{key}` must be [low, high] with low <= high, got {pair}")
@@ -149,6 +161,14 @@ class EncounterFamily(msgspec.Struct, frozen=True, forbid_unknown_fields=True, k
             lo, hi = getattr(self, key)
             if not 0.0 < lo <= hi < 1.0:
                 raise ValueError(f"`{key}` must lie strictly between 0 and 1 (along the route)")
+        if (self.bottom_m is None) != (self.top_m is None):
+            raise ValueError("`bottom_m` needs `top_m` (both or neither)")
+        if (
+            self.bottom_m is not None
+            and self.top_m is not None
+            and self.bottom_m[1] >= self.top_m[0]
+        ):
+            raise ValueError("`bottom_m` must lie below `top_m`: its high end under top's low end")
 
 
 def load_family(path: str | Path) -> EncounterFamily:
@@ -239,11 +259,16 @@ def _draw(
             if not apart(encounter):
                 fraction = _uniform(rng, fractions)  # the meeting place may be taken
                 continue
-            placed.append(encounter)
-            return encounter, {
+            drawn = {
                 "radius_m": radius, "offset_m": offset, "speed_m_s": speed,
                 "heading_deg": math.degrees(heading),
             }  # fmt: skip
+            if family.bottom_m is not None and family.top_m is not None:
+                band = (_uniform(rng, family.bottom_m), _uniform(rng, family.top_m))
+                encounter = dataclasses.replace(encounter, altitude_band_m=band)
+                drawn["altitude_band_m"] = list(band)
+            placed.append(encounter)
+            return encounter, drawn
 
     first, first_draw = draw_obstacle(family.meet_fraction)
     encounters = [first]
