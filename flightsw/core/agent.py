@@ -84,7 +84,7 @@ from flightsw.core.safety import (
     neighbours_of,
     safe_velocity,
 )
-from flightsw.core.threat import Threat, ThreatParams, assess, plannable
+from flightsw.core.threat import Threat, ThreatParams, assess, at_altitude, plannable
 from flightsw.core.tracking import (
     Track,
     TrackerParams,
@@ -449,6 +449,7 @@ def _perceive(
                     min_separation_m=mission.min_separation_m,
                     tracker=params,
                     params=mission.threat,
+                    formation_alt_m=mission.altitude_m,
                 )
             )
         pos, vel = now.pos_ne_m.tolist(), now.vel_ne_m_s.tolist()
@@ -762,12 +763,7 @@ def _at_own_altitude(
     """The tracks whose obstacles reach within ``min_separation_m`` of ``altitude_m``: a
     vehicle that a 3-D plan took over or under an obstacle is clear of it, whatever their
     distance over the ground."""
-    kept = []
-    for track in tracks:
-        band = track.altitude_band_m
-        if band is None or band[0] - min_separation_m < altitude_m < band[1] + min_separation_m:
-            kept.append(track)
-    return kept
+    return [track for track in tracks if at_altitude(track, altitude_m, min_separation_m)]
 
 
 def _safety_filter(

@@ -96,6 +96,15 @@ def plannable(track_now: Track, time_to_impact_s: float, params: ThreatParams) -
     return bool(settled or time_to_impact_s <= params.urgent_s)
 
 
+def at_altitude(track: Track, altitude_m: float | None, min_separation_m: float) -> bool:
+    """Does the track's obstacle reach within ``min_separation_m`` of ``altitude_m``? Yes
+    for one whose altitudes were not measured, or when no altitude is given."""
+    band = track.altitude_band_m
+    if band is None or altitude_m is None:
+        return True
+    return band[0] - min_separation_m < altitude_m < band[1] + min_separation_m
+
+
 def assess(
     track: Track,
     *,
@@ -106,8 +115,11 @@ def assess(
     min_separation_m: float,
     tracker: TrackerParams,
     params: ThreatParams,
+    formation_alt_m: float | None = None,
 ) -> Threat:
-    """Assess one track (estimated at or before ``t_s``) against the swarm's plan."""
+    """Assess one track (estimated at or before ``t_s``) against the swarm's plan. An
+    obstacle whose measured altitudes stay clear of ``formation_alt_m`` by more than the
+    separation (it passes over or under the formation) is no threat, wherever it goes."""
     now = predict_track(track, t_s, tracker)
     slots_now = np.asarray(reference_ne_m) + np.asarray(slot_offsets_ne_m)
     t_cpa, miss = closest_approach(
@@ -121,7 +133,11 @@ def assess(
     danger = track.radius_m + min_separation_m + params.k_sigma * sigma
     return Threat(
         track_id=track.track_id,
-        raised=bool(miss[j] < danger and plannable(now, tau, params)),
+        raised=bool(
+            miss[j] < danger
+            and plannable(now, tau, params)
+            and at_altitude(track, formation_alt_m, min_separation_m)
+        ),
         time_to_impact_s=tau,
         point_of_impact_ne_m=(float(poi[0]), float(poi[1])),
         d_impact_m=float(np.linalg.norm(poi - np.asarray(reference_ne_m))),

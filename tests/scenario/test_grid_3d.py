@@ -73,3 +73,14 @@ def test_over_the_obstacle_in_field_conditions(seed):
     r = fly(s)
     assert_safe(r.metrics, s)
     assert altitudes_m(r).max() >= OVERPASS.mission.altitude_m + 3.0
+
+
+@pytest.mark.parametrize("grid", ["2d", "3d"])
+def test_an_obstacle_passing_overhead_is_no_threat(grid):
+    high = msgspec.structs.replace(OVERPASS.obstacles[0], altitude_band_m=[16.0, 30.0])
+    s = apply_overrides(
+        msgspec.structs.replace(OVERPASS, obstacles=[high]), [f"method.grid={grid}"]
+    )  # fmt: skip
+    r = fly(s)
+    assert_safe(r.metrics, s)
+    assert r.metrics.plan_epochs == 0 and r.metrics.threat_s is None
