@@ -108,8 +108,8 @@ def summarise(rows: list[dict], margin_values: tuple[float, ...]) -> list[dict]:
 
 def print_table(summary: list[dict]) -> None:
     head = (
-        f"{'margin':>6} {'kind':>7} {'n':>3} {'grid':>4} {'ratio mean (p10-p90, worst)':>30} "
-        f"{'energy × mean (worst)':>22} {'lost s':>7} {'path +m':>7} {'clear m':>7} {'coll':>4}"
+        f"{'margin':>6} {'kind':>7} {'n':>3} {'grid':>4}  {'time × mean (p10-p90, worst)':<29}"
+        f"{'energy × (worst)':<17}{'lost s':>7} {'path +m':>7} {'clear m':>7} {'coll':>4}"
     )
     print(head)
     print("-" * len(head))
@@ -117,16 +117,16 @@ def print_table(summary: list[dict]) -> None:
         for grid in GRIDS:
             g = e[grid]
             r, en = g["ratio"], g["energy_ratio"]
+            ratio = f"{fmt(r['mean'])} ({fmt(r['p10'])}-{fmt(r['p90'])}, {fmt(r['worst'])})"
+            energy = f"{fmt(en['mean'])} ({fmt(en['worst'])})"
             print(
-                f"{e['margin']:>6.2f} {e['kind']:>7} {e['encounters']:>3} {grid:>4} "
-                f"{fmt(r['mean']):>6} ({fmt(r['p10'])}-{fmt(r['p90'])}, {fmt(r['worst'])}) "
-                f"{fmt(en['mean']):>13} ({fmt(en['worst'])}) "
-                f"{fmt(g['time_lost_s']['mean'], '.1f'):>7} "
+                f"{e['margin']:>6.2f} {e['kind']:>7} {e['encounters']:>3} {grid:>4}  "
+                f"{ratio:<29}{energy:<17}{fmt(g['time_lost_s']['mean'], '.1f'):>7} "
                 f"{fmt(g['extra_path_m']['mean'], '.1f'):>7} "
                 f"{fmt(g['clearance_m']['worst'], '.2f'):>7} {g['collisions']:>4}"
             )
         print(
-            f"{'':>18} 3-D faster {e['3d_faster']}, as fast {e['3d_as_fast']}, slower "
+            f"{'':>24}3-D faster {e['3d_faster']}, as fast {e['3d_as_fast']}, slower "
             f"{e['3d_slower']}; less energy in {e['3d_less_energy']} of {e['encounters']}"
         )
 

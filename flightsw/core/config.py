@@ -52,9 +52,10 @@ class SwarmConfig(_Section, frozen=True):
     max_speed_m_s: PositiveFloat = 4.0
     max_accel_m_s2: PositiveFloat = 2.0
     max_climb_m_s: PositiveFloat = 3.0
-    """Fastest climb (PX4 ``MPC_Z_VEL_MAX_UP``): how fast a 3-D plan may change layers up."""
+    """Fastest climb: how fast a 3-D plan may change layers up. PX4's ``MPC_Z_VEL_MAX_UP``
+    (default 3 m/s, ``src/modules/mc_pos_control/multicopter_position_control_limits_params.c``)."""
     max_descent_m_s: PositiveFloat = 1.5
-    """Fastest descent (PX4 ``MPC_Z_VEL_MAX_DN``)."""
+    """Fastest descent: PX4's ``MPC_Z_VEL_MAX_DN`` (default 1.5 m/s, same file)."""
     position_sigma_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.0
     """How far off each vehicle's own position estimate may be (1 sigma per horizontal
     axis, as its autopilot states it): the safety filter keeps 2 sigma of the difference of
