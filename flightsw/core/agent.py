@@ -564,6 +564,17 @@ def step(state: AgentState, inputs: StepInputs) -> tuple[AgentState, StepOutputs
         if not plannable(by_id[th.track_id], th.time_to_impact_s, mission.threat)
     }  # fmt: skip
     unsafe = planning.in_force(t) and not _plan_still_safe(state, planning, sighted, t, unsettled)
+    # A threat raised for an obstacle the plan in force knows nothing of (seen since it was
+    # made) needs a plan now, not when that plan ends: its path may be safe for as far as it
+    # goes and end just short of the new obstacle.
+    unsafe = unsafe or (
+        planning.in_force(t)
+        and any(
+            th.raised and th.track_id not in unsettled
+            and not _planned_for(planning.adopted, by_id[th.track_id], t)
+            for th in threats
+        )
+    )  # fmt: skip
 
     ready = slot_error <= mission.form_tolerance_m and speed <= 0.5
     reformed = slot_error <= mission.reform.done_slot_error_m and not (
@@ -891,6 +902,20 @@ def _other_obstacles(threat: Threat, threats: list[Threat], params: PlannerParam
         key=lambda th: th.miss_distance_m - th.danger_radius_m,
     )  # fmt: skip
     return [*raised, *near][: max(0, params.max_obstacles - 1)]
+
+
+def _planned_for(plan: PlanMsg | None, track: Track, t: float) -> bool:
+    """Was ``plan`` made for the obstacle of ``track`` (predicted to ``t``)? One of its
+    obstacles, carried forward at its estimated velocity, is within their radii and its
+    margin of the track now."""
+    if plan is None:
+        return False
+    for obstacle in plan_obstacles(plan):
+        at_now = np.asarray(obstacle.ne_m) + (t - plan.t0_s) * np.asarray(obstacle.vel_ne_m_s)
+        reach = obstacle.radius_m + track.radius_m + obstacle.uncertainty_margin_m
+        if float(np.linalg.norm(track.x[:2] - at_now)) <= reach:
+            return True
+    return False
 
 
 PLAN_WORSE_TOLERANCE_M = 0.5

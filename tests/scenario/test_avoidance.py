@@ -227,3 +227,17 @@ def test_several_obstacles_are_planned_around_together(name):
     assert_safe(m, s)
     assert m.highest_disturbance_s is not None
     assert 1 <= m.plan_epochs <= len(s.obstacles)
+
+
+def test_an_obstacle_seen_while_a_short_plan_is_in_force_is_planned_for_at_once():
+    """Encounter 18 of the multi-obstacle family: a plan of one step for a small obstacle
+    drifting along with the swarm is in force when a second one, coming the other way, is
+    raised as a threat 4.8 s before impact. That plan's path is safe as far as it goes, so
+    waiting for it to end left 2.5 s unused and a drone passed 1.86 m from the second
+    obstacle; planned for at once, 4.4 m."""
+    from sitl.encounters import draw_encounters, load_family
+
+    family = load_family(SCENARIOS.parent / "families" / "multi_obstacle.toml")
+    s = draw_encounters(family, 19)[18][0]
+    m = fly(s).metrics
+    assert_safe(m, s)
