@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -265,22 +266,28 @@ def make_plan(
         t0_s=request.t0_s,
     )
     horizon = max(1, min(params.max_horizon, goal_steps(request)))
-    problem = build_problem(
-        drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),
-        obstacles=request.obstacles(),
-        frame=frame,
-        min_separation_m=request.min_separation_m,
-        max_speed_m_s=request.max_speed_m_s,
-        max_horizon=horizon,
-        max_accel_m_s2=request.max_accel_m_s2,
-        recoverable_m=recoverable_m(
+    common: dict[str, Any] = {
+        "drones_ne_m": np.asarray(request.vehicles_ne_m, dtype=float),
+        "obstacles": request.obstacles(),
+        "frame": frame,
+        "min_separation_m": request.min_separation_m,
+        "max_speed_m_s": request.max_speed_m_s,
+        "max_horizon": horizon,
+        "max_accel_m_s2": request.max_accel_m_s2,
+        "recoverable_m": recoverable_m(
             request.max_speed_m_s,
             request.cruise_speed_m_s,
             request.route_remaining_m - horizon * cell,
         ),
-        vertical=request.vertical(),
-    )
-    result = evolve(problem, params.ga, request.seed, keep_going)
+    }
+    problem = build_problem(**common, vertical=request.vertical())
+    starts = None
+    if problem.dims == 3:
+        # The level plan first: the 3-D search holds it, but with 13 moves against 9 the GA
+        # found worse ones in the same budget (python -m tools.grid_3d, encounters 14, 29).
+        level = build_problem(**common)
+        starts = evolve(level, params.ga, request.seed, keep_going).rule[None]
+    result = evolve(problem, params.ga, request.seed, keep_going, starts)
     steps = int(result.evaluation.steps[0])
     cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))
     cells, step_s = timed_waypoints_cells(problem, result.rule, cells, frame.step_s)
