@@ -269,3 +269,14 @@ def test_a_family_draws_obstacle_altitudes_within_its_ranges():
         assert 0.0 <= bottom <= 10.0 and 11.0 <= top <= 26.0
     with pytest.raises(ValueError, match="both or neither"):
         EncounterFamily(bottom_m=[0.0, 5.0])
+
+
+@pytest.mark.parametrize("band_m", [(0.0, 11.0), (3.0, 19.0), (0.0, 40.0), (9.5, 20.0)])
+def test_a_3d_plan_is_never_worse_than_the_level_plan(band_m):
+    """The 3-D GA starts from the best level plan, which the elite keeps."""
+    for radius_m, east_m in ((8.0, 0.0), (3.0, 4.0), (5.0, -6.0)):
+        req = dataclasses.replace(
+            request_3d(band_m), obstacle_radius_m=radius_m, obstacle_ne_m=(35.0, east_m)
+        )
+        level = make_plan(dataclasses.replace(req, layered=None), PlannerParams())
+        assert make_plan(req, PlannerParams()).score <= level.score + 1e-9
