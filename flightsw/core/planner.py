@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from flightsw.core.avoidance import (
+    FORWARD,
     AvoidanceProblem,
     GridFrame,
     VerticalGrid,
@@ -286,7 +287,12 @@ def make_plan(
         # The level plan first: the 3-D search holds it, but with 13 moves against 9 the GA
         # found worse ones in the same budget (python -m tools.grid_3d, encounters 14, 29).
         level = build_problem(**common)
-        starts = evolve(level, params.ga, request.seed, keep_going).rule[None]
+        rule = evolve(level, params.ga, request.seed, keep_going).rule
+        # The horizons may differ (a drone above or below an obstacle is not in its way):
+        # straight on after the level plan's end, or its end cut.
+        starts = np.full((1, problem.n, problem.horizon), FORWARD, dtype=np.int64)
+        keep = min(level.horizon, problem.horizon)
+        starts[0, :, :keep] = rule[:, :keep]
     result = evolve(problem, params.ga, request.seed, keep_going, starts)
     steps = int(result.evaluation.steps[0])
     cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))

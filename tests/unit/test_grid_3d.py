@@ -280,3 +280,14 @@ def test_a_3d_plan_is_never_worse_than_the_level_plan(band_m):
         )
         level = make_plan(dataclasses.replace(req, layered=None), PlannerParams())
         assert make_plan(req, PlannerParams()).score <= level.score + 1e-9
+
+
+@pytest.mark.parametrize("band_m", [(0.0, 11.0), (9.5, 20.0)])
+def test_a_plan_is_made_while_a_wing_is_still_a_layer_up(band_m):
+    """A re-plan while a wing is still up: over a low obstacle it is out of the way (the
+    grids' horizons then differ, and the level plan the GA starts from is cut or extended to
+    the 3-D one's); the plan is conflict-free and starts the wing where it is."""
+    req = dataclasses.replace(request_3d(band_m), vehicles_alt_m=(10.0, 10.0, 10.0 + CELL))
+    plan = make_plan(req, PlannerParams())
+    assert plan.score < 1000.0  # no conflict
+    assert plan.altitudes_m[2][0] == pytest.approx(10.0 + CELL)
