@@ -311,12 +311,7 @@ def evolve(
     params: GAParams,
     seed: int,
     keep_going: Callable[[int], bool] | None = None,
-    starts: np.ndarray | None = None,
 ) -> GAResult:
-    """Evolve rules for ``problem``. ``starts`` ``(S, n, H)``: candidates to begin from
-    before the seeded ones (:func:`~flightsw.core.avoidance.seed_rules`), e.g. the best
-    level plan for a 3-D grid; the elite keeps the best of them, so the result is never
-    worse."""
     rng = np.random.default_rng(seed)
     n, H, P = problem.n, problem.horizon, params.population
     patience = params.patience_many if n >= params.many_drones else params.patience
@@ -326,10 +321,7 @@ def evolve(
         bank = np.concatenate([bank, _layer_bank(H, problem.layers)])
     M = len(problem.moves)
     follows = _follows(problem)
-    seeds = seed_rules(problem)
-    if starts is not None:
-        seeds = np.concatenate([np.asarray(starts, dtype=np.int64), seeds])
-    seeds = seeds[:P]
+    seeds = seed_rules(problem)[:P]
     if params.drone_by_drone_passes > 0 and len(seeds) < P:
         # In a free place after the seeds. Where they fill the population (a wide obstacle:
         # many shifts) it was no better in front of them (10 encounters of 16 drones, the

@@ -23,10 +23,11 @@ from flightsw.core.avoidance import (
     VerticalGrid,
     build_problem,
     cell_size_m,
+    evaluate,
     step_durations,
     waypoints_cells,
 )
-from flightsw.core.ga import GAParams, evolve
+from flightsw.core.ga import GAParams, GAResult, evolve
 from flightsw.core.messages import ObstacleEstimate, PlanMsg
 from flightsw.core.route import RouteProfile
 from flightsw.core.threat import Threat
@@ -282,18 +283,24 @@ def make_plan(
         ),
     }
     problem = build_problem(**common, vertical=request.vertical())
-    starts = None
+    level_rule = None
     if problem.dims == 3:
-        # The level plan first: the 3-D search holds it, but with 13 moves against 9 the GA
-        # found worse ones in the same budget (python -m tools.grid_3d, encounters 14, 29).
+        # The level plan too, and the better of the two flown: the 3-D search holds every
+        # level plan, but with 13 moves against 9 its GA found worse ones in the same budget
+        # (python -m tools.grid_3d, layered encounters 14 and 29). Started from the level
+        # plan instead, it stalled on it and missed climbs that flew 11-14 % faster.
         level = build_problem(**common)
         rule = evolve(level, params.ga, request.seed, keep_going).rule
         # The horizons may differ (a drone above or below an obstacle is not in its way):
         # straight on after the level plan's end, or its end cut.
-        starts = np.full((1, problem.n, problem.horizon), FORWARD, dtype=np.int64)
+        level_rule = np.full((problem.n, problem.horizon), FORWARD, dtype=np.int64)
         keep = min(level.horizon, problem.horizon)
-        starts[0, :, :keep] = rule[:, :keep]
-    result = evolve(problem, params.ga, request.seed, keep_going, starts)
+        level_rule[:, :keep] = rule[:, :keep]
+    result = evolve(problem, params.ga, request.seed, keep_going)
+    if level_rule is not None:
+        scored = evaluate(problem, level_rule[None])
+        if scored.fitness[0] < result.evaluation.fitness[0]:
+            result = GAResult(level_rule, scored, result.best_fitness, result.generations)
     steps = int(result.evaluation.steps[0])
     cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))
     cells, step_s = timed_waypoints_cells(problem, result.rule, cells, frame.step_s)
