@@ -12,22 +12,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from flightsw.core.avoidance import (
-    FORWARD,
     AvoidanceProblem,
     GridFrame,
     VerticalGrid,
     build_problem,
     cell_size_m,
-    evaluate,
     step_durations,
     waypoints_cells,
 )
-from flightsw.core.ga import GAParams, GAResult, evolve
+from flightsw.core.ga import GAParams, evolve
 from flightsw.core.messages import ObstacleEstimate, PlanMsg
 from flightsw.core.route import RouteProfile
 from flightsw.core.threat import Threat
@@ -268,39 +265,22 @@ def make_plan(
         t0_s=request.t0_s,
     )
     horizon = max(1, min(params.max_horizon, goal_steps(request)))
-    common: dict[str, Any] = {
-        "drones_ne_m": np.asarray(request.vehicles_ne_m, dtype=float),
-        "obstacles": request.obstacles(),
-        "frame": frame,
-        "min_separation_m": request.min_separation_m,
-        "max_speed_m_s": request.max_speed_m_s,
-        "max_horizon": horizon,
-        "max_accel_m_s2": request.max_accel_m_s2,
-        "recoverable_m": recoverable_m(
+    problem = build_problem(
+        drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),
+        obstacles=request.obstacles(),
+        frame=frame,
+        min_separation_m=request.min_separation_m,
+        max_speed_m_s=request.max_speed_m_s,
+        max_horizon=horizon,
+        max_accel_m_s2=request.max_accel_m_s2,
+        recoverable_m=recoverable_m(
             request.max_speed_m_s,
             request.cruise_speed_m_s,
             request.route_remaining_m - horizon * cell,
         ),
-    }
-    problem = build_problem(**common, vertical=request.vertical())
-    level_rule = None
-    if problem.dims == 3:
-        # The level plan too, and the better of the two flown: the 3-D search holds every
-        # level plan, but with 13 moves against 9 its GA found worse ones in the same budget
-        # (python -m tools.grid_3d, layered encounters 14 and 29). Started from the level
-        # plan instead, it stalled on it and missed climbs that flew 11-14 % faster.
-        level = build_problem(**common)
-        rule = evolve(level, params.ga, request.seed, keep_going).rule
-        # The horizons may differ (a drone above or below an obstacle is not in its way):
-        # straight on after the level plan's end, or its end cut.
-        level_rule = np.full((problem.n, problem.horizon), FORWARD, dtype=np.int64)
-        keep = min(level.horizon, problem.horizon)
-        level_rule[:, :keep] = rule[:, :keep]
+        vertical=request.vertical(),
+    )
     result = evolve(problem, params.ga, request.seed, keep_going)
-    if level_rule is not None:
-        scored = evaluate(problem, level_rule[None])
-        if scored.fitness[0] < result.evaluation.fitness[0]:
-            result = GAResult(level_rule, scored, result.best_fitness, result.generations)
     steps = int(result.evaluation.steps[0])
     cells = waypoints_cells(problem, result.rule, min(steps, problem.horizon))
     cells, step_s = timed_waypoints_cells(problem, result.rule, cells, frame.step_s)

@@ -271,22 +271,10 @@ def test_a_family_draws_obstacle_altitudes_within_its_ranges():
         EncounterFamily(bottom_m=[0.0, 5.0])
 
 
-@pytest.mark.parametrize("band_m", [(0.0, 11.0), (3.0, 19.0), (0.0, 40.0), (9.5, 20.0)])
-def test_a_3d_plan_is_never_worse_than_the_level_plan(band_m):
-    """The 3-D GA starts from the best level plan, which the elite keeps."""
-    for radius_m, east_m in ((8.0, 0.0), (3.0, 4.0), (5.0, -6.0)):
-        req = dataclasses.replace(
-            request_3d(band_m), obstacle_radius_m=radius_m, obstacle_ne_m=(35.0, east_m)
-        )
-        level = make_plan(dataclasses.replace(req, layered=None), PlannerParams())
-        assert make_plan(req, PlannerParams()).score <= level.score + 1e-9
-
-
 @pytest.mark.parametrize("band_m", [(0.0, 11.0), (9.5, 20.0)])
 def test_a_plan_is_made_while_a_wing_is_still_a_layer_up(band_m):
-    """A re-plan while a wing is still up: over a low obstacle it is out of the way (the
-    grids' horizons then differ, and the level plan the GA starts from is cut or extended to
-    the 3-D one's); the plan is conflict-free and starts the wing where it is."""
+    """A re-plan while a wing is still up: over a low obstacle it is out of the way; the
+    plan is conflict-free and starts the wing where it is."""
     req = dataclasses.replace(request_3d(band_m), vehicles_alt_m=(10.0, 10.0, 10.0 + CELL))
     plan = make_plan(req, PlannerParams())
     assert plan.score < 1000.0  # no conflict
