@@ -57,7 +57,14 @@ from flightsw.core.coordination import (
 )
 from flightsw.core.energy import RotorcraftPowerModel
 from flightsw.core.formation import formation_slots_fr_m
-from flightsw.core.messages import DetectionMsg, PlanMsg, StateMsg, plan_obstacles, state_ne_at
+from flightsw.core.messages import (
+    DetectionMsg,
+    ObstacleEstimate,
+    PlanMsg,
+    StateMsg,
+    plan_obstacles,
+    state_ne_at,
+)
 from flightsw.core.methods import FormationMethod, method_from_config
 from flightsw.core.methods.base import Tick
 from flightsw.core.methods.cpsr import Cpsr
@@ -904,6 +911,12 @@ def _other_obstacles(threat: Threat, threats: list[Threat], params: PlannerParam
     return [*raised, *near][: max(0, params.max_obstacles - 1)]
 
 
+def _carried_to(plan: PlanMsg, obstacle: ObstacleEstimate, t: float) -> np.ndarray:
+    """Where ``plan``'s estimate of ``obstacle`` (at the plan's start) puts it at ``t``."""
+    at: np.ndarray = np.asarray(obstacle.ne_m) + (t - plan.t0_s) * np.asarray(obstacle.vel_ne_m_s)
+    return at
+
+
 def _planned_for(plan: PlanMsg | None, track: Track, t: float) -> bool:
     """Was ``plan`` made for the obstacle of ``track`` (predicted to ``t``)? One of its
     obstacles, carried forward at its estimated velocity, is within their radii and its
@@ -911,7 +924,7 @@ def _planned_for(plan: PlanMsg | None, track: Track, t: float) -> bool:
     if plan is None:
         return False
     for obstacle in plan_obstacles(plan):
-        at_now = np.asarray(obstacle.ne_m) + (t - plan.t0_s) * np.asarray(obstacle.vel_ne_m_s)
+        at_now = _carried_to(plan, obstacle, t)
         reach = obstacle.radius_m + track.radius_m + obstacle.uncertainty_margin_m
         if float(np.linalg.norm(track.x[:2] - at_now)) <= reach:
             return True
@@ -958,7 +971,7 @@ def _plan_still_safe(
     # close the plan was made to pass it.
     own = []
     for obstacle in plan_obstacles(plan):
-        at_now = np.asarray(obstacle.ne_m) + (t - plan.t0_s) * np.asarray(obstacle.vel_ne_m_s)
+        at_now = _carried_to(plan, obstacle, t)
         planned = plan_clearance_m(
             plan,
             state.vehicle_id,
