@@ -30,15 +30,17 @@ def d_rms_from_radii_m(
     Plain Python on purpose: it runs every tick on every vehicle for a handful of points,
     where NumPy's per-call overhead would dominate.
     """
-    n = len(points_m)
-    cx = sum(p[0] for p in points_m) / n
-    cy = sum(p[1] for p in points_m) / n
-    return math.sqrt(
-        sum(
-            (r - math.hypot(p[0] - cx, p[1] - cy)) ** 2
-            for p, r in zip(points_m, model_radii_m, strict=True)
-        )
-    )
+    if len(points_m) != len(model_radii_m):
+        raise ValueError(f"{len(points_m)} points against {len(model_radii_m)} model radii")
+    sum_n = sum_e = 0.0
+    for p in points_m:
+        sum_n += p[0]
+        sum_e += p[1]
+    cx, cy = sum_n / len(points_m), sum_e / len(points_m)
+    total = 0.0
+    for p, r in zip(points_m, model_radii_m):  # noqa: B905 (lengths checked above)
+        total += (r - math.hypot(p[0] - cx, p[1] - cy)) ** 2
+    return math.sqrt(total)
 
 
 def slot_errors_m(positions_m: np.ndarray, slots_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

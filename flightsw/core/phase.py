@@ -8,8 +8,9 @@ arrived (in the goal slot, the route's clock run out). Avoid and reform can repe
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from enum import StrEnum
+
+import msgspec
 
 
 class Phase(StrEnum):
@@ -20,9 +21,9 @@ class Phase(StrEnum):
     ARRIVED = "arrived"
 
 
-@dataclass(frozen=True)
-class PhaseInputs:
-    """What decides the next phase, as one vehicle sees it at time ``t_s``."""
+class PhaseInputs(msgspec.Struct, frozen=True):
+    """What decides the next phase, as one vehicle sees it at time ``t_s`` (a struct: one
+    is made every step)."""
 
     phase: Phase
     go_time_s: float | None

@@ -58,10 +58,18 @@ class RouteProfile:
         return total - 0.5 * a * rem**2, a * rem
 
     def reference(self, tau_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Reference position ``(2,)`` and velocity ``(2,)`` (north, east) at ``tau_s``."""
+        """Reference position ``(2,)`` and velocity ``(2,)`` (north, east) at ``tau_s``,
+        read-only. The last answer is kept: every vehicle of a simulated swarm asks for the
+        same instant, several times a step."""
+        last = self.__dict__.get("_last_reference")
+        if last is not None and last[0] == tau_s:
+            return last[1]
         s, v = self.distance_m(tau_s)
         u = self.direction_ne
-        return self._start + s * u, v * u
+        pos, vel = self._start + s * u, v * u
+        pos.flags.writeable = vel.flags.writeable = False
+        self.__dict__["_last_reference"] = (tau_s, (pos, vel))
+        return pos, vel
 
     @cached_property
     def _start(self) -> np.ndarray:

@@ -32,6 +32,8 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 
+import msgspec
+
 from flightsw.core.membership import stopping_point_ne_m
 from flightsw.core.messages import StateMsg, state_ne_at
 from flightsw.core.tracking import Track, max_std_m
@@ -68,8 +70,9 @@ class SafetyParams:
     """A change of the commanded velocity smaller than this is not an intervention."""
 
 
-@dataclass(frozen=True)
-class Neighbour:
+class Neighbour(msgspec.Struct, frozen=True):
+    """A neighbour as the barrier sees it (a struct: every vehicle builds several a tick)."""
+
     pos_ne_m: tuple[float, float]
     vel_ne_m_s: tuple[float, float]
     required_m: float

@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import msgspec
 import numpy as np
 
 from flightsw.core.messages import PlanMsg, StateMsg
@@ -34,9 +35,9 @@ if TYPE_CHECKING:
     from flightsw.core.agent import AgentState
 
 
-@dataclass(frozen=True)
-class Tick:
-    """One vehicle's view at one step, as far as a method needs it."""
+class Tick(msgspec.Struct, frozen=True):
+    """One vehicle's view at one step, as far as a method needs it (a struct: one is made
+    every step)."""
 
     state: AgentState
     """The state before this step (its phase, slot and lag are the previous tick's)."""
