@@ -223,7 +223,7 @@ def replay(
         if t_to is not None and t > t_to:
             break
         if replan:
-            inputs = dataclasses.replace(inputs, own_plan=pending_plan)
+            inputs = msgspec.structs.replace(inputs, own_plan=pending_plan)
             pending_plan = None
         w0 = time.perf_counter()
         state, out = step(state, inputs)

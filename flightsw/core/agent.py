@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TypedDict, cast
 
+import msgspec
 import numpy as np
 
 from flightsw.core.avoidance import climb_energy_per_cell
@@ -257,16 +258,14 @@ class Mission:
         return tuple(np.linalg.norm(model - model.mean(axis=0), axis=1).tolist())
 
 
-@dataclass(frozen=True)
-class VehicleState:
+class VehicleState(msgspec.Struct, frozen=True):
     """Own state from the autopilot, swarm frame (NED, m and m/s), shapes ``(3,)``."""
 
     pos_ned_m: np.ndarray
     vel_ned_m_s: np.ndarray
 
 
-@dataclass(frozen=True)
-class Setpoint:
+class Setpoint(msgspec.Struct, frozen=True):
     """What the autopilot is told to fly: position with velocity feed-forward, swarm frame."""
 
     pos_ned_m: np.ndarray
@@ -274,8 +273,7 @@ class Setpoint:
     yaw_rad: float
 
 
-@dataclass(frozen=True)
-class StepInputs:
+class StepInputs(msgspec.Struct, frozen=True):
     t_s: float
     own: VehicleState
     messages: tuple[object, ...] = ()
@@ -289,8 +287,7 @@ class StepInputs:
     """The plan made for this vehicle's latest :class:`PlanRequest`, once it is ready."""
 
 
-@dataclass(frozen=True)
-class TrackView:
+class TrackView(msgspec.Struct, frozen=True):
     """A confirmed track as this vehicle sees it now (predicted to the step's time)."""
 
     track_id: int
@@ -307,8 +304,7 @@ class TrackView:
     paper_motion: Motion
 
 
-@dataclass(frozen=True)
-class Diagnostics:
+class Diagnostics(msgspec.Struct, frozen=True):
     phase: Phase
     leader_id: int
     slot: int
@@ -319,7 +315,7 @@ class Diagnostics:
     tracks: tuple[TrackView, ...] = ()
     threat: Threat | None = None
     """The most urgent raised threat, else the closest call, else None."""
-    dropped: Mapping[str, int] = field(default_factory=dict)
+    dropped: Mapping[str, int] = msgspec.field(default_factory=dict)
     """Received messages dropped so far, by reason."""
     plan_epoch: int = 0
     plan_proposer: int = 0
@@ -335,8 +331,7 @@ class Diagnostics:
     """Final annealing temperature of the last registration, m² (0 for λ = 0)."""
 
 
-@dataclass(frozen=True)
-class StepOutputs:
+class StepOutputs(msgspec.Struct, frozen=True):
     setpoint: Setpoint
     state_msg: StateMsg
     diagnostics: Diagnostics
@@ -346,19 +341,18 @@ class StepOutputs:
     """Plans to broadcast to the peers."""
 
 
-@dataclass(frozen=True)
-class AgentState:
+class AgentState(msgspec.Struct, frozen=True):
     mission: Mission
     vehicle_id: int
     """1-based, as ``flightsw agent --id N`` and the MAVLink system id."""
     phase: Phase = Phase.FORM_UP
     slot: int = 0
     go_time_s: float | None = None
-    peers: Mapping[int, StateMsg] = field(default_factory=dict)
+    peers: Mapping[int, StateMsg] = msgspec.field(default_factory=dict)
     """Latest message of each peer, by vehicle id."""
-    tracker: TrackerState = field(default_factory=TrackerState)
-    dropped: Mapping[str, int] = field(default_factory=dict)
-    planning: PlanningState = field(default_factory=PlanningState)
+    tracker: TrackerState = msgspec.field(default_factory=TrackerState)
+    dropped: Mapping[str, int] = msgspec.field(default_factory=dict)
+    planning: PlanningState = msgspec.field(default_factory=PlanningState)
     safety_active: bool = False
     safety_interventions: int = 0
     registration: Registration | None = None

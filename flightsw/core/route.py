@@ -10,8 +10,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import cast
 
 import numpy as np
+
+_Reference = tuple[float, tuple[np.ndarray, np.ndarray]]
+"""A route time and the reference position and velocity then."""
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,7 @@ class RouteProfile:
         """Reference position ``(2,)`` and velocity ``(2,)`` (north, east) at ``tau_s``,
         read-only. The last answer is kept: every vehicle of a simulated swarm asks for the
         same instant, several times a step."""
-        last = self.__dict__.get("_last_reference")
+        last = cast(_Reference | None, self.__dict__.get("_last_reference"))
         if last is not None and last[0] == tau_s:
             return last[1]
         s, v = self.distance_m(tau_s)

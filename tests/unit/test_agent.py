@@ -3,6 +3,7 @@
 import dataclasses
 import math
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -133,7 +134,7 @@ def test_a_peer_gone_silent_stays_a_hazard_where_it_stopped(mission):
 def _reforming(mission, behind_m, t=30.0):
     """Vehicle 1 re-forming ``behind_m`` behind its slot (and 6 m off its lane), its peers
     in their slots, ``t`` s after departure, and the inputs of its next tick."""
-    state = dataclasses.replace(
+    state = msgspec.structs.replace(
         initial_state(mission, 1), phase=Phase.REFORM, go_time_s=0.0, last_t_s=t - 0.05
     )
     ref, vel = mission.route.reference(t)

@@ -133,7 +133,7 @@ def test_synthetic_ticks_round_trip_exactly(tmp_path):
     assert len(got.ticks) == len(ticks)
     for k, (want, have) in enumerate(zip(ticks, got.ticks, strict=True)):
         inputs, outputs = want
-        wanted_inputs = dataclasses.replace(
+        wanted_inputs = msgspec.structs.replace(
             inputs,
             # Foreign objects come back as what they were to step: not a message it knows.
             messages=(*inputs.messages[:4], CommandMsg(seq=1, command="hold"), have[0].messages[5]),
@@ -186,7 +186,7 @@ def test_serialisation_follows_the_dataclass_fields():
     schema = flightlog.json_schema(Extended)
     assert list(schema["properties"]) == ["arrays", "by_id", "phase", "maybe"]
     tick = codec._tick_schema(Diagnostics, "d")
-    want = {"tick", "t_s"} | {f.name for f in dataclasses.fields(Diagnostics)}
+    want = {"tick", "t_s"} | {f.name for f in msgspec.structs.fields(Diagnostics)}
     assert set(tick["properties"]) == want
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import msgspec
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -63,9 +64,9 @@ def test_a_changed_logged_output_is_found_at_its_tick(golden):
     k = next(i for i, d in enumerate(golden.diagnostics) if d.phase is Phase.AVOID) + 5
     inputs, out = golden.ticks[k]
     sp = out.setpoint
-    moved = dataclasses.replace(sp, pos_ned_m=sp.pos_ned_m + np.array([0.0, 1e-3, 0.0]))
+    moved = msgspec.structs.replace(sp, pos_ned_m=sp.pos_ned_m + np.array([0.0, 1e-3, 0.0]))
     ticks = list(golden.ticks)
-    ticks[k] = (inputs, dataclasses.replace(out, setpoint=moved))
+    ticks[k] = (inputs, msgspec.structs.replace(out, setpoint=moved))
     result = replay(dataclasses.replace(golden, ticks=ticks))
     assert not result.identical
     assert result.divergence.tick == k

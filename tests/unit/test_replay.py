@@ -3,7 +3,6 @@ as a divergence at the tick it first matters; a what-if writes a log and a summa
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import msgspec
@@ -140,7 +139,7 @@ def test_changed_code_is_reported_at_the_first_divergent_tick(log_dir, monkeypat
     def changed_step(state, inputs):
         state, out = real_step(state, inputs)
         plans = tuple(msgspec.structs.replace(p, score=p.score + 1.0) for p in out.plans)
-        return state, dataclasses.replace(out, plans=plans)
+        return state, msgspec.structs.replace(out, plans=plans)
 
     path = log_dir / "vehicle1.mcap"
     log = read_flight_log(path)
