@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -45,13 +46,20 @@ class ObstacleWorld:
         return len(self.radii_m)
 
     def positions_ne_m(self, t_s: float) -> np.ndarray:
-        """Centres at time ``t_s``, ``(k, 2)``."""
+        """Centres at time ``t_s``, ``(k, 2)``, read-only (the last instant asked for is
+        kept: the sensor, the referee and the scorer all ask for it)."""
+        last = self.__dict__.get("_last_positions")
+        if last is not None and last[0] == t_s:
+            return cast(np.ndarray, last[1])
         before = np.minimum(t_s, self.change_at_s)[:, None]
         after = np.maximum(0.0, t_s - self.change_at_s)[:, None]
-        return (
+        pos = (
             self.start_ne_m + self.initial_velocity_ne_m_s * before
             + self.velocity_after_ne_m_s * after
         )  # fmt: skip
+        pos.flags.writeable = False
+        self.__dict__["_last_positions"] = (t_s, pos)
+        return pos
 
     def velocities_ne_m_s(self, t_s: float) -> np.ndarray:
         """Velocities at time ``t_s``, ``(k, 2)``."""

@@ -20,9 +20,9 @@ ask for the next epoch.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
 
 import msgspec
+from msgspec.structs import replace
 
 from flightsw.core.messages import PlanMsg
 from flightsw.core.planner import plan_end_s, plan_rank
@@ -31,10 +31,9 @@ REQUEST_TIMEOUT_S = 3.0
 """A request whose plan has not come back by then may be made again."""
 
 
-@dataclass(frozen=True)
-class PlanningState:
+class PlanningState(msgspec.Struct, frozen=True):
     adopted: PlanMsg | None = None
-    candidates: Mapping[tuple[int, int], PlanMsg] = field(default_factory=dict)
+    candidates: Mapping[tuple[int, int], PlanMsg] = msgspec.field(default_factory=dict)
     """Proposals held, by (epoch, proposer id); only the newest epochs are kept."""
     requested_epoch: int | None = None
     requested_at_s: float = -1e9

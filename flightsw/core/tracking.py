@@ -41,13 +41,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
+import msgspec
 import numpy as np
 from filterpy.kalman import predict as kf_predict
 from filterpy.kalman import update as kf_update
+from msgspec.structs import replace
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
@@ -114,9 +116,9 @@ def _chi2_gate(p: float, dof: int) -> float:
     return float(chi2.ppf(p, df=dof))
 
 
-@dataclass(frozen=True)
-class Track:
-    """One obstacle's filter. ``x`` ``(4,)`` [n, e, vn, ve], ``P`` ``(4, 4)`` at ``t_s``."""
+class Track(msgspec.Struct, frozen=True):
+    """One obstacle's filter. ``x`` ``(4,)`` [n, e, vn, ve], ``P`` ``(4, 4)`` at ``t_s``.
+    (A struct: every vehicle predicts each track every step.)"""
 
     track_id: int
     x: np.ndarray
@@ -128,9 +130,9 @@ class Track:
     confirmed: bool
     radius_sum_m: float
     radius_n: int
-    paper: Mapping[int, PaperEstimate] = field(default_factory=dict)
+    paper: Mapping[int, PaperEstimate] = msgspec.field(default_factory=dict)
     """The paper's estimate, per observing vehicle id (latest)."""
-    observer_hits: Mapping[int, int] = field(default_factory=dict)
+    observer_hits: Mapping[int, int] = msgspec.field(default_factory=dict)
     """Returns given to the track, per observing vehicle id."""
     missed_s: float = 0.0
     """Time since the last return during which the track was in some sensor's view."""
@@ -161,8 +163,7 @@ class Track:
         return self.x[2:]
 
 
-@dataclass(frozen=True)
-class TrackerState:
+class TrackerState(msgspec.Struct, frozen=True):
     tracks: tuple[Track, ...] = ()
     pending: tuple[DetectionMsg, ...] = ()
     """Detections held back for re-ordering, sorted by time."""

@@ -213,7 +213,7 @@ def test_a_confirmed_track_inside_another_ones_disk_is_merged_into_it():
     (ghost_track,) = ghost_state.tracks
     assert ghost_track.confirmed
     both = TrackerState(
-        tracks=(*state.tracks, replace(ghost_track, track_id=99)),
+        tracks=(*state.tracks, msgspec.structs.replace(ghost_track, track_id=99)),
         next_id=100,
         processed_until_s=state.processed_until_s,
     )
