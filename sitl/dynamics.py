@@ -142,6 +142,7 @@ class Multicopter:
             [a["MPC_XY_VEL_I_ACC"], a["MPC_XY_VEL_I_ACC"], a["MPC_Z_VEL_I_ACC"]], 1
         )
         self._vel_d = np.stack([a["MPC_XY_VEL_D_ACC"], a["MPC_XY_VEL_D_ACC"], zero], axis=1)
+        self._alphas: dict[float, np.ndarray] = {}
 
     def step(
         self,
@@ -177,23 +178,24 @@ class Multicopter:
     def _step(self, state, dt_s, pos_sp_ned_m, vel_ff_ned_m_s, acc_ff_ned_m_s2, offboard):
         a = self._arrays
         pos_sp = np.asarray(pos_sp_ned_m, dtype=float).reshape(self.n, 3)
+        # A feed-forward not given is zero (no NaN to clear).
         vel_ff = (
             np.zeros((self.n, 3))
             if vel_ff_ned_m_s is None
-            else np.asarray(vel_ff_ned_m_s, dtype=float).reshape(self.n, 3)
+            else _zero_nan(np.asarray(vel_ff_ned_m_s, dtype=float).reshape(self.n, 3))
         )
         acc_ff = (
             np.zeros((self.n, 3))
             if acc_ff_ned_m_s2 is None
-            else np.asarray(acc_ff_ned_m_s2, dtype=float).reshape(self.n, 3)
+            else _zero_nan(np.asarray(acc_ff_ned_m_s2, dtype=float).reshape(self.n, 3))
         )
         pos_err = _zero_nan(pos_sp - state.pos_ned_m)
-        vel_cmd = _zero_nan(vel_ff) + self._pos_gain * pos_err
+        vel_cmd = vel_ff + self._pos_gain * pos_err
         vel_cmd = _clamp_norm_xy(vel_cmd, a["MPC_XY_VEL_MAX"])
         vel_cmd[:, 2] = np.clip(vel_cmd[:, 2], -a["MPC_Z_VEL_MAX_UP"], a["MPC_Z_VEL_MAX_DN"])
 
         vel_err = vel_cmd - state.vel_ned_m_s
-        acc_cmd = _zero_nan(acc_ff) + self._vel_gain * vel_err
+        acc_cmd = acc_ff + self._vel_gain * vel_err
         limit = a["MPC_ACC_HOR"]
         if offboard is not None and offboard.any():
             on = offboard[:, None]
@@ -211,7 +213,7 @@ class Multicopter:
         acc_cmd[:, 2] = np.clip(acc_cmd[:, 2], -a["MPC_ACC_UP_MAX"], a["MPC_ACC_DOWN_MAX"])
 
         # First-order response of the achieved acceleration (exact discretisation).
-        alpha = (1.0 - np.exp(-dt_s / a["tau_s"]))[:, None]
+        alpha = self._response(dt_s)
         acc = state.acc_ned_m_s2 + alpha * (acc_cmd - state.acc_ned_m_s2)
         acc_total = acc
         if self._noisy:
@@ -219,6 +221,16 @@ class Multicopter:
         vel = state.vel_ned_m_s + acc_total * dt_s
         pos = state.pos_ned_m + 0.5 * (state.vel_ned_m_s + vel) * dt_s
         return MulticopterState(pos, vel, acc)
+
+    def _response(self, dt_s: float) -> np.ndarray:
+        """The fraction of the way to the commanded acceleration the achieved one goes in
+        ``dt_s``, ``(n, 1)`` (one per step length: a simulator steps at one or two)."""
+        alpha = self._alphas.get(dt_s)
+        if alpha is None:
+            if len(self._alphas) >= 4:  # steps of varying length: keep none for long
+                self._alphas.clear()
+            alpha = self._alphas[dt_s] = (1.0 - np.exp(-dt_s / self._arrays["tau_s"]))[:, None]
+        return alpha
 
     def _disturbance(self, dt_s: float) -> np.ndarray:
         """The gust acceleration over the next ``dt_s``, ``(n, 3)``: white where

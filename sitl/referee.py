@@ -64,6 +64,7 @@ class Referee:
         self.energy_j = np.zeros(n)
         self.time_above_cruise_s = np.zeros(n)
         self._rows, self._cols = np.triu_indices(n, k=1)  # every pair once, in pdist's order
+        self._goal_spread_m = float(np.abs(self._goal_slots_ne - goal).max())
 
     def observe(
         self,
@@ -91,7 +92,8 @@ class Referee:
             self.depart_s = t_s
 
         if self._last_pos is not None:
-            self.path_length_m += np.linalg.norm(pos - self._last_pos, axis=1) * act
+            step = pos - self._last_pos
+            self.path_length_m += np.sqrt((step * step).sum(axis=1)) * act
         self._last_pos = pos.copy()
         self.energy_j += self.power_model.power_w(vel_ned_m_s, acc_ned_m_s2) * dt * act
 
@@ -158,7 +160,8 @@ class Referee:
             self._pairs_violating = violating
 
         if len(obstacles_ne_m):
-            centre = np.linalg.norm(ne[:, None, :] - obstacles_ne_m[None, :, :], axis=2)
+            rel = ne[:, None, :] - obstacles_ne_m[None, :, :]
+            centre = np.sqrt((rel * rel).sum(axis=2))
             clearance = centre - np.asarray(obstacle_radii_m)[None, :]
             if self.obstacle_bands_m is not None:
                 alt = -pos[:, 2:3]
@@ -177,21 +180,24 @@ class Referee:
                 if self._obstacle_violating is not None
                 else np.zeros_like(violating)
             )
-            onsets = int(np.count_nonzero(violating & ~previous))
+            onset = violating & ~previous
+            onsets = int(np.count_nonzero(onset))
             self.obstacle_violations += onsets
-            if onsets and self.first_obstacle_violation_s is None:
-                self.first_obstacle_violation_s = t_s
             firsts = self.first_violation_by_obstacle_s
             firsts += [None] * (violating.shape[1] - len(firsts))
-            for j in np.flatnonzero((violating & ~previous).any(axis=0)):
-                if firsts[j] is None:
-                    firsts[j] = t_s
+            if onsets:
+                if self.first_obstacle_violation_s is None:
+                    self.first_obstacle_violation_s = t_s
+                for j in np.flatnonzero(onset.any(axis=0)):
+                    if firsts[j] is None:
+                        firsts[j] = t_s
             self._obstacle_violating = violating
 
     def _near_goal(self, flying: np.ndarray, tol: float) -> bool:
         """Cheap test first: the swarm is within its own size of the goal."""
-        spread = float(np.abs(self._goal_slots_ne - self._goal_ne).max())
-        return float(np.linalg.norm(flying.mean(axis=0) - self._goal_ne)) <= spread + tol
+        return float(np.linalg.norm(flying.mean(axis=0) - self._goal_ne)) <= (
+            self._goal_spread_m + tol
+        )
 
     @property
     def collisions(self) -> int:

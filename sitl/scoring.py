@@ -33,6 +33,8 @@ def consensus_leader(leaders: Sequence[int]) -> int:
     known = [x for x in leaders if x]
     if not known:
         return 0
+    if known.count(known[0]) == len(known):  # every tick but a hand-over's
+        return known[0]
     return Counter(known).most_common(1)[0][0]
 
 

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from flightsw.core.tracking import (
@@ -55,8 +56,7 @@ class ThreatParams:
     """The track's uncertainty is carried forward at most this long (s) for the Danger Zone."""
 
 
-@dataclass(frozen=True)
-class Threat:
+class Threat(msgspec.Struct, frozen=True):
     track_id: int
     raised: bool
     time_to_impact_s: float

@@ -19,7 +19,6 @@ start and the route's clock; a method subclasses it and overrides what it change
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import msgspec
@@ -61,8 +60,7 @@ class Tick(msgspec.Struct, frozen=True):
     threat: Threat | None
 
 
-@dataclass(frozen=True)
-class ReferenceChoice:
+class ReferenceChoice(msgspec.Struct, frozen=True):
     lag_s: float
     """Route time the reference has given up so far."""
     giving_way: bool = False
