@@ -100,7 +100,8 @@ class Referee:
         self.check_separations(t_s, pos, obstacles_ne_m, obstacle_radii_m, act)
         speed_h = np.hypot(vel_ned_m_s[:, 0], vel_ned_m_s[:, 1])
         self.peak_speed_m_s = max(
-            self.peak_speed_m_s, float(np.max(speed_h, where=act, initial=0.0))
+            self.peak_speed_m_s,
+            float(speed_h.max() if act.all() else speed_h[act].max(initial=0.0)),
         )
         above = speed_h > self.mission.route.cruise_speed_m_s * ABOVE_CRUISE_FACTOR
         self.time_above_cruise_s += dt * (above & act)
@@ -195,9 +196,8 @@ class Referee:
 
     def _near_goal(self, flying: np.ndarray, tol: float) -> bool:
         """Cheap test first: the swarm is within its own size of the goal."""
-        return float(np.linalg.norm(flying.mean(axis=0) - self._goal_ne)) <= (
-            self._goal_spread_m + tol
-        )
+        centre = flying.sum(axis=0) / len(flying)  # the mean, without its wrapper's cost
+        return math.hypot(*(centre - self._goal_ne).tolist()) <= self._goal_spread_m + tol
 
     @property
     def collisions(self) -> int:

@@ -37,9 +37,10 @@ class RotorcraftPowerModel:
 
     def level_power_w(self, speed_m_s: np.ndarray) -> np.ndarray:
         v = np.asarray(speed_m_s, dtype=float)
-        blade = self.P0_w * (1.0 + 3.0 * v**2 / self.U_tip_m_s**2)
+        v2 = v**2
+        blade = self.P0_w * (1.0 + 3.0 * v2 / self.U_tip_m_s**2)
         induced = self.Pi_w * np.sqrt(
-            np.sqrt(1.0 + v**4 / (4.0 * self.v0_m_s**4)) - v**2 / (2.0 * self.v0_m_s**2)
+            np.sqrt(1.0 + v**4 / (4.0 * self.v0_m_s**4)) - v2 / (2.0 * self.v0_m_s**2)
         )
         parasite = 0.5 * self.d0 * self.rho_kg_m3 * self.s * self.A_m2 * v**3
         power: np.ndarray = blade + induced + parasite

@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from enum import StrEnum
+
+import msgspec
 
 from flightsw.core.messages import DetectionMsg
 
@@ -50,9 +51,9 @@ WINDOW_TOLERANCE_S = 1e-6
 """A return this much short of the window still spans it (float time stamps)."""
 
 
-@dataclass(frozen=True)
-class PaperEstimate:
-    """The latest return from one observer and what equations (1)–(3) made of it."""
+class PaperEstimate(msgspec.Struct, frozen=True):
+    """The latest return from one observer and what equations (1)–(3) made of it (a
+    struct: every vehicle makes one per return it takes in)."""
 
     t_s: float
     range_m: float

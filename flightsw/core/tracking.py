@@ -376,10 +376,17 @@ def _associate(cost: np.ndarray, logdet: np.ndarray, gate: float) -> dict[int, i
     into a phantom beside it."""
     if cost.shape[1] == 0:
         return {}
+    if cost.shape[0] == 1:  # the common case: one return per observer and scan, in floats
+        best, best_j = math.inf, -1
+        for j, (d2, ln_det) in enumerate(zip(cost[0].tolist(), logdet[0].tolist())):  # noqa: B905
+            if d2 <= gate:
+                nll_j = d2 + ln_det
+                if nll_j != nll_j or nll_j == -math.inf:  # a degenerate gate: trust none
+                    return {}
+                if nll_j < best:
+                    best, best_j = nll_j, j
+        return {0: best_j} if best_j >= 0 else {}
     nll = np.where(cost <= gate, cost + logdet, np.inf)
-    if cost.shape[0] == 1:  # the common case: one return per observer and scan
-        j = int(np.argmin(nll[0]))
-        return {0: j} if np.isfinite(nll[0, j]) else {}
     rows, cols = linear_sum_assignment(np.where(np.isfinite(nll), nll, 1e9))
     pairs = zip(rows, cols, strict=True)
     return {int(r): int(c) for r, c in pairs if cost[r, c] <= gate}
