@@ -58,10 +58,8 @@ class SwarmConfig(_Section, frozen=True):
     """Fastest descent: PX4's ``MPC_Z_VEL_MAX_DN`` (default 1.5 m/s, same file)."""
     position_sigma_m: Annotated[float, Meta(ge=0.0, le=10.0)] = 0.0
     """How far off each vehicle's own position estimate may be (1 sigma per horizontal
-    axis, as its autopilot states it): the safety filter keeps 2 sigma of the difference of
-    two such errors beyond ``min_separation_m`` while an avoidance plan is flown (whose grid
-    keeps the vehicles 3 m apart at the default cell), 3 sigma otherwise (at least its
-    0.5 m margin)."""
+    axis, as its autopilot states it): the safety filter keeps 3 sigma of the difference of
+    two such errors beyond ``min_separation_m`` (at least its 0.5 m margin)."""
 
     def __post_init__(self) -> None:
         _check_finite(
