@@ -174,6 +174,13 @@ LONG_RUN = GAParams(population=200, generations=150, patience=40, patience_many=
 GA runs and the runs measured."""
 
 
+def relative_gap(cost: float, best: float) -> float:
+    """How far a plan's cost is above the best known, as a fraction of it; where the best
+    costs nothing (the obstacle disturbs nobody), 0 for a plan that costs nothing too and 1
+    for any other."""
+    return (cost - best) / best if best > 0 else float(cost > 0)
+
+
 def spread_large(cases: int, seeds: int = 5) -> list[dict]:
     """The GA's default budget over ``seeds`` seeds against :data:`LONG_RUN`, on random
     encounters of 5, 8 and 16 drones: how far its cost is from the best known, and how
@@ -187,7 +194,7 @@ def spread_large(cases: int, seeds: int = 5) -> list[dict]:
             runs = [float(evolve(problem, GAParams(), s).evaluation.cost[0]) for s in range(seeds)]
             long = [float(evolve(problem, LONG_RUN, 100 + s).evaluation.cost[0]) for s in (0, 1)]
             best = min(runs + long)
-            gaps += [(c - best) / best if best > 0 else float(c > 0) for c in runs]
+            gaps += [relative_gap(c, best) for c in runs]
         gaps = np.asarray(gaps)
         rows.append({"drones": n, "runs": len(gaps), "mean_gap": float(gaps.mean()),
                      "worst_gap": float(gaps.max()),

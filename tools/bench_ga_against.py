@@ -28,7 +28,7 @@ from types import ModuleType
 import numpy as np
 
 from flightsw.core import ga as this_ga
-from tools.bench_avoidance import LONG_RUN, _problem, random_request
+from tools.bench_avoidance import LONG_RUN, _problem, random_request, relative_gap
 from tools.benchlib import ROOT, write_report
 
 LONG_BUDGET = {k: getattr(LONG_RUN, k) for k in ("population", "generations", "patience")}
@@ -54,7 +54,8 @@ def load_ga(rev: str, into: Path) -> ModuleType:
 
 
 def _gap_stats(costs: list[float], best: list[float], seeds: int) -> dict:
-    gaps = np.array([(c - b) / b for c, b in zip(costs, np.repeat(best, seeds), strict=True)])
+    bests = np.repeat(best, seeds)
+    gaps = np.array([relative_gap(c, b) for c, b in zip(costs, bests, strict=True)])
     return {"mean_gap": float(gaps.mean()), "worst_gap": float(gaps.max()),
             "within_1pct": float(np.mean(gaps <= 0.01))}  # fmt: skip
 
