@@ -258,6 +258,10 @@ class Mission:
         return tuple(np.linalg.norm(model - model.mean(axis=0), axis=1).tolist())
 
 
+# The records below are built every tick on every vehicle: msgspec structs, which construct in
+# a quarter of a frozen dataclass's time (the flight-log codec and replay take both).
+
+
 class VehicleState(msgspec.Struct, frozen=True):
     """Own state from the autopilot, swarm frame (NED, m and m/s), shapes ``(3,)``."""
 
