@@ -29,3 +29,19 @@ def test_trapezoid_duration():
     pos, vel = r.reference(50.0)
     assert vel == pytest.approx([2.0, 0.0])
     assert pos[0] == pytest.approx(2.0 * 50.0 - 1.0)
+
+
+def test_the_kept_reference_is_read_only_and_answers_only_its_instant():
+    """Vehicles share the last reference asked for: it cannot be written to, and another
+    instant is computed afresh."""
+    r = RouteProfile(np.zeros(2), np.array([0.0, 100.0]), 2.0, 1.0)
+    pos, vel = r.reference(10.0)
+    with pytest.raises(ValueError):
+        pos[0] = 1.0
+    with pytest.raises(ValueError):
+        vel[0] = 1.0
+    again, _ = r.reference(10.0)
+    later, _ = r.reference(20.0)
+    assert again is pos
+    assert later[1] > pos[1]
+    assert r.reference(10.0)[0][1] == pos[1]

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from flightsw.core.tracking import (
     TrackerParams,
     TrackerState,
+    _associate,
     confirmed_tracks,
     ingest,
     process_noise,
@@ -310,3 +311,23 @@ def test_false_returns_of_many_observers_do_not_add_up_to_a_track():
     one = [detection((0.0, 0.0), spot, 0.1 * k, seq=5000 + k) for k in range(5)]
     state = ingest(TrackerState(), one, 0.5 + PARAMS.reorder_lag_s, PARAMS)
     assert len(confirmed_tracks(state, 0.6, PARAMS)) == 1
+
+
+_LIKELIHOODS = st.one_of(st.floats(-50.0, 50.0), st.sampled_from([math.inf, -math.inf, math.nan]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    cost=st.lists(st.one_of(st.floats(0.0, 30.0), st.just(math.nan)), min_size=1, max_size=6),
+    logdet=st.lists(_LIKELIHOODS, min_size=6, max_size=6),
+)
+def test_one_return_is_associated_as_the_array_rule_would(cost, logdet):
+    """The one-return case, done in floats, gives the assignment of the array rule: the
+    first track of least ``d² + ln det S`` inside the gate, none if that is not finite."""
+    gate = 9.21
+    c = np.array([cost])
+    ld = np.array([logdet[: len(cost)]])
+    nll = np.where(c <= gate, c + ld, np.inf)
+    j = int(np.argmin(nll[0]))
+    want = {0: j} if np.isfinite(nll[0, j]) else {}
+    assert _associate(c, ld, gate) == want
