@@ -240,6 +240,19 @@ class PlannerParams:
     threat could take a drone (about five cells of a grid for 2 m of separation)."""
 
 
+def request_frame(request: PlanRequest) -> GridFrame:
+    """The grid a request is planned on: laid at its reference, along its heading, one cell
+    per cruise step from its start time."""
+    cell = cell_size_m(request.min_separation_m, request.cell_margin_m)
+    return GridFrame(
+        origin_ne_m=np.asarray(request.reference_ne_m, dtype=float),
+        heading_rad=request.heading_rad,
+        cell_m=cell,
+        step_s=cell / request.cruise_speed_m_s,
+        t0_s=request.t0_s,
+    )
+
+
 def make_plan(
     request: PlanRequest,
     params: PlannerParams,
@@ -256,14 +269,8 @@ def make_plan(
         def keep_going(_generation: int) -> bool:
             return clock() < deadline
 
-    cell = cell_size_m(request.min_separation_m, request.cell_margin_m)
-    frame = GridFrame(
-        origin_ne_m=np.asarray(request.reference_ne_m, dtype=float),
-        heading_rad=request.heading_rad,
-        cell_m=cell,
-        step_s=cell / request.cruise_speed_m_s,
-        t0_s=request.t0_s,
-    )
+    frame = request_frame(request)
+    cell = frame.cell_m
     horizon = max(1, min(params.max_horizon, goal_steps(request)))
     problem = build_problem(
         drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),

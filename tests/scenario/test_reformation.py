@@ -9,8 +9,8 @@ import pytest
 
 import sitl.fastsim
 from flightsw.core.agent import Mission
-from flightsw.core.avoidance import MOVES, GridFrame, build_problem, cell_size_m, evaluate
-from flightsw.core.planner import make_plan
+from flightsw.core.avoidance import MOVES, build_problem, cell_size_m, evaluate
+from flightsw.core.planner import make_plan, request_frame
 from flightsw.flightlog import read_flight_log
 from flightsw.scenario_file import load_scenario
 from sitl.encounters import obstacle_config, on_route
@@ -102,9 +102,7 @@ def yielding_planner(request, params, clock=None):
     so that UAV1 ends outboard of UAV2, abreast of it: the paper's picture of a leader slowed
     down by its swerve while UAV2 keeps going. Every other vehicle keeps its GA rule."""
     plan = make_plan(request, params, clock)
-    cell = cell_size_m(request.min_separation_m, request.cell_margin_m)
-    frame = GridFrame(np.asarray(request.reference_ne_m, dtype=float), request.heading_rad,
-                      cell, cell / request.cruise_speed_m_s, request.t0_s)  # fmt: skip
+    frame = request_frame(request)
     problem = build_problem(
         drones_ne_m=np.asarray(request.vehicles_ne_m, dtype=float),
         obstacles=request.obstacles(),
