@@ -72,6 +72,18 @@ def agent_metrics(flights: Iterable[FlightLog]) -> dict:
     }
 
 
+def leader_switches(flight: FlightLog) -> list[tuple[float, int]]:
+    """(mission time, new leader) each time this agent's consensus leader changed."""
+    switches: list[tuple[float, int]] = []
+    last = None
+    for (inputs, _), d in zip(flight.ticks, flight.diagnostics, strict=True):
+        if d.leader_id and d.leader_id != last:
+            if last is not None:
+                switches.append((inputs.t_s, d.leader_id))
+            last = d.leader_id
+    return switches
+
+
 def perception_metrics(flights: Iterable[FlightLog]) -> dict:
     """Track position and velocity errors and the radial pair (filter and equation 3 on the
     same samples) from the agents' logged diagnostics, against the true obstacles."""

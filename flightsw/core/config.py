@@ -19,7 +19,7 @@ NonNegativeFloat = Annotated[float, Meta(ge=0.0)]
 Probability = Annotated[float, Meta(ge=0.0, le=1.0)]
 Pair = Annotated[list[float], Meta(min_length=2, max_length=2)]
 
-FormationName = Literal["v", "v2", "line", "column", "grid"]
+FormationName = Literal["v", "v2", "line", "echelon", "column", "grid"]
 MethodName = Literal["cpsr", "unique", "orca", "brake"]
 GridName = Literal["2d", "3d"]
 ArrivalAction = Literal["land", "hold", "return"]

@@ -64,6 +64,13 @@ def line_slots_fr_m(n: int, spacing_m: float) -> np.ndarray:
     return np.asarray([(0.0, (i - (n - 1) / 2) * spacing_m) for i in offsets], dtype=float)
 
 
+def echelon_slots_fr_m(n: int, spacing_m: float) -> np.ndarray:
+    """Echelon right: each drone ``spacing_m`` behind the one before it and to its right, at
+    45 degrees; the front one is the apex."""
+    d = spacing_m / math.sqrt(2.0)
+    return np.asarray([(-i * d, i * d) for i in range(n)], dtype=float)
+
+
 def column_slots_fr_m(n: int, spacing_m: float) -> np.ndarray:
     """In file, one behind the other."""
     return np.asarray([(-i * spacing_m, 0.0) for i in range(n)], dtype=float)
@@ -84,6 +91,7 @@ _GENERATORS = {
     "v": v_slots_fr_m,
     "v2": v2_slots_fr_m,
     "line": line_slots_fr_m,
+    "echelon": echelon_slots_fr_m,
     "column": column_slots_fr_m,
     "grid": grid_slots_fr_m,
 }

@@ -25,7 +25,7 @@ from flightsw.overrides import apply_overrides
 from flightsw.scenario_file import load_scenario
 from sitl.fastsim import run_fast
 from sitl.launcher import StackOptions, run_stack
-from sitl.log_metrics import agent_metrics
+from sitl.log_metrics import agent_metrics, leader_switches
 from tests.conftest import ROOT, SCENARIOS
 from tests.integration.conftest import free_tcp_block, free_udp_block
 
@@ -216,3 +216,29 @@ def test_demo_v3_with_the_obstacle_on_adsb_only_flies_clear_of_it(tmp_path):
     assert m["plan_epochs"] >= 1 and m["highest_disturbance_s"] is not None  # and was avoided
     assert m["min_obstacle_clearance_m"] >= scenario.swarm.min_separation_m
     assert "ADS-B traffic: 1 obstacle" in (options.out_dir / "logs" / "mock.log").read_text()
+
+
+def test_handover_echelon_v3_the_apex_that_has_to_wait_hands_over_on_the_full_stack(tmp_path):
+    """The hand-over scenario on the full stack: the apex waits for the crossing obstacle
+    while its wings go on, and one of them takes the apex. Every agent sees the change within
+    0.5 s of the others and UAV1 flies a wing slot to the goal, with no collision."""
+    scenario = load_scenario(SCENARIOS / "handover_echelon_v3.toml")
+    options = stack_options(scenario, tmp_path / "run")
+    result = run_stack(options)
+    m = result.metrics
+    assert m is not None, result.failure
+    assert result.ok, (result.failure, result.exit_codes)
+    assert m["completed"] and m["collisions"] == 0
+    assert m["min_separation_m"] >= scenario.swarm.min_separation_m
+    flights = {vid: read_flight_log(p) for vid, p in _flight_logs(options.out_dir).items()}
+    assert sorted(flights) == [1, 2, 3]
+    switches = {vid: leader_switches(f) for vid, f in flights.items()}
+    new_leaders = {vid: [leader for _, leader in sw] for vid, sw in switches.items()}
+    assert m["leader_changes"] == 1, new_leaders
+    new_leader = new_leaders[1][0]
+    assert new_leader in (2, 3) and all(ls == [new_leader] for ls in new_leaders.values())
+    seen_s = [sw[0][0] for sw in switches.values()]
+    assert max(seen_s) - min(seen_s) <= 0.5
+    uav1 = flights[1]
+    assert uav1.diagnostics[-1].slot != 0  # UAV1 ends in a wing slot
+    assert flights[new_leader].diagnostics[-1].slot == 0

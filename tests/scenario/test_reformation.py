@@ -15,6 +15,7 @@ from flightsw.flightlog import read_flight_log
 from flightsw.scenario_file import load_scenario
 from sitl.encounters import obstacle_config, on_route
 from sitl.fastsim import FastSimOptions, run_fast
+from sitl.log_metrics import leader_switches
 from tests.conftest import SCENARIOS
 from tests.scenario.flights import fly
 
@@ -216,28 +217,17 @@ def test_unique_leader_of_an_even_v_resumes_the_route():
     assert no_obstacle.mission_time_s <= m.mission_time_s < no_obstacle.mission_time_s + 20.0
 
 
-def _leader_switches(flight) -> list[tuple[float, int]]:
-    """(mission time, new leader) each time one agent's consensus leader changed."""
-    switches: list[tuple[float, int]] = []
-    last = None
-    for (inputs, _), d in zip(flight.ticks, flight.diagnostics, strict=True):
-        if d.leader_id and d.leader_id != last:
-            if last is not None:
-                switches.append((inputs.t_s, d.leader_id))
-            last = d.leader_id
-    return switches
-
-
-def test_handover_v3_a_leader_that_has_to_wait_hands_the_apex_to_its_wing(tmp_path):
-    """The shipped hand-over scenario: the apex waits for the crossing obstacle, UAV2 takes
+@pytest.mark.parametrize("name", ["handover_v3", "handover_echelon_v3"])
+def test_a_leader_that_has_to_wait_hands_the_apex_to_its_wing(tmp_path, name):
+    """The shipped hand-over scenarios: the apex waits for the crossing obstacle, UAV2 takes
     over; every agent sees the same change within 0.5 s and UAV1 flies a wing to the goal."""
-    s = scenario("handover_v3")
+    s = scenario(name)
     result = run_fast(s, FastSimOptions(log_dir=tmp_path))
     m = result.metrics
     assert m.completed and m.collisions == 0 and m.leader_changes == 1
     flights = {p.name: read_flight_log(p) for p in sorted(tmp_path.glob("*.mcap"))}
     assert len(flights) == 3
-    switches = [_leader_switches(f) for f in flights.values()]
+    switches = [leader_switches(f) for f in flights.values()]
     assert all([leader for _, leader in sw] == [2] for sw in switches), switches
     seen_s = [sw[0][0] for sw in switches]
     assert max(seen_s) - min(seen_s) <= 0.5

@@ -10,7 +10,7 @@ from flightsw.core.config import SwarmConfig
 from flightsw.core.formation import formation_slots_fr_m, min_pairwise_distance_m, v2_slots_fr_m
 from flightsw.core.tshape import TShape, fr_to_ne, heading_rad, ne_to_fr
 
-FORMATIONS = ["v", "v2", "line", "column", "grid"]
+FORMATIONS = ["v", "v2", "line", "echelon", "column", "grid"]
 
 
 def swarm(formation: str, size: int, spacing_m: float, min_sep: float = 2.0) -> SwarmConfig:
@@ -34,7 +34,7 @@ def test_slots_distinct_and_separated(formation, size, spacing_m):
     assert np.allclose(slots.mean(axis=0), 0.0, atol=1e-9), "slots are about their centroid"
 
 
-@pytest.mark.parametrize("formation", ["v", "v2", "column", "grid"])
+@pytest.mark.parametrize("formation", ["v", "v2", "echelon", "column", "grid"])
 def test_apex_is_slot_zero_and_in_front(formation):
     slots = formation_slots_fr_m(swarm(formation, 8, 8.0))
     assert slots[0, 0] == pytest.approx(slots[:, 0].max())
@@ -48,6 +48,12 @@ def test_v2_is_the_papers_two_layer_v_of_eight():
     }  # fmt: skip
     got = {tuple(np.round(p, 9)) for p in v2_slots_fr_m(8, 8.0)}
     assert got == {tuple(np.round(p, 9)) for p in expected}
+
+
+def test_echelon_steps_back_and_right_at_45_degrees():
+    d = 8.0 / math.sqrt(2.0)
+    slots = formation_slots_fr_m(swarm("echelon", 3, 8.0))
+    assert np.allclose(np.diff(slots, axis=0), [[-d, d], [-d, d]])
 
 
 def test_explicit_slots_are_used_and_centred():
