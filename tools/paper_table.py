@@ -2,7 +2,8 @@
 at several speed margins, in ideal and field conditions, over seeds.
 
     python -m tools.paper_table [--margins 2.0,1.25,1.1,1.0] [--conditions ideal,field]
-                                [--seeds 10] [--sizes 3,8] [--family FILE] [--set KEY=VALUE ...]
+                                [--seeds 10] [--sizes 3,8] [--family FILE | --scenario FILE]
+                                [--set KEY=VALUE ...]
                                 [--workers 2] [--json FILE] [--png FILE] [--store FILE]
 
 For each swarm (``paper_v3``, ``paper_v8``), speed margin (``max_speed_m_s`` = margin ×
@@ -19,6 +20,7 @@ finish (``--store``, JSON lines): run it again and only missing flights are flow
 rows as JSON and a bar chart with p10–p90 error bars. With ``--family FILE`` the rows fly
 an encounter family's encounters instead (``configs/families/``; seed N is its encounter
 N - 1), so the table compares the methods over the same encounters as the variants sweep.
+With ``--scenario FILE`` they fly that scenario (its own swarm and obstacles) with each seed.
 """
 
 from __future__ import annotations
@@ -26,12 +28,14 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import msgspec
 
 from flightsw.core.config import Scenario
+from flightsw.scenario_file import load_scenario
 from tools.benchlib import write_report
 from tools.sweep import (
     add_family_argument,
@@ -83,6 +87,11 @@ def scenario_for(base: Scenario, cell: Cell, seed: int, overrides: list[str]) ->
     extra = [f"method.name={method}", f"method.lambda={lam!r}", *overrides]
     s = at_margin(base, cell.margin, cell.conditions, seed, extra)
     return s if obstacle else s.without_obstacles()
+
+
+def _the_scenario(base: Scenario) -> Callable[[int, int], Scenario]:
+    """(swarm size, seed) -> ``base``: every case flies the one scenario."""
+    return lambda n, seed: base
 
 
 def summarise(cell: Cell, flights: dict[str, dict], seeds: list[int], paper: bool = True) -> dict:
@@ -242,6 +251,10 @@ def main(argv: list[str] | None = None) -> int:
         help="swarm sizes: 3 (paper_v3), 8 (paper_v8); with --family any, 1 to 64",
     )  # fmt: skip
     add_family_argument(parser, "the rows")
+    parser.add_argument(
+        "--scenario", type=Path, metavar="FILE",
+        help="fly the rows over this scenario (its own swarm) instead of the paper scenarios",
+    )  # fmt: skip
     parser.add_argument("--rows", default=",".join(ROWS), help="rows to fly")
     parser.add_argument(
         "--skip", default="", help="cases not to fly, e.g. 8-CPSR-TPS (comma-separated)"
@@ -252,7 +265,14 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(1, args.seeds + 1))
     sizes = [int(x) for x in args.sizes.split(",")]
     rows = ["No obstacle", *(r for r in args.rows.split(",") if r and r != "No obstacle")]
-    case = flown_cases(args.family, sizes, seeds, parser)
+    if args.scenario is not None:
+        if args.family is not None:
+            parser.error("--scenario and --family: give one")
+        base = load_scenario(args.scenario)
+        sizes = [base.swarm.size]
+        case = _the_scenario(base)
+    else:
+        case = flown_cases(args.family, sizes, seeds, parser)
     cells = [
         Cell(n, margin, cond, row)
         for margin in args.margins
@@ -269,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     wall0 = time.perf_counter()
     results = fly_keyed(flights, args.workers, args.store, args.scheduler)
     wall = time.perf_counter() - wall0
-    table = [summarise(c, results, seeds, paper=args.family is None) for c in cells]
+    paper = args.family is None and args.scenario is None
+    table = [summarise(c, results, seeds, paper=paper) for c in cells]
     print_table(table)
     print(
         f"\n{len(flights)} missions ({wall:.0f} s wall for those not stored) "
@@ -277,7 +298,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     plot_bars(table, args.png)
     report = {"rows": table, "seeds": seeds, "overrides": args.overrides, "tps_lambda": TPS_LAMBDA,
-              "family": msgspec.to_builtins(args.family)}  # fmt: skip
+              "family": msgspec.to_builtins(args.family),
+              "scenario": None if args.scenario is None else str(args.scenario)}  # fmt: skip
     write_report(args.json, {**report, "wall_s": wall, "workers": args.workers})
     return 0
 
