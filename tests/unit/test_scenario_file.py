@@ -91,7 +91,7 @@ MISTAKES = {
         'formation = "v"',
         'formation = "diamond"',
         "swarm.formation: Invalid enum value 'diamond' "
-        "(allowed: 'column', 'grid', 'line', 'v', 'v2')",
+        "(allowed: 'column', 'echelon', 'grid', 'line', 'v', 'v2')",
     ),
     "key in an array of tables": (
         "radius_m = 3.0",
