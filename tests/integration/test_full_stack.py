@@ -101,6 +101,17 @@ def _flight_logs(out: Path) -> dict[int, Path]:
     return logs
 
 
+def _fly_completed(scenario, tmp_path: Path) -> tuple[StackOptions, dict]:
+    """Fly ``scenario`` on the full stack; it must complete without a collision."""
+    options = stack_options(scenario, tmp_path / "run")
+    result = run_stack(options)
+    m = result.metrics
+    assert m is not None, result.failure
+    assert result.ok, (result.failure, result.exit_codes)
+    assert m["completed"] and m["collisions"] == 0
+    return options, m
+
+
 def test_demo_v3_full_stack_flies_like_the_fast_simulator_and_logs(tmp_path):
     scenario = load_scenario(SCENARIOS / "demo_v3.toml")
     options = stack_options(scenario, tmp_path / "run")
@@ -205,12 +216,7 @@ def test_demo_v3_with_the_obstacle_on_adsb_only_flies_clear_of_it(tmp_path):
     """No emulated sensor: the obstacle broadcasts ADS-B, each mock vehicle forwards it as
     ADSB_VEHICLE, and the agents track it through MAVSDK's transponder plugin."""
     scenario = apply_overrides(load_scenario(SCENARIOS / "demo_v3.toml"), ["sensor.source=adsb"])
-    options = stack_options(scenario, tmp_path / "run")
-    result = run_stack(options)
-    m = result.metrics
-    assert m is not None, result.failure
-    assert result.ok, (result.failure, result.exit_codes)
-    assert m["completed"] and m["collisions"] == 0
+    options, m = _fly_completed(scenario, tmp_path)
     assert m["messages_sent"] == 0  # the world sent no sensor return
     assert m["threat_s"] is not None  # the ADS-B track raised the threat
     assert m["plan_epochs"] >= 1 and m["highest_disturbance_s"] is not None  # and was avoided
@@ -229,12 +235,7 @@ def test_handover_echelon_v3_the_apex_that_has_to_wait_hands_over_on_the_full_st
     while its wings go on, and one of them takes the apex. Every agent sees the change within
     0.5 s of the others and UAV1 flies a wing slot to the goal, with no collision."""
     scenario = load_scenario(SCENARIOS / "handover_echelon_v3.toml")
-    options = stack_options(scenario, tmp_path / "run")
-    result = run_stack(options)
-    m = result.metrics
-    assert m is not None, result.failure
-    assert result.ok, (result.failure, result.exit_codes)
-    assert m["completed"] and m["collisions"] == 0
+    options, m = _fly_completed(scenario, tmp_path)
     assert m["min_separation_m"] >= scenario.swarm.min_separation_m
     flights = {vid: read_flight_log(p) for vid, p in _flight_logs(options.out_dir).items()}
     assert sorted(flights) == [1, 2, 3]
@@ -245,6 +246,5 @@ def test_handover_echelon_v3_the_apex_that_has_to_wait_hands_over_on_the_full_st
     assert new_leader in (2, 3) and all(ls == [new_leader] for ls in new_leaders.values())
     seen_s = [sw[0][0] for sw in switches.values()]
     assert max(seen_s) - min(seen_s) <= 0.5
-    uav1 = flights[1]
-    assert uav1.diagnostics[-1].slot != 0  # UAV1 ends in a wing slot
+    assert flights[1].diagnostics[-1].slot != 0  # UAV1 ends in a wing slot
     assert flights[new_leader].diagnostics[-1].slot == 0
